@@ -1,0 +1,350 @@
+"""The soundness fuzzer: random abstract worlds drive a compiled tree until it halts, and
+every successful trace is checked against the mission formula with :func:`holds`.
+
+A world holds the mission's propositions. Each tick, after the tree has ticked on the
+current state: every proposition flips with its own probability; each running action
+makes its postcondition true with its own probability; a disturbance may undo the
+postcondition of some task. Random missions come straight from the productions M1–M8
+with random propositional conditions. A violation is a trace on which the root returned
+SUCCESS but the formula does not hold; :func:`shrink` minimises one by replaying the tree.
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+
+from .compiler import Construction, compile_condition, compile_mission
+from .errors import MissionGrammarError
+from .formula import And, Atom, Const, Finally, Formula, Globally, Not, Or, Until, atoms
+from .grammar import iter_tasks, recognise_mission
+from .mission import Mission
+from .planning import Feedback, Goal, PlannerRegistry
+from .semantics import holds
+from .status import Status
+
+__all__ = ["Episode", "FuzzReport", "World", "fuzz", "random_mission", "replay", "shrink"]
+
+
+def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
+    names = sorted(atoms(f))
+    fn = compile_condition(f)
+    out = []
+    for bits in itertools.product((False, True), repeat=min(len(names), 10)):
+        a = dict(zip(names, bits))
+        if bool(fn(a)) == want:
+            out.append(a)
+    return out
+
+
+class World:
+    """A random abstract world for one mission."""
+
+    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.05) -> None:
+        self.rng = rng
+        self.props = mission.propositions
+        self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) for p in self.props}
+        self.state: dict[str, bool] = {p: rng.random() < 0.5 for p in self.props}
+        self.active: set[str] = set()
+        tasks = {t.action: t for t in iter_tasks(mission.expr)}
+        self.effect = {a: rng.choice((0.05, 0.15, 0.4, 0.8)) for a in tasks}
+        self.make_true = {a: _assignments(t.postcondition, True) for a, t in tasks.items()}
+        self.make_false = {a: _assignments(t.postcondition, False) for a, t in tasks.items()}
+        self.fail = {a: rng.choice((0.0, 0.0, 0.01)) for a in tasks}
+        self.disturb = disturb
+
+    def step(self) -> None:
+        """Advance one tick: flips, action effects, maybe a disturbance."""
+        rng, st = self.rng, self.state
+        for p, q in self.flip.items():
+            if q and rng.random() < q:
+                st[p] = not st[p]
+        for a in self.active:
+            if self.make_true[a] and rng.random() < self.effect[a]:
+                st.update(rng.choice(self.make_true[a]))
+        if self.disturb and rng.random() < self.disturb:
+            a = rng.choice(sorted(self.make_false))
+            if self.make_false[a]:
+                st.update(rng.choice(self.make_false[a]))
+
+
+class _WorldPlanner:
+    """Marks its action as running in the world; fails now and then."""
+
+    def __init__(self, world: World, action: str) -> None:
+        self.world, self.action = world, action
+
+    def start(self, goal: Goal, state: Mapping[str, bool]) -> None:
+        self.world.active.add(self.action)
+
+    def poll(self, state: Mapping[str, bool]) -> Feedback:
+        if self.world.fail[self.action] and self.world.rng.random() < self.world.fail[self.action]:
+            return Feedback.FAILED
+        return Feedback.RUNNING
+
+    def cancel(self) -> None:
+        self.world.active.discard(self.action)
+
+
+@dataclass(slots=True)
+class Episode:
+    """One run: the states the tree saw, its final status, and the verdict of ``holds``."""
+
+    seed: int
+    status: Status
+    states: list[dict[str, bool]]
+    trace: list[dict[str, bool]]
+    satisfied: bool | None
+
+
+@dataclass(slots=True)
+class FuzzReport:
+    """Counts over all episodes; ``violations`` holds the violating episodes (must be empty)."""
+
+    episodes: int = 0
+    successes: int = 0
+    failures: int = 0
+    unfinished: int = 0
+    violations: list[tuple[Mission, Episode]] = field(default_factory=list)
+    refused: int = 0
+    missions: int = 0
+
+    def merge(self, other: FuzzReport) -> None:
+        """Add another report's counts to this one."""
+        self.episodes += other.episodes
+        self.successes += other.successes
+        self.failures += other.failures
+        self.unfinished += other.unfinished
+        self.violations += other.violations
+        self.refused += other.refused
+        self.missions += other.missions
+
+    def summary(self) -> str:
+        """One line of counts."""
+        s = (
+            f"episodes {self.episodes}  successes {self.successes}  failures {self.failures}  "
+            f"violations {len(self.violations)}"
+        )
+        if self.unfinished:
+            s += f"  unfinished {self.unfinished}"
+        if self.missions:
+            s += f"  missions {self.missions}  refused {self.refused}"
+        return s
+
+
+def run_episode(mission: Mission, construction: Construction, seed: int, disturb: float = 0.05) -> Episode:
+    """One episode of ``mission`` in a world drawn from ``seed``."""
+    rng = random.Random(seed)
+    world = World(mission, rng, disturb)
+    tree = compile_mission(mission, construction)
+    reg = PlannerRegistry()
+    reg.register("*", lambda a: _WorldPlanner(world, a))
+    tree.bind(reg)
+    states: list[dict[str, bool]] = []
+    trace: list[dict[str, bool]] = []
+    keys = mission.propositions
+    st = Status.RUNNING
+    for _ in range(mission.time_limit + 1):
+        s = dict(world.state)
+        states.append(s)
+        trace.append(tree.trace_step(s) if not keys else {**{k: s[k] for k in keys}, **_acts(tree, s)})
+        st = tree.tick(s)
+        if st is not Status.RUNNING:
+            break
+        world.step()
+    sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
+    return Episode(seed, st, states, trace, sat)
+
+
+def _acts(tree, s: Mapping[str, bool]) -> dict[str, bool]:
+    return {a.name: bool(a.poc(s)) for a in tree.actions}
+
+
+def fuzz(
+    mission: Mission,
+    episodes: int,
+    construction: Construction = "sound",
+    seed: int = 0,
+    disturb: float = 0.05,
+    progress: Callable[[int], None] | None = None,
+) -> FuzzReport:
+    """Run ``episodes`` episodes; count outcomes and collect violations."""
+    rep = FuzzReport()
+    for i in range(episodes):
+        ep = run_episode(mission, construction, seed * 1_000_003 + i, disturb)
+        rep.episodes += 1
+        if ep.status is Status.SUCCESS:
+            rep.successes += 1
+            if not ep.satisfied:
+                rep.violations.append((mission, ep))
+        elif ep.status is Status.FAILURE:
+            rep.failures += 1
+        else:
+            rep.unfinished += 1
+        if progress:
+            progress(1)
+    return rep
+
+
+# ---------------------------------------------------------------- random missions
+
+
+_PROPS = ("p", "q", "r", "s")
+
+
+def _random_prop(rng: random.Random, depth: int = 0) -> Formula:
+    roll = rng.random()
+    if depth >= 2 or roll < 0.55:
+        if rng.random() < 0.12:
+            return Const(True)
+        a = Atom(rng.choice(_PROPS))
+        return Not(a) if rng.random() < 0.35 else a
+    cls = And if roll < 0.8 else Or
+    return cls(_random_prop(rng, depth + 1), _random_prop(rng, depth + 1))
+
+
+def random_task(rng: random.Random, index: int, general: float = 0.4) -> Formula:
+    """A PPA task; with probability ``general`` each of G GC, F PrC, G HC is written out."""
+    gc = _random_prop(rng) if rng.random() < 0.6 else Const(True)
+    g = rng.random() < general
+    gcw = Globally(gc) if g else gc
+    prc = _random_prop(rng)
+    prcw = Finally(prc) if rng.random() < general else prc
+    hc = _random_prop(rng) if rng.random() < 0.6 else Const(True)
+    hcw = Globally(hc) if rng.random() < general else hc
+    tc = _random_prop(rng) if rng.random() < 0.5 else Const(True)
+    poc = Atom(f"g{index}") if rng.random() < 0.8 else And(Atom(f"g{index}"), _random_prop(rng))
+    return Or(And(gcw, poc), And(And(gcw, prcw), Until(tc, And(Atom(f"Action_{index}"), hcw))))
+
+
+def random_mission(
+    rng: random.Random, max_tasks: int = 4, general: float = 0.4, time_limit: int = 60, t_task_max: int = 25,
+    theta: int | None = None,
+) -> Mission:
+    """A random mission from productions M1–M8 (and the U-right-U extension)."""
+    counter = itertools.count()
+
+    def task() -> Formula:
+        return random_task(rng, next(counter), general)
+
+    def mission(budget: int) -> Formula:  # M1 / M2
+        if budget >= 2 and rng.random() < 0.25:
+            k = rng.randint(1, budget - 1)
+            return Or(mission(k), l1(budget - k))
+        return l1(budget)
+
+    def l1(budget: int) -> Formula:  # M3 / M4
+        if budget >= 2 and rng.random() < 0.3:
+            k = rng.randint(1, budget - 1)
+            return And(l1(k), l2(budget - k))
+        return l2(budget)
+
+    def l2(budget: int) -> Formula:  # M5 / M6
+        if budget >= 2 and rng.random() < 0.45:
+            k = rng.randint(1, budget - 1)
+            return Until(l2(k), l3(budget - k))
+        return l3(budget)
+
+    def l3(budget: int) -> Formula:  # M7 / M8
+        if budget >= 2 or rng.random() < 0.5:
+            return Finally(mission(budget) if budget >= 2 and rng.random() < 0.5 else (task() if budget == 1 else mission(budget)))
+        return task()
+
+    n = rng.randint(1, max_tasks)
+    f = mission(n)
+    expr = recognise_mission(f)
+    return Mission(
+        name="random", formula=f, expr=expr, theta=rng.randint(0, 2) if theta is None else theta,
+        time_limit=time_limit, t_task_max=t_task_max,
+    )
+
+
+def fuzz_random(
+    missions: int,
+    episodes_per_mission: int,
+    construction: Construction = "sound",
+    seed: int = 0,
+    general: float = 0.4,
+    progress: Callable[[int], None] | None = None,
+) -> FuzzReport:
+    """Fuzz ``missions`` random missions; missions the construction refuses are counted."""
+    rng = random.Random(seed)
+    total = FuzzReport()
+    for k in range(missions):
+        m = random_mission(rng, general=general)
+        total.missions += 1
+        try:
+            compile_mission(m, construction)
+        except MissionGrammarError:
+            total.refused += 1
+            if progress:
+                progress(episodes_per_mission)
+            continue
+        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, progress=progress))
+    return total
+
+
+# ---------------------------------------------------------------- shrinking
+
+
+def replay(mission: Mission, construction: Construction, states: list[dict[str, bool]]) -> Episode:
+    """Tick a fresh tree (actions passive) on ``states``; the episode it gives."""
+    tree = compile_mission(mission, construction)
+    trace = []
+    st = Status.RUNNING
+    used = []
+    for s in states:
+        used.append(s)
+        trace.append({**s, **_acts(tree, s)})
+        st = tree.tick(s)
+        if st is not Status.RUNNING:
+            break
+    sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
+    return Episode(-1, st, used, trace, sat)
+
+
+def _violates(mission: Mission, construction: Construction, states: list[dict[str, bool]]) -> Episode | None:
+    if not states:
+        return None
+    ep = replay(mission, construction, states)
+    return ep if ep.status is Status.SUCCESS and ep.satisfied is False else None
+
+
+def shrink(mission: Mission, construction: Construction, states: list[dict[str, bool]]) -> Episode:
+    """A shortest, sparsest state sequence on which the tree still succeeds and the formula fails."""
+    best = _violates(mission, construction, states)
+    if best is None:
+        raise ValueError("the given states do not give a violation")
+    cur = [dict(s) for s in best.states]
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(cur)):  # drop one step
+            cand = cur[:i] + cur[i + 1 :]
+            ep = _violates(mission, construction, cand)
+            if ep is not None:
+                cur, best, changed = [dict(s) for s in ep.states], ep, True
+                break
+        if changed:
+            continue
+        for i, s in enumerate(cur):  # turn one proposition off
+            for k in sorted(s):
+                if s[k]:
+                    cand = [dict(x) for x in cur]
+                    cand[i][k] = False
+                    ep = _violates(mission, construction, cand)
+                    if ep is not None:
+                        cur, best, changed = [dict(x) for x in ep.states], ep, True
+                        break
+            if changed:
+                break
+    return best
+
+
+def iter_random_missions(seed: int, count: int, **kw) -> Iterator[Mission]:
+    """``count`` random missions from one seed."""
+    rng = random.Random(seed)
+    for _ in range(count):
+        yield random_mission(rng, **kw)

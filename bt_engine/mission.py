@@ -1,0 +1,242 @@
+"""Missions: a formula over PPA tasks plus the numbers the tree needs (θ, time limits).
+
+A mission comes from a formula text (definitions allowed) or from a ``missions/*.toml``
+file::
+
+    name = "c2h"
+    formula = "U F psi_cheese F psi_home"
+    theta = 1              # resets a mission-level F may issue
+    time_limit = 200       # ticks before δMission fails
+    t_task_max = 100       # default per action, in ticks
+    vocabulary = ["Cheese", "Fire", "Home"]   # optional: what perception/planners publish
+
+    [tasks.psi_cheese]
+    formula = "∨ (∧ ¬Fire Cheese) (∧ (∧ ¬Fire True) (U True (∧ Action_Cheese ¬Fire)))"
+    t_task_max = 50        # optional, this task's action only
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import MissionFileError, MissionGrammarError, ParseError, Span
+from .formula import Formula, atoms
+from .grammar import MissionExpr, Task, iter_tasks, recognise_mission, recognise_task
+from .parser import parse_document, substitute
+
+__all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "load_mission"]
+
+DEFAULT_THETA = 1
+DEFAULT_TIME_LIMIT = 1000
+DEFAULT_T_TASK_MAX = 200
+
+_TOP_KEYS = {"name", "description", "formula", "theta", "time_limit", "t_task_max", "vocabulary", "notes", "tasks", "syntax", "variants"}
+_TASK_KEYS = {"formula", "t_task_max", "description"}
+
+
+@dataclass(slots=True)
+class Mission:
+    """A recognised mission, ready to compile."""
+
+    name: str
+    formula: Formula
+    expr: MissionExpr
+    theta: int = DEFAULT_THETA
+    time_limit: int = DEFAULT_TIME_LIMIT
+    t_task_max: int = DEFAULT_T_TASK_MAX
+    action_t_task_max: dict[str, int] = field(default_factory=dict)
+    definitions: dict[str, Formula] = field(default_factory=dict)
+    vocabulary: list[str] | None = None
+    description: str = ""
+    notes: str = ""
+    source: str = ""
+    origin: str = "<formula>"
+    path: Path | None = None
+    variants: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def tasks(self) -> list[Task]:
+        """The tasks, left to right as they appear in the formula."""
+        return list(iter_tasks(self.expr))
+
+    @property
+    def actions(self) -> list[str]:
+        """Action atoms, each once."""
+        return list(dict.fromkeys(t.action for t in self.tasks))
+
+    @property
+    def propositions(self) -> list[str]:
+        """Every proposition the tree reads (action atoms excluded)."""
+        acts = set(self.actions)
+        return sorted(atoms(self.formula) - acts)
+
+    def t_task_max_for(self, action: str) -> int:
+        """T_TaskMax of ``action`` in ticks."""
+        return self.action_t_task_max.get(action, self.t_task_max)
+
+
+def _check_actions(expr: MissionExpr, source: str, origin: str) -> None:
+    tasks = list(iter_tasks(expr))
+    acts = {t.action for t in tasks}
+    for t in tasks:
+        for role, f in (("global constraint", t.global_post), ("global constraint", t.global_action),
+                        ("postcondition", t.postcondition), ("precondition", t.precondition),
+                        ("task constraint", t.task_constraint), ("holding constraint", t.holding)):
+            used = atoms(f) & acts
+            if used:
+                name = sorted(used)[0]
+                raise MissionGrammarError(
+                    f"action atom {name} is used as a {role} of task {t.name}; an action atom only stands "
+                    "after U TC (∧ Action HC)",
+                    rule="PPATask", source=source, span=f.span, origin=origin,
+                    hint=f"use the postcondition of the task whose action is {name} instead",
+                )
+
+
+def _from_formula_text(text: str, origin: str = "<formula>", syntax: str = "auto") -> Mission:
+    doc = parse_document(text, syntax, origin)  # type: ignore[arg-type]
+    if doc.formula is None:
+        raise ParseError("the text defines names but has no mission formula", source=text, origin=origin)
+    names = {f: n for n, f in doc.definitions.items()}
+    expr = recognise_mission(doc.formula, names, text, origin)
+    _check_actions(expr, text, origin)
+    return Mission(name="mission", formula=doc.formula, expr=expr, definitions=doc.definitions, source=text, origin=origin)
+
+
+def _shift(exc: ParseError | MissionGrammarError, file_text: str, value: str, origin: str) -> None:
+    """Point an error inside a TOML string at its place in the file."""
+    exc.origin = origin
+    pos = file_text.find(value) if value and "\n" not in value else -1
+    if exc.span is None or pos < 0:
+        exc.source = value if exc.span else ""
+        return
+    line0 = file_text.count("\n", 0, pos) + 1
+    col0 = pos - (file_text.rfind("\n", 0, pos) + 1) + 1
+    s = exc.span
+    exc.span = Span(line0 + s.line - 1, col0 + s.column - 1 if s.line == 1 else s.column, pos + s.start, pos + s.end)
+    exc.source = file_text
+
+
+def _int(table: dict[str, Any], key: str, origin: str, default: int, minimum: int = 0) -> int:
+    v = table.get(key, default)
+    if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+        raise MissionFileError(f"'{key}' must be a whole number ≥ {minimum}, got {v!r}", origin=origin)
+    return v
+
+
+def _from_file(path: Path) -> Mission:
+    origin = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionFileError(f"cannot read mission file: {exc.strerror or exc}", origin=origin) from None
+    except UnicodeDecodeError:
+        raise MissionFileError("mission file is not UTF-8 text", origin=origin) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        line = col = 0
+        if "(at line " in msg:
+            try:
+                tail = msg.rsplit("(at line ", 1)[1].rstrip(")")
+                line_s, col_s = tail.split(", column ")
+                line, col = int(line_s), int(col_s)
+                msg = msg.rsplit(" (at line ", 1)[0]
+            except ValueError:
+                pass
+        raise MissionFileError(f"not valid TOML: {msg}", origin=origin, line=line, column=col) from None
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise MissionFileError(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_TOP_KEYS))}", origin=origin)
+    formula_text = data.get("formula")
+    if not isinstance(formula_text, str) or not formula_text.strip():
+        raise MissionFileError("the mission needs a 'formula' string", origin=origin)
+    syntax = data.get("syntax", "auto")
+    if syntax not in ("auto", "prefix", "infix"):
+        raise MissionFileError(f"'syntax' must be auto, prefix or infix, got {syntax!r}", origin=origin)
+    tasks_tbl = data.get("tasks", {})
+    if not isinstance(tasks_tbl, dict):
+        raise MissionFileError("'tasks' must be a table of [tasks.NAME] sections", origin=origin)
+    defs: dict[str, Formula] = {}
+    names: dict[Formula, str] = {}
+    action_max: dict[str, int] = {}
+    for tname, tdef in tasks_tbl.items():
+        torigin = f"{origin} [tasks.{tname}]"
+        if not isinstance(tdef, dict) or not isinstance(tdef.get("formula"), str):
+            raise MissionFileError(f"task {tname} needs a 'formula' string", origin=torigin)
+        bad = sorted(set(tdef) - _TASK_KEYS)
+        if bad:
+            raise MissionFileError(f"unknown key(s) {', '.join(bad)} in task {tname}; known: {', '.join(sorted(_TASK_KEYS))}", origin=torigin)
+        ftext = tdef["formula"]
+        try:
+            doc = parse_document(ftext, syntax, origin)
+            if doc.formula is None:
+                raise ParseError("task formula is empty", origin=origin)
+            f = substitute(doc.formula, defs)
+            task = recognise_task(f, tname, ftext, origin)
+        except (ParseError, MissionGrammarError) as exc:
+            _shift(exc, text, ftext, origin)
+            raise
+        defs[tname] = f
+        names[f] = tname
+        if "t_task_max" in tdef:
+            action_max[task.action] = _int(tdef, "t_task_max", torigin, 0, 1)
+    try:
+        doc = parse_document(formula_text, syntax, origin)
+        if doc.formula is None:
+            raise ParseError("the mission formula is empty", origin=origin)
+        names.update({f: n for n, f in doc.definitions.items()})
+        formula = substitute(doc.formula, defs)
+        expr = recognise_mission(formula, names, formula_text, origin)
+        _check_actions(expr, formula_text, origin)
+    except (ParseError, MissionGrammarError) as exc:
+        _shift(exc, text, formula_text, origin)
+        raise
+    vocab = data.get("vocabulary")
+    if vocab is not None and (not isinstance(vocab, list) or not all(isinstance(v, str) for v in vocab)):
+        raise MissionFileError("'vocabulary' must be a list of proposition names", origin=origin)
+    variants = data.get("variants", {})
+    if not isinstance(variants, dict) or not all(isinstance(v, str) for v in variants.values()):
+        raise MissionFileError("'variants' must be a table of name = formula strings", origin=origin)
+    return Mission(
+        name=str(data.get("name", path.stem)),
+        formula=formula,
+        expr=expr,
+        theta=_int(data, "theta", origin, DEFAULT_THETA),
+        time_limit=_int(data, "time_limit", origin, DEFAULT_TIME_LIMIT, 1),
+        t_task_max=_int(data, "t_task_max", origin, DEFAULT_T_TASK_MAX, 1),
+        action_t_task_max=action_max,
+        definitions=defs,
+        vocabulary=vocab,
+        description=str(data.get("description", "")),
+        notes=str(data.get("notes", "")),
+        source=text,
+        origin=origin,
+        path=path,
+        variants=dict(variants),
+    )
+
+
+def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **overrides: Any) -> Mission:
+    """A Mission from a mission file path, a formula text, or a Mission (returned as is).
+
+    ``overrides`` set ``theta``, ``time_limit`` or ``t_task_max`` after loading.
+    """
+    if isinstance(spec, Mission):
+        m = spec
+    else:
+        p = Path(spec) if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(".toml")) else None
+        if p is not None:
+            if not p.exists():
+                raise MissionFileError("no such mission file", origin=str(p))
+            m = _from_file(p)
+        else:
+            m = _from_formula_text(str(spec), syntax=syntax)
+    for k, v in overrides.items():
+        if v is not None:
+            setattr(m, k, v)
+    return m
