@@ -1,0 +1,70 @@
+# ltlfbt: set-up and everyday targets.
+#
+#   make setup   system packages + .venv with '.[dev,bench]' (quick when done)
+#   make test    run the test suite (PYTEST_ARGS='-k foo -x' passes through)
+#   make demo    run `ltlfbt demo`
+#   make bench   run the benchmarks (python -m bench)
+#   make clean   remove .venv and caches
+#
+# `setup` is keyed on the contents of pyproject.toml, deploy/install-system.sh
+# and the peer pins below: the stamp .venv/.setup-<hash> says that setup ran for
+# exactly those; change any and the next `make` redoes setup (pip then only
+# installs what changed).
+
+SHELL       := /bin/bash
+PYTHON      ?= python3
+VENV        := .venv
+VENV_PY     := $(VENV)/bin/python
+SYSTEM_SH   := deploy/install-system.sh
+# The LTLf peer flloat 0.3.0 declares the abandoned `lark-parser`, whose `lark`
+# module overwrites lark 1.x, yet runs on lark 1.x: it goes in with --no-deps after
+# the bench extra has brought its real dependencies (sympy, pythomata).
+PEERS_NODEPS ?= flloat==0.3.0
+SETUP_KEY   := $(shell { cat pyproject.toml $(SYSTEM_SH); echo '$(PEERS_NODEPS)'; } 2>/dev/null | sha256sum | cut -c1-16)
+STAMP       := $(VENV)/.setup-$(SETUP_KEY)
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml $(SYSTEM_SH)
+	@echo "==> installing system packages"
+	@bash $(SYSTEM_SH)
+	@echo "==> creating virtual environment $(VENV)"
+	@$(VENV_PY) -c 'import sys' 2>/dev/null || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
+	@echo "==> upgrading pip"
+	@$(VENV_PY) -m pip install -q --upgrade pip
+	@echo "==> installing ltlfbt[dev,bench] (editable)"
+	@$(VENV_PY) -m pip install -q -e '.[dev,bench]'
+	@echo "==> installing benchmark peer $(PEERS_NODEPS) (--no-deps)"
+	@$(VENV_PY) -m pip install -q --no-deps $(PEERS_NODEPS)
+	@# Safety net: if anything still pulled lark-parser, drop it and restore lark.
+	@if $(VENV_PY) -m pip show lark-parser >/dev/null 2>&1; then \
+	  echo "==> removing lark-parser (it overwrites lark>=1)"; \
+	  v=$$($(VENV_PY) -c 'import importlib.metadata as m; print(m.version("lark"))') && \
+	  $(VENV_PY) -m pip uninstall -q -y lark-parser && \
+	  $(VENV_PY) -m pip install -q --no-deps --force-reinstall "lark==$$v"; \
+	fi
+	@rm -f $(VENV)/.setup-*
+	@touch $@
+	@echo "==> setup done"
+
+test: setup
+	@echo "==> running tests"
+	@$(VENV_PY) -m pytest tests $(PYTEST_ARGS); rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests" >&2; exit 1; fi; \
+	  exit $$rc
+
+demo: setup
+	@echo "==> running ltlfbt demo"
+	@$(VENV)/bin/ltlfbt demo
+
+bench: setup
+	@echo "==> running benchmarks"
+	@$(VENV_PY) -m bench
+
+clean:
+	@echo "==> removing $(VENV) and caches"
+	rm -rf $(VENV) .pytest_cache .hypothesis build dist *.egg-info
+	find . -path ./.git -prune -o -type d -name __pycache__ -prune -exec rm -rf {} +

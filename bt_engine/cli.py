@@ -1,0 +1,382 @@
+"""The pure ``ltlfbt`` commands: parse, check, compile, verify and demo.
+
+They need nothing beyond bt_engine (no simulator, no Zenoh), so ``ltlfbt.cli`` adds the
+robot-side commands around them. Bad input of any kind prints one message per problem on
+stderr and exits with code 2; nothing here prints a traceback for a user's mistake.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO
+
+from .errors import LtlfbtError, TraceError
+
+__all__ = ["add_commands", "main"]
+
+EXIT_OK, EXIT_FALSE, EXIT_BAD = 0, 1, 2
+
+_MISSION_HELP = "a mission file (missions/*.toml) or a formula in prefix or infix notation"
+
+
+def _read_formula_arg(text: str) -> str:
+    """``-`` reads the formula from stdin; ``@file`` from a file."""
+    if text == "-":
+        return sys.stdin.read()
+    if text.startswith("@"):
+        path = Path(text[1:])
+        try:
+            return path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise TraceError(f"cannot read formula file: {exc.strerror or exc}", origin=str(path)) from None
+    return text
+
+
+def _mission_arg(args: argparse.Namespace):
+    from .mission import load_mission
+
+    spec = args.mission
+    if not spec.endswith(".toml"):
+        spec = _read_formula_arg(spec)
+    return load_mission(spec, syntax=getattr(args, "syntax", "auto"), theta=getattr(args, "theta", None),
+                        time_limit=getattr(args, "time_limit", None), t_task_max=getattr(args, "t_task_max", None))
+
+
+# ---------------------------------------------------------------- parse
+
+
+def cmd_parse(args: argparse.Namespace, out: IO[str]) -> int:
+    from .parser import parse
+    from .printer import to_infix, to_prefix
+
+    f = parse(_read_formula_arg(args.formula), args.syntax, origin="<formula>")
+    if args.output == "json":
+        out.write(json.dumps(_formula_json(f), ensure_ascii=False) + "\n")
+    elif args.output == "infix":
+        out.write(to_infix(f, args.ascii) + "\n")
+    else:
+        out.write(to_prefix(f, args.ascii) + "\n")
+    return EXIT_OK
+
+
+def _formula_json(f) -> dict:
+    from .formula import Atom, Binary, Const, Unary
+
+    if isinstance(f, Atom):
+        return {"op": "atom", "name": f.name}
+    if isinstance(f, Const):
+        return {"op": "const", "value": f.value}
+    if isinstance(f, Unary):
+        return {"op": type(f).__name__.lower(), "arg": _formula_json(f.arg)}
+    assert isinstance(f, Binary)
+    return {"op": type(f).__name__.lower(), "left": _formula_json(f.left), "right": _formula_json(f.right)}
+
+
+# ---------------------------------------------------------------- check
+
+
+def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
+    from .mission import load_mission
+    from .parser import parse
+    from .semantics import holds
+    from .traceio import read_trace
+
+    spec = args.formula
+    if spec.endswith(".toml"):
+        formula = load_mission(spec).formula
+    else:
+        formula = parse(_read_formula_arg(spec), args.syntax)
+    path = Path(args.trace)
+    if args.trace == "-":
+        steps = read_trace(sys.stdin, "<stdin>")
+    else:
+        try:
+            with path.open(encoding="utf-8") as fh:
+                steps = read_trace(fh, str(path))
+        except OSError as exc:
+            raise TraceError(f"cannot read trace: {exc.strerror or exc}", origin=str(path)) from None
+        except UnicodeDecodeError:
+            raise TraceError("trace file is not UTF-8 text", origin=str(path)) from None
+    ok = holds(formula, steps)
+    if not args.quiet:
+        out.write(f"{'satisfied' if ok else 'violated'} ({len(steps)} steps)\n")
+    return EXIT_OK if ok else EXIT_FALSE
+
+
+# ---------------------------------------------------------------- compile
+
+
+def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
+    from .compiler import compile_mission
+    from .export import export
+
+    tree = compile_mission(_mission_arg(args), args.construction)
+    data = export(tree, args.format)
+    if args.output:
+        p = Path(args.output)
+        if isinstance(data, bytes):
+            p.write_bytes(data)
+        else:
+            p.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+        sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {args.construction} construction)\n")
+    elif isinstance(data, bytes):
+        if sys.stdout.isatty():
+            raise LtlfbtError(f"refusing to write {args.format.upper()} bytes to a terminal; pass -o FILE")
+        sys.stdout.buffer.write(data)
+    else:
+        out.write(data if data.endswith("\n") else data + "\n")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------- verify
+
+
+def _progress(total: int, desc: str, enabled: bool) -> tuple[Callable[[int], None], Callable[[], None]]:
+    if not enabled:
+        return (lambda n: None), (lambda: None)
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True, leave=False)
+    return bar.update, bar.close
+
+
+def _dump(dump: Path, report, construction: str) -> list[Path]:
+    from .fuzz import shrink
+    from .printer import to_prefix
+    from .traceio import write_trace
+
+    dump.mkdir(parents=True, exist_ok=True)
+    written = []
+    for i, (m, ep) in enumerate(report.violations):
+        small = shrink(m, construction, ep.states)
+        d = dump / f"violation-{i:03d}"
+        d.mkdir(exist_ok=True)
+        (d / "mission.txt").write_text(to_prefix(m.formula) + "\n", encoding="utf-8")
+        with (d / "trace.jsonl").open("w", encoding="utf-8") as fh:
+            write_trace(fh, ep.trace)
+        with (d / "shrunk.jsonl").open("w", encoding="utf-8") as fh:
+            write_trace(fh, small.trace)
+        (d / "README.txt").write_text(
+            f"construction: {construction}\nseed: {ep.seed}\nsteps: {len(ep.trace)} (shrunk: {len(small.trace)})\n"
+            f"check: ltlfbt check @{d / 'mission.txt'} {d / 'shrunk.jsonl'}\n",
+            encoding="utf-8",
+        )
+        written.append(d)
+    return written
+
+
+def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
+    from .fuzz import FuzzReport, fuzz, fuzz_random
+
+    show = not args.no_progress and sys.stderr.isatty()
+    report = FuzzReport()
+    if args.mission:
+        m = _mission_arg(args)
+        if args.time_limit is None:
+            m.time_limit = min(m.time_limit, 80)
+        if args.t_task_max is None:
+            m.t_task_max = min(m.t_task_max, 30)
+            m.action_t_task_max = {k: min(v, 30) for k, v in m.action_t_task_max.items()}
+        from .compiler import compile_mission
+
+        compile_mission(m, args.construction)  # refuse early, with the grammar error
+        upd, close = _progress(args.episodes, f"verify {m.name}", show)
+        try:
+            report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd)
+        finally:
+            close()
+        out.write(f"{m.name} ({args.construction} construction, time limit {m.time_limit}, T_TaskMax {m.t_task_max}, θ {m.theta})\n")
+    if args.random_missions:
+        per = max(1, args.episodes // args.random_missions) if args.mission is None else args.episodes
+        upd, close = _progress(per * args.random_missions, "verify random missions", show)
+        try:
+            rnd = fuzz_random(args.random_missions, per, args.construction, seed=args.seed, progress=upd)
+        finally:
+            close()
+        out.write(f"random missions from M1–M8 ({args.construction} construction): {rnd.summary()}\n")
+        report.merge(rnd)
+    if args.mission is None and not args.random_missions:
+        raise LtlfbtError("give a MISSION, --random-missions K, or both")
+    out.write(report.summary() + "\n")
+    if args.dump and report.violations:
+        for d in _dump(Path(args.dump), report, args.construction):
+            out.write(f"  counterexample: {d}\n")
+    if report.violations:
+        out.write(f"{len(report.violations)} successful trace(s) violate the formula\n")
+    return EXIT_OK if not report.violations else EXIT_FALSE
+
+
+# ---------------------------------------------------------------- demo
+
+
+def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
+    """Compile the key-door mission, draw it, and fuzz both constructions."""
+    from .compiler import compile_mission
+    from .export import export
+    from .fuzz import fuzz, fuzz_random
+    from .mission import load_mission
+
+    root = Path(__file__).resolve().parent.parent
+    mission_path = Path(args.mission) if args.mission else root / "missions" / "keydoor.toml"
+    outdir = Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    m = load_mission(mission_path)
+    tree = compile_mission(m)
+    out.write(f"== {m.name}: {m.description}\n")
+    from .printer import to_prefix
+
+    out.write(f"   Ψ = {to_prefix(m.formula)}\n   {m.origin}: {len(m.tasks)} tasks, {len(tree)} nodes\n\n")
+    out.write(export(tree, "ascii") + "\n")
+    for fmt in ("svg", "png"):
+        try:
+            p = outdir / f"{m.name}-tree.{fmt}"
+            p.write_bytes(export(tree, fmt))  # type: ignore[arg-type]
+            out.write(f"wrote {p}\n")
+        except LtlfbtError as exc:
+            out.write(f"(no {fmt}: {exc})\n")
+    show = sys.stderr.isatty()
+    fm = load_mission(mission_path, time_limit=80, t_task_max=30)
+    for construction in ("sound", "paper"):
+        upd, close = _progress(args.episodes, f"fuzz {construction}", show)
+        try:
+            rep = fuzz(fm, args.episodes, construction, seed=args.seed, progress=upd)
+        finally:
+            close()
+        out.write(f"soundness fuzzer, {m.name}, {construction:5} construction: {rep.summary()}\n")
+    for construction in ("sound", "paper"):
+        upd, close = _progress(args.episodes, f"random missions {construction}", show)
+        try:
+            rep = fuzz_random(max(1, args.episodes // 50), 50, construction, seed=args.seed, progress=upd)
+        finally:
+            close()
+        out.write(f"soundness fuzzer, random missions, {construction:5} construction: {rep.summary()}\n")
+    out.write("\nthe sound construction must show 0 violations; docs/soundness.md explains the paper's\n")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------- wiring
+
+
+def _add_mission_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--construction", choices=("sound", "paper"), default="sound",
+                   help="sound (default): repaired, every success satisfies the formula; paper: the literal tree")
+    p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
+    p.add_argument("--theta", type=int, metavar="N", help="max resets of each mission-level F (overrides the file)")
+    p.add_argument("--time-limit", type=int, metavar="TICKS", help="mission time limit of δMission")
+    p.add_argument("--t-task-max", type=int, metavar="TICKS", help="default T_TaskMax of every action")
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register parse, check, compile, verify and demo on a subparsers object."""
+    fmt = argparse.RawDescriptionHelpFormatter
+
+    p = sub.add_parser("parse", help="print a formula in canonical form", formatter_class=fmt, description=(
+        "Parse a formula and print it in canonical form.\n\n"
+        "Input notation is detected: prefix when the first binary operator comes before\n"
+        "any operand (the paper's `U F (a) F (b)`), infix otherwise (`(F a) U (F b)`).\n"
+        "Operators: ¬ ! ~ not | ∧ & and | ∨ | or | X F G U; constants true/false.\n"
+        "Definitions may come first: `a := F x; b := F y; a U b`."), epilog=(
+        "examples:\n"
+        "  ltlfbt parse 'U True ∧ Action_Cheese ¬Fire'\n"
+        "  ltlfbt parse --infix 'U F (a) F (b)'       # → F a U F b\n"
+        "  ltlfbt parse --json '!a & b | X c'\n"
+        "  echo 'F (a & G b)' | ltlfbt parse -"))
+    p.add_argument("formula", help="the formula; '-' reads stdin, '@FILE' reads a file")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--prefix", dest="output", action="store_const", const="prefix", help="print prefix notation (default)")
+    g.add_argument("--infix", dest="output", action="store_const", const="infix", help="print infix notation")
+    g.add_argument("--json", dest="output", action="store_const", const="json", help="print the syntax tree as JSON")
+    p.add_argument("--ascii", action="store_true", help="ASCII operators (! & |) instead of ¬ ∧ ∨")
+    p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
+    p.set_defaults(func=cmd_parse, output="prefix")
+
+    p = sub.add_parser("check", help="does a trace satisfy a formula? (exit 0 yes, 1 no, 2 bad input)",
+                       formatter_class=fmt, description=(
+        "Check a finite trace against an LTLf formula (X strong next, U strong until).\n\n"
+        "TRACE is JSON Lines: one object per step mapping proposition names to true/false;\n"
+        "a name missing from a step is false; keys starting with @ are ignored.\n"
+        "Exit code: 0 satisfied, 1 violated, 2 bad input."), epilog=(
+        "example:\n"
+        "  printf '{\"a\":true}\\n{\"b\":true}\\n' > t.jsonl\n"
+        "  ltlfbt check 'a U b' t.jsonl      # satisfied (2 steps)"))
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file whose formula to use")
+    p.add_argument("trace", help="trace file (JSON Lines), or '-' for stdin")
+    p.add_argument("-q", "--quiet", action="store_true", help="no output, only the exit code")
+    p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("compile", help="compile a mission into a behavior tree and draw or export it",
+                       formatter_class=fmt, description=(
+        "Recognise a mission (PPA tasks combined by M1–M8) and compile it into a behavior\n"
+        "tree: ∨ → selector (?), ∧ → parallel (⇉), U → sequence (→), F → δF decorator,\n"
+        "each task → the PPA subtree, under the δMission root."), epilog=(
+        "examples:\n"
+        "  ltlfbt compile missions/keydoor.toml                      # Unicode tree\n"
+        "  ltlfbt compile missions/keydoor.toml --format png -o kd.png\n"
+        "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # open in Groot2\n"
+        "  ltlfbt compile missions/c2h.toml --construction paper"))
+    p.add_argument("mission", help=_MISSION_HELP)
+    p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "json"), default="ascii",
+                   help="output format (default: ascii)")
+    p.add_argument("-o", "--output", metavar="OUT", help="write to OUT instead of stdout")
+    _add_mission_options(p)
+    p.set_defaults(func=cmd_compile)
+
+    p = sub.add_parser("verify", help="fuzz a mission's tree: every successful trace must satisfy the formula",
+                       formatter_class=fmt, description=(
+        "Run the compiled tree in random abstract worlds (propositions flip, actions make\n"
+        "their postconditions true with some probability, disturbances undo them) until it\n"
+        "halts, and check every successful trace with the LTLf semantics. Prints episodes,\n"
+        "successes, failures and violations; exit 1 when any violation is found.\n"
+        "Unless given, the time limit is capped at 80 ticks and T_TaskMax at 30."), epilog=(
+        "examples:\n"
+        "  ltlfbt verify missions/keydoor.toml --episodes 10000\n"
+        "  ltlfbt verify missions/c2h.toml --episodes 5000 --construction paper --dump cex/\n"
+        "  ltlfbt verify --random-missions 200 --episodes 10000"))
+    p.add_argument("mission", nargs="?", help=_MISSION_HELP + " (optional with --random-missions)")
+    p.add_argument("--episodes", type=int, default=1000, metavar="N", help="episodes to run (default 1000)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--disturb", type=float, default=0.05, metavar="P", help="per-tick disturbance probability (default 0.05)")
+    p.add_argument("--random-missions", type=int, default=0, metavar="K", help="also fuzz K random missions from the grammar")
+    p.add_argument("--dump", metavar="DIR", help="write each violation (trace and a shrunk trace) under DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_mission_options(p)
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=fmt,
+                       description="What `make demo` runs until the robot stack exists.")
+    p.add_argument("--mission", help="mission file (default missions/keydoor.toml)")
+    p.add_argument("--out", default="runs/demo", help="where to write the pictures (default runs/demo)")
+    p.add_argument("--episodes", type=int, default=10000, metavar="N", help="fuzzer episodes per construction")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The bt_engine-only command line."""
+    ap = argparse.ArgumentParser(prog="ltlfbt", description="LTLf missions → behavior trees")
+    add_commands(ap.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+    return ap
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run a parsed command; turn every LtlfbtError into exit code 2."""
+    try:
+        return int(args.func(args, sys.stdout))
+    except LtlfbtError as exc:
+        sys.stderr.write(f"{exc}\n")
+        return EXIT_BAD
+    except BrokenPipeError:
+        return EXIT_OK
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return 130
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the pure commands."""
+    return run(build_parser().parse_args(argv))

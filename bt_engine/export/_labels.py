@@ -1,0 +1,89 @@
+"""The one place that decides how a node is named on screen: the paper's symbol for its
+family, what it is, and its parameter — shared by every exporter so that DOT, Groot2,
+ASCII and JSON all say the same thing about a node."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..nodes import Node
+
+__all__ = ["Label", "STATUS_COLORS", "label", "plain"]
+
+# The paper's Table 1: → sequence, ⇉ parallel, ? selector, ◇ decorator, ▭ action, ○ condition.
+_SYMBOLS = {
+    "sequence": "→",
+    "parallel": "⇉",
+    "selector": "?",
+    "mission": "◇",
+    "finally": "◇",
+    "task": "◇",
+    "precondition": "◇",
+    "late_guard": "◇",
+    "action": "▭",
+    "condition": "○",
+}
+
+# Unicode → ASCII, for plain terminals; δ is dropped ("δF" reads "F").
+_ASCII = str.maketrans({
+    "→": "->", "⇉": "=>", "◇": "<>", "▭": "[]", "○": "()", "¬": "!", "∧": "&", "∨": "|",
+    "θ": "theta", "δ": "", "≤": "<=", "≥": ">=", "Ψ": "Psi", "ψ": "psi", "—": "-", "•": "*",
+})
+
+STATUS_COLORS = {"SUCCESS": "#a8e6a1", "FAILURE": "#f4a3a3", "RUNNING": "#ffd27a", "IDLE": "#ffffff"}
+"""Fill colour per last status: green, red, amber, white."""
+
+
+def plain(text: str) -> str:
+    """``text`` in ASCII only: the paper's symbols spelt out, anything else left as ``?``."""
+    return text.translate(_ASCII).encode("ascii", "replace").decode("ascii")
+
+
+@dataclass(frozen=True, slots=True)
+class Label:
+    """What a node shows: its family's symbol, what it is (``head``) and its parameter (``body``)."""
+
+    symbol: str
+    head: str
+    body: str = ""
+    joiner: str = "  "
+
+    @property
+    def text(self) -> str:
+        """Head and body on one line, without the symbol: ``δF  θ = 1``, ``GC: ¬Fire``."""
+        return f"{self.head}{self.joiner}{self.body}" if self.body else self.head
+
+    @property
+    def line(self) -> str:
+        """Symbol, head and body on one line: ``◇ δF  θ = 1``."""
+        return f"{self.symbol} {self.text}"
+
+
+def _parts(node: Node) -> tuple[str, str, str]:
+    kind = node.kind
+    if kind == "mission":
+        return "δMission", f"time limit {node.time_limit}", "  "  # type: ignore[attr-defined]
+    if kind == "finally":
+        return "δF", f"θ = {node.theta}", "  "  # type: ignore[attr-defined]
+    if kind == "task":
+        return "δPPATask", node.name, "  "
+    if kind == "precondition":
+        return "δF PrC", "", "  "
+    if kind == "late_guard":
+        return "δLateGuard", node.name, "  "
+    if kind == "action":
+        return node.name, f"T_TaskMax = {node.t_max}", "  "  # type: ignore[attr-defined]
+    if kind == "condition":
+        role, sep, _ = node.name.partition(": ")
+        text = getattr(node, "text", "") or node.name
+        return (role, text, ": ") if sep else (text, "", "  ")
+    return node.name, "", "  "
+
+
+def label(node: Node, unicode: bool = True) -> Label:
+    """The label of ``node``; with ``unicode=False`` every part is plain ASCII."""
+    head, body, joiner = _parts(node)
+    lab = Label(_SYMBOLS.get(node.kind, "•"), head, body, joiner)
+    if unicode:
+        return lab
+    return Label(plain(lab.symbol), plain(lab.head), plain(lab.body), lab.joiner)

@@ -1,0 +1,134 @@
+"""Graphviz pictures of a tree in the paper's notation: composites as small boxes holding
+→ ⇉ ?, decorators as diamonds, actions as boxes, conditions as ovals, each task in its
+own labelled cluster; ``render`` runs the ``dot`` binary for SVG or PNG."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from html import escape
+from typing import Literal
+
+from ..errors import CompileError
+from ..nodes import Node
+from ..tree import BehaviorTree
+from ._labels import STATUS_COLORS, label
+
+__all__ = ["node_name", "render", "to_dot"]
+
+FONT = "DejaVu Sans"
+
+_SHAPES = {
+    "sequence": "box",
+    "parallel": "box",
+    "selector": "box",
+    "mission": "diamond",
+    "finally": "diamond",
+    "task": "diamond",
+    "precondition": "diamond",
+    "late_guard": "diamond",
+    "action": "box",
+    "condition": "ellipse",
+}
+
+
+def node_name(node: Node) -> str:
+    """The DOT name of ``node``, stable across runs: ``n`` + its id with ``_`` for ``.``."""
+    return "n" + node.id.replace(".", "_")
+
+
+def _quote(text: str) -> str:
+    """``text`` as a DOT double-quoted string, backslashes literal."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def _html_label(node: Node) -> str:
+    """An HTML-like label: big symbol over name for composites, role over formula for conditions."""
+    lab = label(node)
+    if node.kind in ("sequence", "parallel", "selector"):
+        rows = [f'<FONT POINT-SIZE="20">{escape(lab.symbol)}</FONT>', f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>']
+    elif node.kind == "condition" and lab.body:
+        rows = [f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>', escape(lab.body)]
+    else:
+        rows = [f"<B>{escape(lab.head)}</B>"] + ([f'<FONT POINT-SIZE="9">{escape(lab.body)}</FONT>'] if lab.body else [])
+    return "<" + "<BR/>".join(rows) + ">"
+
+
+def _node_line(node: Node, statuses: bool) -> str:
+    """The DOT statement of one node: label, shape, fill and a tooltip with its id."""
+    lab = label(node)
+    status = node.status.value
+    fill = STATUS_COLORS.get(status, "#ffffff") if statuses else "#ffffff"
+    shape = _SHAPES.get(node.kind, "box")
+    attrs = [
+        f"label={_html_label(node)}",
+        f"shape={shape}",
+        f'fillcolor="{fill}"',
+        f"tooltip={_quote(f'{node.id}: {lab.line}' + (f' [{status}]' if statuses else ''))}",
+    ]
+    if node.kind in ("sequence", "parallel", "selector"):
+        attrs.append('style="filled,rounded"')
+    elif node.kind == "action":
+        attrs.append("penwidth=1.6")
+    if shape == "diamond":
+        attrs.append("margin=0.02")
+    return f"{node_name(node)} [{', '.join(attrs)}];"
+
+
+def _emit(node: Node, statuses: bool, out: list[str], depth: int) -> None:
+    """Node statements of ``node``'s subtree, a task's subtree inside its own cluster."""
+    pad = "  " * depth
+    cluster = node.kind == "task"
+    if cluster:
+        out.append(f"{pad}subgraph cluster_{node_name(node)} {{")
+        out.append(f'{pad}  label={_quote(node.name)}; tooltip={_quote("task " + node.name)};')
+        depth += 1
+    out.append("  " * depth + _node_line(node, statuses))
+    for c in node.children:
+        _emit(c, statuses, out, depth)
+    if cluster:
+        out.append(f"{pad}}}")
+
+
+def to_dot(tree: BehaviorTree, statuses: bool = False) -> str:
+    """DOT text of ``tree``, top-down, children in tick order; with ``statuses``, fills by last status."""
+    name = getattr(tree.mission, "name", "mission")
+    title = f"{name} — {tree.construction} construction"
+    out = [
+        f"digraph {_quote(name)} {{",
+        f'  graph [rankdir=TB, ordering=out, splines=line, nodesep=0.18, ranksep=0.32, pad=0.15, fontname="{FONT}", fontsize=14,'
+        f" label={_quote(title)}, labelloc=t, labeljust=l, tooltip={_quote(title)}];",
+        f'  node [fontname="{FONT}", fontsize=11, style=filled, margin="0.08,0.03", height=0.3, penwidth=1.1];',
+        '  edge [arrowhead=none, color="#555555"];',
+    ]
+    _emit(tree.root, statuses, out, 1)
+    for n in tree.nodes:
+        # A decorator's edge weighs more, so that it stands straight above its one child.
+        weight = " [weight=8]" if len(n.children) == 1 else ""
+        for c in n.children:
+            out.append(f"  {node_name(n)} -> {node_name(c)}{weight};")
+    out.append("}")
+    return "\n".join(out) + "\n"
+
+
+def render(tree: BehaviorTree, fmt: Literal["svg", "png"] = "svg", statuses: bool = False) -> bytes:
+    """``tree`` drawn by Graphviz ``dot`` as SVG or PNG bytes (DOT text sent on stdin)."""
+    if fmt not in ("svg", "png"):
+        raise CompileError(f"cannot render to {fmt!r}: choose svg or png")
+    exe = shutil.which("dot")
+    if exe is None:
+        raise CompileError("graphviz 'dot' not found; install the Debian package graphviz")
+    try:
+        proc = subprocess.run(
+            [exe, f"-T{fmt}", *(["-Gdpi=110"] if fmt == "png" else [])],
+            input=to_dot(tree, statuses).encode("utf-8"),
+            capture_output=True,
+            timeout=120,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CompileError(f"graphviz 'dot' failed: {exc}") from exc
+    if proc.returncode != 0 or not proc.stdout:
+        msg = proc.stderr.decode("utf-8", "replace").strip() or f"exit code {proc.returncode}"
+        raise CompileError(f"graphviz 'dot' failed: {msg}")
+    return proc.stdout

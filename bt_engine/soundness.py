@@ -1,0 +1,241 @@
+"""Where the paper's literal construction breaks its promise, and the evidence.
+
+Each :class:`UnsoundClass` is a mission shape the grammar allows on which the literal
+tree (``--construction paper``) can succeed on a trace that violates the formula. The
+fuzzer finds a violation, :func:`bt_engine.fuzz.shrink` minimises it, and the sound
+construction is run on the same mission to show the repair (or the refusal).
+``python -m bt_engine.soundness`` writes docs/soundness.md from these.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+
+from .compiler import compile_mission
+from .errors import MissionGrammarError
+from .fuzz import Episode, FuzzReport, fuzz, shrink
+from .mission import Mission, load_mission
+from .printer import to_infix
+from .semantics import evaluate
+from .status import Status
+
+__all__ = ["CLASSES", "UnsoundClass", "find_counterexample", "render_markdown", "sound_result"]
+
+
+@dataclass(frozen=True, slots=True)
+class UnsoundClass:
+    """One class of counterexample to the literal construction."""
+
+    key: str
+    title: str
+    kind: str
+    text: str
+    why: str
+    repair: str
+    theta: int = 0
+
+    def mission(self) -> Mission:
+        """The class's mission, with short limits for fuzzing."""
+        return load_mission(self.text, theta=self.theta, time_limit=40, t_task_max=20)
+
+
+def _t(i: int, gc: str = "true", prc: str = "true", tc: str = "true", hc: str = "true") -> str:
+    return f"T{i} := ∨ (∧ {gc} g{i}) (∧ (∧ {gc} {prc}) (U {tc} (∧ Action_{i} {hc})));\n"
+
+
+CLASSES: tuple[UnsoundClass, ...] = (
+    UnsoundClass(
+        "late-post", "A task's postcondition branch succeeds after the action started", "a",
+        _t(0, hc="h") + "T0",
+        "The task formula is anchored at the step the task starts. If the postcondition is false "
+        "then, the formula can only hold through the action branch, whose `U TC (∧ Action HC)` "
+        "needs the holding constraint HC at the step the postcondition becomes true. The literal "
+        "tree ticks its postcondition branch first and succeeds there, never looking at HC.",
+        "The postcondition branch gets a *late guard*: when it is reached after the task's first "
+        "tick and before the task's first success, it also needs HC.",
+    ),
+    UnsoundClass(
+        "late-alternative", "A bare task is started as a later alternative of ∨", "a",
+        _t(0, prc="q", tc="r") + _t(1, prc="p") + "∨ (F T0) (T1)",
+        "`∨ M L` holds at the step the selector starts, so a bare task on the right must hold "
+        "*there*. The literal selector starts it only when the left side fails, possibly much later, "
+        "and the task is then witnessed at the wrong step.",
+        "A selector never starts a non-floating alternative (one not under F) after its own first "
+        "tick: it fails instead, and an enclosing F may retry the whole choice.",
+    ),
+    UnsoundClass(
+        "failed-retried", "A failed bare task is ticked again and succeeds", "a",
+        _t(0, prc="p") + _t(1, prc="q") + "∨ (T0) (F T1)",
+        "A reactive selector ticks its failed left task again on the next tick. Its postcondition "
+        "branch may then succeed, but the task's formula was false at its anchor (that is why it "
+        "failed), and nothing else holds.",
+        "Failures of tasks and of mission-level composites stick until an F resets them.",
+    ),
+    UnsoundClass(
+        "until-bare-right", "U with a bare task on the right", "a",
+        _t(0, prc="p") + _t(1, prc="q") + "U (T0) (T1)",
+        "`U L R` with R a bare task requires R at the step it starts and L at *every* earlier step. "
+        "While L is still running, its formula at those steps depends on preconditions the tree "
+        "remembered instead of re-checking, so the left side can be false at a step before R starts.",
+        "Refused: no tree can check the left side at every step before R, so the sound "
+        "construction raises MissionGrammarError [M6/sound] and suggests `U L F (R)` or "
+        "`F (∧ L (F R))`.",
+    ),
+    UnsoundClass(
+        "g-global-outlives", "A finished task's G GC is broken while the mission goes on", "b",
+        _t(0, gc="G h") + _t(1, prc="p") + "∧ (F T0) (F T1)",
+        "`G GC` in a general-form task runs to the end of the trace. Once T0 succeeds its F "
+        "remembers the success and never ticks T0 again, so the literal tree stops checking GC "
+        "while T1 is still working.",
+        "A task's G constraints become obligations at its first success; its F (or the task "
+        "itself, if it is still ticked) checks them every tick and treats a broken one as a "
+        "failure (an F resets and retries).",
+        theta=1,
+    ),
+    UnsoundClass(
+        "g-holding-outlives", "A finished task's G HC is broken while the mission goes on", "b",
+        _t(0, hc="G h") + _t(1, prc="p") + "∧ (T0) (F T1)",
+        "`∧ Action (G HC)` requires HC from the step the action succeeds to the end of the trace; "
+        "the literal tree checks HC only until then. (Under F the postcondition branch at the "
+        "success step already satisfies the task, so G HC bites on a task the formula anchors.)",
+        "As for G GC: G HC is guarded from the task's first success to the end.",
+        theta=1,
+    ),
+)
+
+
+def find_counterexample(cls: UnsoundClass, episodes: int = 5000, seed: int = 0) -> Episode | None:
+    """A shrunk violating episode of the literal construction, or None if none was found."""
+    m = cls.mission()
+    rep = fuzz(m, episodes, "paper", seed=seed, disturb=0.1)
+    if not rep.violations:
+        return None
+    _, ep = min(rep.violations, key=lambda v: len(v[1].states))
+    return shrink(m, "paper", ep.states)
+
+
+def sound_result(cls: UnsoundClass, episodes: int = 2000, seed: int = 0) -> FuzzReport | MissionGrammarError:
+    """The sound construction on the class's mission: a fuzz report, or the refusal."""
+    m = cls.mission()
+    try:
+        compile_mission(m, "sound")
+    except MissionGrammarError as exc:
+        return exc
+    return fuzz(m, episodes, "sound", seed=seed, disturb=0.1)
+
+
+def _table(m: Mission, ep: Episode) -> str:
+    props = sorted({k for s in ep.trace for k in s})
+    tree = compile_mission(m, "paper")
+    statuses = [tree.tick(s).value for s in ep.states]
+    table = evaluate(m.formula, ep.trace)
+    rows = ["| step | " + " | ".join(props) + " | root (paper) | " + " | ".join(
+        f"{name}" for name in m.definitions) + " | Ψ |",
+        "|---:|" + "|".join(":-:" for _ in props) + "|:-:|" + "|".join(":-:" for _ in m.definitions) + "|:-:|"]
+    for i, s in enumerate(ep.trace):
+        cells = ["1" if s.get(p) else "·" for p in props]
+        defs = ["✓" if table[f][i] else "✗" for f in m.definitions.values()]
+        rows.append(f"| {i} | " + " | ".join(cells) + f" | {statuses[i]} | " + " | ".join(defs)
+                    + f" | {'✓' if table[m.formula][i] else '✗'} |")
+    return "\n".join(rows)
+
+
+_INTRO = """\
+# Soundness: where the paper's tree breaks its promise, and the repair
+
+*Generated by `{command}`; regenerate after changing the compiler or the nodes.*
+
+The paper promises that every trace on which the mission tree succeeds satisfies the
+mission formula. Read literally, its construction does not keep that promise for every
+mission its grammar allows. ltlfbt's soundness fuzzer (`ltlfbt verify`) found two kinds
+of counterexample, in six classes below:
+
+- **(a) anchoring**: a task the formula anchors at one step (a bare task, not under F:
+  production M8 used directly) is witnessed by the tree at another step;
+- **(b) G outlives the task**: a general-form task's `G GC` or `G HC` must hold to the
+  end of the trace, but nothing ticks the task once its F remembers the success.
+
+Each class shows a mission, a *shrunk* trace on which the literal tree (`--construction
+paper`) returns SUCCESS at the last step while the formula is false (found by the fuzzer,
+then minimised by replaying the tree on fewer steps and fewer true propositions), the
+verdict of each task formula and of Ψ at each step (✓/✗, from the DP semantics), and
+what the default construction (`sound`) does instead. Propositions: `g<i>` is task i's
+postcondition, so `Action_<i>` equals it; `p`, `q`, `r`, `h` are conditions. In the
+tables a `·` is false.
+
+Both constructions halt (reset) a running child when a reactive composite stops ticking
+it, as BehaviorTree.CPP's reactive nodes do; the paper leaves this open, and without it a
+resumed task would claim a task constraint it never checked during the gap.
+
+## Why the sound construction keeps the promise
+
+Call a subtree's *anchor* the tick it first ran since its last reset. The invariant: when
+a subtree returns SUCCESS at tick t, its formula holds at its anchor on every trace that
+extends the first t+1 steps and keeps the G obligations registered so far. For a task this
+is the PPA argument plus the late guard (postcondition reached mid-action ⇒ HC checked,
+TC was checked every tick before, PrC at the anchor by the memory, which the action branch
+consults on the task's first tick). Sticky failure means a task that failed never
+succeeds at a later anchor. F floats (F ψ holds at every step before a step where ψ
+holds), so any later anchor below an F is fine; ∧ starts both sides at its own anchor and
+ticks them every tick; ∨ starts a non-floating right side only at its own anchor; U with
+a floating right side holds at its anchor as soon as the right side does, so the left side
+owes nothing; U with a bare right side is refused. G constraints are the one part of a
+task formula that later steps can falsify; they are guarded from the task's first success
+until the mission ends. Formulas without G are closed under extension, so a witness stays
+a witness.
+
+The fuzzer is the check of that argument: `ltlfbt verify --random-missions 200` runs
+random missions from M1–M8 (with general-form tasks) and must find 0 violations, and the
+test suite does the same for ≥ 10⁴ episodes.
+"""
+
+
+def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.soundness") -> str:
+    """docs/soundness.md."""
+    out = [_INTRO.format(command=command)]
+    for i, cls in enumerate(CLASSES, 1):
+        m = cls.mission()
+        out.append(f"## {i}. ({cls.kind}) {cls.title}\n")
+        out.append(f"Key: `{cls.key}`. Mission (θ = {cls.theta}):\n\n```\n{cls.text}\n```\n")
+        out.append(cls.why + "\n")
+        ep = find_counterexample(cls, episodes)
+        if ep is None:
+            out.append(f"**No counterexample found in {episodes} episodes** of the literal tree.\n")
+        else:
+            out.append(f"Shrunk counterexample ({len(ep.trace)} steps; the literal tree succeeds at step "
+                       f"{len(ep.trace) - 1}, Ψ is false at step 0):\n")
+            out.append(_table(m, ep) + "\n")
+        out.append(f"**Repair.** {cls.repair}\n")
+        res = sound_result(cls, episodes)
+        if isinstance(res, MissionGrammarError):
+            first = str(res).splitlines()[0]
+            out.append(f"Sound construction: refused —\n\n```\n{first}\n```\n")
+        else:
+            out.append(f"Sound construction on the same mission: {res.summary()}.\n")
+    out.append("## The shipped missions\n")
+    for path in ("missions/c2h.toml", "missions/keydoor.toml"):
+        m = load_mission(path, time_limit=80, t_task_max=30)
+        for c in ("sound", "paper"):
+            rep = fuzz(m, episodes, c)
+            out.append(f"- `{path}`, {c}: {rep.summary()}")
+    out.append(
+        "\nNeither shipped mission has a bare task or a G constraint, so both constructions are "
+        "sound on them; the differences show on the wider grammar.\n"
+    )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print docs/soundness.md."""
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--episodes", type=int, default=5000)
+    a = ap.parse_args(argv)
+    cmd = "python -m bt_engine.soundness" + (f" --episodes {a.episodes}" if a.episodes != 5000 else "")
+    sys.stdout.write(render_markdown(a.episodes, cmd))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

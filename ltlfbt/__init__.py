@@ -1,0 +1,1 @@
+"""The ``ltlfbt`` command: one entry point over every floor of the project."""

@@ -1,0 +1,5 @@
+"""``python -m ltlfbt``."""
+
+from ltlfbt.cli import main
+
+raise SystemExit(main())
