@@ -243,6 +243,8 @@ class _Recogniser:
 
     def mission(self, f: Formula) -> MissionExpr:
         if isinstance(f, Or) and self.task(f) is None:
+            if is_propositional(f.left) or is_propositional(f.right):
+                return self.l3(f)  # a misshapen task, not a choice of missions: say why
             if isinstance(f.right, Or) and self.task(f.right) is None:
                 raise self.error(
                     f.right, "M2",

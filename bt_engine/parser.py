@@ -155,8 +155,9 @@ class _Build(Transformer):
 def detect_syntax(text: str) -> Literal["prefix", "infix"]:
     """``prefix`` when the first binary operator precedes the first operand, else ``infix``.
 
-    Definitions (``name :=``) are skipped. Texts without a binary operator read the same
-    in both syntaxes; they are reported as prefix.
+    Definitions (``name :=``) start a fresh segment, and so does a line that follows a
+    definition (``k := F a⏎U k d`` is prefix). Texts without a binary operator read the
+    same in both syntaxes; they are reported as prefix.
     """
     try:
         tokens = list(_PARSERS["prefix"].lex(text))
@@ -164,11 +165,17 @@ def detect_syntax(text: str) -> Literal["prefix", "infix"]:
         return "prefix"
     i = 0
     seen_operand = False
+    after_definition = False
+    line = 0
     while i < len(tokens):
         t = tokens[i]
+        if after_definition and t.line != line:
+            seen_operand = False
+        line = t.line or line
         if t.type == "NAME" and i + 1 < len(tokens) and tokens[i + 1].type == "DEFINE":
             i += 2
             seen_operand = False
+            after_definition = True
             continue
         if t.type == "SEMI":
             seen_operand = False
