@@ -110,6 +110,14 @@ def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
 # ---------------------------------------------------------------- compile
 
 
+def _write(path: Path, data: str | bytes) -> None:
+    """Write an exporter's output: bytes as they are, text with a final newline."""
+    if isinstance(data, bytes):
+        path.write_bytes(data)
+    else:
+        path.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+
+
 def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     from .compiler import compile_mission
     from .export import export
@@ -118,10 +126,7 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     data = export(tree, args.format)
     if args.output:
         p = Path(args.output)
-        if isinstance(data, bytes):
-            p.write_bytes(data)
-        else:
-            p.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+        _write(p, data)
         sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {args.construction} construction)\n")
     elif isinstance(data, bytes):
         if sys.stdout.isatty():
@@ -234,7 +239,7 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
     for fmt in ("svg", "png"):
         try:
             p = outdir / f"{m.name}-tree.{fmt}"
-            p.write_bytes(export(tree, fmt))  # type: ignore[arg-type]
+            _write(p, export(tree, fmt))
             out.write(f"wrote {p}\n")
         except LtlfbtError as exc:
             out.write(f"(no {fmt}: {exc})\n")
@@ -254,7 +259,11 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
         finally:
             close()
         out.write(f"soundness fuzzer, random missions, {construction:5} construction: {rep.summary()}\n")
-    out.write("\nthe sound construction must show 0 violations; docs/soundness.md explains the paper's\n")
+    out.write(
+        "\nA violation is a run on which the tree succeeded but the trace breaks the formula. The default\n"
+        "(sound) construction must show none; the paper's literal one fails on missions with a task not\n"
+        "under F or a G constraint — docs/soundness.md has a minimal counterexample for each class.\n"
+    )
     return EXIT_OK
 
 
