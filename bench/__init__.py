@@ -36,6 +36,8 @@ __all__ = [
     "fmt_s",
     "machine_info",
     "peak_rss_mib",
+    "reset_peak_rss",
+    "rss_mib",
     "run_worker",
     "to_peer_infix",
 ]
@@ -68,9 +70,36 @@ def best_of(fn: Callable[[], Any], k: int = 5, warmup: int = 1, budget: float | 
     return best
 
 
+def _status_kib(key: str) -> float | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return float(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def rss_mib() -> float:
+    """This process's resident set size now, MiB (VmRSS)."""
+    v = _status_kib("VmRSS")
+    return v / 1024 if v is not None else peak_rss_mib()
+
+
 def peak_rss_mib() -> float:
-    """This process's peak resident set size so far, MiB (Linux reports KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    """This process's peak resident set size, MiB: VmHWM of /proc/self/status (which, unlike
+    ru_maxrss, does not inherit the parent's peak through fork + exec), else ru_maxrss."""
+    v = _status_kib("VmHWM")
+    return v / 1024 if v is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def reset_peak_rss() -> bool:
+    """Reset VmHWM to the current RSS (Linux ``/proc/self/clear_refs`` ← 5); True if it worked."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
 
 
 # ---------------------------------------------------------------- formatting
@@ -119,6 +148,8 @@ class Table:
     columns: list[str]
     rows: list[list[str]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    targets: list[tuple[str, str, bool]] = field(default_factory=list)
+    """(target, what was measured, met?) — collected into the summary."""
 
     def add(self, *cells: Any) -> None:
         self.rows.append([str(c) for c in cells])

@@ -29,12 +29,12 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from . import Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, run_worker, to_peer_infix
+from . import Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, reset_peak_rss, rss_mib, run_worker, to_peer_infix
 
 SIZES = (1, 2, 10, 100, 1000)
-QUICK_SIZES = (1, 2, 10, 100, 1000)
+QUICK_SIZES = (1, 2, 10, 100)
 SHAPES = ("chain", "balanced")
-SHAPE_LABEL = {"chain": "∧ chain", "balanced": "balanced ∧"}
+SHAPE_LABEL = {"chain": "∧ chain", "balanced": "balanced"}
 TARGET_S = 0.2
 SEED = 1
 RAISED_LIMIT = 100_000
@@ -59,15 +59,22 @@ def mission_text(n: int, shape: str = "chain", seed: int = SEED) -> str:
             if hi - lo == 1:
                 return leaves[lo]
             mid = (lo + hi) // 2
-            return f"∧ ({bal(lo, mid)}) ({bal(mid, hi)})"
+            right = bal(mid, hi)
+            # M4 allows only an L2 on the right of ∧: a compound right operand goes under F.
+            return f"∧ ({bal(lo, mid)}) ({right if hi - mid == 1 else f'F ({right})'})"
         formula = bal(0, n)
     else:
         raise ValueError(f"unknown shape {shape!r}")
     return defs + formula
 
 
-def _measure(fn, k: int, warmup: int, budget: float) -> tuple[float | None, str]:
-    """(best seconds, "") or (None, the exception's name) when ``fn`` raises."""
+def _measure(fn, k: int, budget: float, slow_reruns: int = 1) -> tuple[float | None, str]:
+    """(best seconds, "") or (None, the exception's name) when ``fn`` raises.
+
+    The first call is the warm-up; then best of up to ``k`` timed calls within ``budget``
+    seconds. A call slower than ``budget`` is only repeated ``slow_reruns`` times (0: the
+    warm-up call is the measurement).
+    """
     try:
         t0 = time.perf_counter()
         fn()
@@ -76,15 +83,15 @@ def _measure(fn, k: int, warmup: int, budget: float) -> tuple[float | None, str]
         return None, "RecursionError"
     except Exception as exc:  # noqa: BLE001 - reported in the table
         return None, type(exc).__name__
-    if first > budget:  # slow: the first run counts as the warm-up and one measurement
-        return min(first, best_of(fn, k=1, warmup=0)), ""
-    return min(first, best_of(fn, k=k, warmup=max(0, warmup - 1), budget=budget)), ""
+    if first > budget:
+        return (best_of(fn, k=slow_reruns, warmup=0) if slow_reruns else first), ""
+    return best_of(fn, k=k, warmup=0, budget=budget), ""
 
 
 # ---------------------------------------------------------------- workers
 
 
-def _worker_ltlf2dfa(path: str) -> None:
+def _worker_ltlf2dfa(path: str, max_runs: int = 3) -> None:
     text = Path(path).read_text(encoding="utf-8")
     from ltlf2dfa.parser.ltlf import LTLfParser
 
@@ -92,7 +99,7 @@ def _worker_ltlf2dfa(path: str) -> None:
     times, parse_times = [], []
     dot = ""
     budget = 5.0
-    while len(times) < 3 and (not times or sum(times) < budget):
+    while len(times) < max_runs and (not times or sum(times) < budget):
         t0 = time.perf_counter()
         f = parser(text)
         t1 = time.perf_counter()
@@ -116,7 +123,8 @@ def _worker_mem(shape: str, n: int, limit: int | None) -> None:
         sys.setrecursionlimit(limit)
     text = mission_text(n, shape)
     bt.compile_mission(mission_text(2, shape))  # warm: every lazily built part is built
-    before = peak_rss_mib()
+    reset_peak_rss()
+    before = rss_mib()
     try:
         tree = bt.compile_mission(text)
     except RecursionError:
@@ -132,21 +140,43 @@ def _worker_mem(shape: str, n: int, limit: int | None) -> None:
     emit({"before": before, "peak": peak, "traced": traced / 2**20, "nodes": nodes})
 
 
-def _worker_raised(shape: str, n: int, limit: int) -> None:
+def _worker_raised(shape: str, n: int, limit: int, reruns: int) -> None:
     import bt_engine as bt
 
     sys.setrecursionlimit(limit)
     text = mission_text(n, shape)
-    t, err = _measure(lambda: bt.compile_mission(text), k=3, warmup=1, budget=5.0)
+    t, err = _measure(lambda: bt.compile_mission(text), k=3, budget=5.0, slow_reruns=reruns)
     if err:
         emit({"error": err})
         return
-    tp, _ = _measure(lambda: bt.parse_document(text), k=3, warmup=1, budget=5.0)
-    tl, _ = _measure(lambda: bt.load_mission(text), k=3, warmup=1, budget=5.0)
+    tp, _ = _measure(lambda: bt.parse_document(text), k=3, budget=5.0, slow_reruns=reruns)
+    tl, _ = _measure(lambda: bt.load_mission(text), k=3, budget=5.0, slow_reruns=reruns)
     emit({"seconds": t, "parse": tp, "load": tl, "nodes": len(bt.compile_mission(text))})
 
 
 # ---------------------------------------------------------------- the benchmark
+
+
+def _peer_row(n: int, timeout: float, max_runs: int) -> tuple[str, float | None, bool]:
+    """ltlf2dfa on the n-task chain formula: (cell, seconds or None, stop after this)."""
+    import bt_engine as bt
+
+    try:
+        peer_text, _ = to_peer_infix(bt.load_mission(mission_text(n, "chain")).formula)
+    except RecursionError:
+        return "not run (ltlfbt RecursionError)", None, False
+    with tempfile.NamedTemporaryFile("w", suffix=".ltlf", delete=False, encoding="utf-8") as fh:
+        fh.write(peer_text)
+        path = fh.name
+    try:
+        status, data, _ = run_worker("bench.compile", ["--ltlf2dfa", path, "--runs", str(max_runs)], timeout)
+    finally:
+        Path(path).unlink(missing_ok=True)
+    if status == "ok" and data is not None:
+        return f"{fmt_s(data['seconds'], 's')} ({data['dfa_states']} st.)", data["seconds"], False
+    if status == "timeout":
+        return f"timeout > {timeout:.0f} s", None, True
+    return status, None, True
 
 
 def run(quick: bool = False) -> list[Table]:
@@ -154,104 +184,97 @@ def run(quick: bool = False) -> list[Table]:
 
     sizes = QUICK_SIZES if quick else SIZES
     timeout = 20.0 if quick else 60.0
-    k, budget = (2, 0.5) if quick else (7, 3.0)
+    peer_max = 10 if quick else max(sizes)
+    k, budget, reruns = (2, 0.5, 0) if quick else (7, 3.0, 1)
 
     t = Table(
         "compile",
-        "compile: mission text → BT (bt.compile_mission), vs ltlf2dfa 2.0 → DFA",
-        ["tasks", "shape", "text KiB", "BT nodes", "parse ms", "+recognise ms", "compile_mission ms",
-         f"≤ {TARGET_S} s", "ltlf2dfa s", "ltlf2dfa / ltlfbt"],
+        "compile: mission text → BT (bt.compile_mission, sound construction) vs ltlf2dfa 2.0 (text → DFA)",
+        ["tasks", "shape", "KiB", "nodes", "parse ms", "+recognise ms", "total ms", f"≤ {TARGET_S} s",
+         "ltlf2dfa s", "ltlf2dfa/ltlfbt"],
     )
-    results: dict[tuple[str, int], float | None] = {}
     failed: list[tuple[str, int]] = []
-    peer_stop: str | None = None
-    peer_cells: dict[int, tuple[str, str]] = {}
+    at_target: dict[str, str] = {}
+    peer_stopped = False
     for n in sizes:
-        # ltlf2dfa first (one at a time; it is the slow one), on the chain formula (n ≤ 2: same as balanced).
-        text = mission_text(n, "chain")
-        if peer_stop is not None:
-            peer_cells[n] = (f"not run ({peer_stop})", "—")
+        # ltlf2dfa first, one run at a time; for n ≤ 2 both shapes are the same formula.
+        if peer_stopped:
+            peer_cell, peer_s = "skipped (smaller timed out)", None
+        elif n > peer_max:
+            peer_cell, peer_s = "not run (--quick)", None
         else:
-            try:
-                m = bt.load_mission(text)
-                formula = m.formula
-                peer_text, _ = to_peer_infix(formula)
-            except RecursionError:
-                peer_text = None
-            if peer_text is None:
-                peer_cells[n] = ("not run (RecursionError in ltlfbt)", "—")
-            else:
-                with tempfile.NamedTemporaryFile("w", suffix=".ltlf", delete=False, encoding="utf-8") as fh:
-                    fh.write(peer_text)
-                    path = fh.name
-                status, data, wall = run_worker("bench.compile", ["--ltlf2dfa", path], timeout)
-                Path(path).unlink(missing_ok=True)
-                if status == "ok" and data is not None:
-                    peer_cells[n] = (fmt_s(data["seconds"], "s"), "")
-                    results[("peer", n)] = data["seconds"]
-                elif status == "timeout":
-                    peer_cells[n] = (f"timeout (> {timeout:.0f} s)", "—")
-                    peer_stop = f"timeout at {n} tasks"
-                else:
-                    peer_cells[n] = (status, "—")
-                    peer_stop = f"failed at {n} tasks"
+            peer_cell, peer_s, peer_stopped = _peer_row(n, timeout, 1 if quick else 3)
         for shape in SHAPES:
+            if shape == "balanced" and n <= 2:
+                continue  # identical text to the chain
             text = mission_text(n, shape)
-            tp, ep = _measure(lambda: bt.parse_document(text), k, 1, budget)
-            tl, el = _measure(lambda: bt.load_mission(text), k, 1, budget)
-            tc, ec = _measure(lambda: bt.compile_mission(text), k, 1, budget)
-            nodes = len(bt.compile_mission(text)) if not ec else None
-            results[(shape, n)] = tc
+            tp, ep = _measure(lambda: bt.parse_document(text), k, budget, reruns)
+            tl, el = _measure(lambda: bt.load_mission(text), k, budget, reruns)
+            tc, ec = _measure(lambda: bt.compile_mission(text), k, budget, reruns)
+            nodes = len(bt.compile_mission(text)) if not ec else "—"
             if ec:
                 failed.append((shape, n))
-            peer_s, ratio = ("—", "—")
+            cell, ratio = ("—", "—")
             if shape == "chain":
-                peer_s, ratio = peer_cells[n]
-                if ratio == "" and tc:
-                    ratio = fmt_ratio(results[("peer", n)] / tc)
-                elif ratio == "":
-                    ratio = "—"
-            elif n <= 2:
-                peer_s, ratio = "(same formula as chain)", "—"
+                cell = peer_cell
+                ratio = fmt_ratio(peer_s / tc) if peer_s is not None and tc else "—"
+                if peer_s is not None and tc:
+                    t.targets.append((f"(info) ltlf2dfa vs ltlfbt, {n} task(s)", f"{fmt_s(peer_s, 's')} s vs "
+                                      f"{fmt_s(tc)} ms = {fmt_ratio(peer_s / tc)}", True))
             met = "—" if n != 1000 else ("yes" if tc is not None and tc <= TARGET_S else "NO")
-            t.add(n, SHAPE_LABEL[shape], f"{len(text.encode()) / 1024:.1f}", nodes if nodes else "—",
+            if n == 1000:
+                at_target[shape] = fmt_s(tc) + " ms" if tc is not None else ec
+                t.targets.append((f"compile 1000 tasks ({SHAPE_LABEL[shape]}) ≤ {TARGET_S} s",
+                                  at_target[shape], tc is not None and tc <= TARGET_S))
+            t.add(n, SHAPE_LABEL[shape] if n > 2 else "chain = balanced", f"{len(text.encode()) / 1024:.1f}", nodes,
                   fmt_s(tp) if tp is not None else ep, fmt_s(tl) if tl is not None else el,
-                  fmt_s(tc) if tc is not None else ec, met, peer_s, ratio)
+                  fmt_s(tc) if tc is not None else ec, met, cell, ratio)
     # Diagnostic: what a failed size costs once the recursion limit is out of the way.
     for shape, n in failed:
-        status, data, _ = run_worker("bench.compile", ["--raised", shape, str(n), str(RAISED_LIMIT)], 120.0)
-        label = f"{SHAPE_LABEL[shape]}, recursion limit {RAISED_LIMIT:,} (diagnostic)"
+        args = ["--raised", shape, str(n), str(RAISED_LIMIT)] + (["--quick"] if quick else [])
+        status, data, _ = run_worker("bench.compile", args, 180.0)
+        label = f"{SHAPE_LABEL[shape]} †"
         if status == "ok" and data:
             met = "yes" if data["seconds"] <= TARGET_S else "NO"
+            if n == 1000:
+                t.targets.append((f"compile 1000 tasks ({SHAPE_LABEL[shape]}, recursion limit raised) ≤ {TARGET_S} s",
+                                  fmt_s(data["seconds"]) + " ms", data["seconds"] <= TARGET_S))
             t.add(n, label, f"{len(mission_text(n, shape).encode()) / 1024:.1f}", data["nodes"], fmt_s(data["parse"]),
                   fmt_s(data["load"]), fmt_s(data["seconds"]), met, "—", "—")
         else:
             t.add(n, label, "—", "—", "—", "—", status, "NO", "—", "—")
     t.notes += [
-        f"ltlfbt: best of up to {k} runs after a warm-up (perf_counter), in this process; "
-        "phases are separate calls: parse = bt.parse_document, +recognise = bt.load_mission, "
-        "compile_mission = parse + recognise + build.",
+        "shape: chain = left-deep ∧ (∧ (F T0) (F T1)) (F T2) …; balanced = ∧ tree of depth log₂ n, compound right "
+        "operands under F as production M4 requires. KiB = size of the mission text (definitions + formula); "
+        "nodes = len(tree).",
+        (f"ltlfbt: best of up to {k} runs within {budget} s after a warm-up run (perf_counter), in this process"
+         + ("; a run slower than the budget is measured once more" if reruns else
+            "; a run slower than the budget is measured once (the warm-up run)")
+         + ". parse = bt.parse_document, +recognise = bt.load_mission (parse + recognise), "
+           "total = bt.compile_mission(text) (parse + recognise + build)."),
         f"Tasks: bt_engine.fuzz.random_task(random.Random({SEED}), i), written as definitions 'Ti := …;' "
-        "before the mission formula; the same text for every run.",
-        f"ltlf2dfa: LTLfParser()(text).to_dfa() on the expanded formula (atoms lower-cased), timed inside a worker "
-        f"process (best of up to 3 runs within 5 s; parser construction not timed); {timeout:.0f} s wall-clock "
-        "timeout per size, larger sizes skipped after the first timeout. Its DFA step shells out to MONA and "
-        "simplifies every edge guard with sympy.",
-        "Ratio = ltlf2dfa time / ltlfbt compile_mission time, where both finished.",
+        "before the mission formula.",
+        f"ltlf2dfa: LTLfParser()(text).to_dfa() on the expanded chain formula (atoms lower-cased; st. = DFA states), "
+        f"timed inside a worker process (best of up to 3 runs within 5 s; parser construction not timed); "
+        f"{timeout:.0f} s wall-clock timeout per size, larger sizes skipped after the first timeout. "
+        "Its DFA step shells out to MONA, then simplifies every edge guard with sympy.",
+        "ltlf2dfa/ltlfbt = ltlf2dfa time / ltlfbt total time, where both finished.",
     ]
     if failed:
         t.notes.append(
-            "RecursionError: the default recursion limit (1000) is too low for a left-deep mission of 1000 tasks; "
-            "the diagnostic row reruns it in a subprocess with sys.setrecursionlimit raised."
+            f"† the same mission rerun in a subprocess with sys.setrecursionlimit({RAISED_LIMIT}) (diagnostic only): "
+            "with the default limit (1000) a left-deep 1000-task mission raises RecursionError."
         )
 
-    mem = Table("compile-memory", "compile: memory of a 1000-task compile (fresh subprocess each)",
-                ["mission", "BT nodes", "RSS before MiB", "peak RSS MiB", "growth MiB", "tracemalloc peak MiB"])
-    for shape, limit in (("balanced", None), ("chain", None), ("chain", RAISED_LIMIT)):
-        label = f"1000 tasks, {SHAPE_LABEL[shape]}" + (f", recursion limit {limit:,}" if limit else "")
-        args = ["--mem", shape, "1000"] + ([str(limit)] if limit else [])
-        if limit and ("chain", 1000) not in failed:
-            continue
+    mem_n = 100 if quick else 1000
+    mem = Table("compile-memory", f"compile: memory of a {mem_n}-task compile (fresh subprocess each)",
+                ["mission", "nodes", "RSS before MiB", "peak RSS MiB", "growth MiB", "tracemalloc peak MiB"])
+    runs = [("balanced", None), ("chain", None)]
+    if ("chain", mem_n) in failed:
+        runs.append(("chain", RAISED_LIMIT))
+    for shape, limit in runs:
+        label = f"{mem_n} tasks, {SHAPE_LABEL[shape]}" + (" †" if limit else "")
+        args = ["--mem", shape, str(mem_n)] + ([str(limit)] if limit else [])
         status, data, _ = run_worker("bench.compile", args, 180.0)
         if status == "ok" and data:
             mem.add(label, data["nodes"], f"{data['before']:.1f}", f"{data['peak']:.1f}",
@@ -259,9 +282,9 @@ def run(quick: bool = False) -> list[Table]:
         else:
             mem.add(label, "—", "—", "—", "—", status)
     mem.notes += [
-        "RSS before = peak RSS after imports, text generation and a warm-up compile of a 2-task mission; "
-        "peak RSS = ru_maxrss after the compile (the tree still alive); tracemalloc peak = Python-level allocations "
-        "of a second compile under tracemalloc.",
+        "RSS before = VmRSS after imports, text generation and a warm-up compile of a 2-task mission; "
+        "peak RSS = VmHWM (reset to the current RSS just before) after the compile, tree alive; tracemalloc peak = Python allocations "
+        "of a second compile under tracemalloc. † = recursion limit raised as above.",
     ]
     return [t, mem]
 
@@ -271,14 +294,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ltlf2dfa", metavar="FILE")
     ap.add_argument("--mem", nargs="+", metavar="ARG")
     ap.add_argument("--raised", nargs=3, metavar="ARG")
+    ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
     if a.ltlf2dfa:
-        _worker_ltlf2dfa(a.ltlf2dfa)
+        _worker_ltlf2dfa(a.ltlf2dfa, a.runs)
     elif a.mem:
         _worker_mem(a.mem[0], int(a.mem[1]), int(a.mem[2]) if len(a.mem) > 2 else None)
     elif a.raised:
-        _worker_raised(a.raised[0], int(a.raised[1]), int(a.raised[2]))
+        _worker_raised(a.raised[0], int(a.raised[1]), int(a.raised[2]), 0 if a.quick else 1)
     else:
         for tbl in run(a.quick):
             print(tbl.text(), end="\n\n")

@@ -83,24 +83,13 @@ def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
     from .mission import load_mission
     from .parser import parse
     from .semantics import holds
-    from .traceio import read_trace
 
     spec = args.formula
     if spec.endswith(".toml"):
         formula = load_mission(spec).formula
     else:
         formula = parse(_read_formula_arg(spec), args.syntax)
-    path = Path(args.trace)
-    if args.trace == "-":
-        steps = read_trace(sys.stdin, "<stdin>")
-    else:
-        try:
-            with path.open(encoding="utf-8") as fh:
-                steps = read_trace(fh, str(path))
-        except OSError as exc:
-            raise TraceError(f"cannot read trace: {exc.strerror or exc}", origin=str(path)) from None
-        except UnicodeDecodeError:
-            raise TraceError("trace file is not UTF-8 text", origin=str(path)) from None
+    steps = _read_trace_arg(args.trace)
     ok = holds(formula, steps)
     if not args.quiet:
         out.write(f"{'satisfied' if ok else 'violated'} ({len(steps)} steps)\n")
@@ -213,6 +202,108 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
     if report.violations:
         out.write(f"{len(report.violations)} successful trace(s) violate the formula\n")
     return EXIT_OK if not report.violations else EXIT_FALSE
+
+
+# ---------------------------------------------------------------- lint and explain
+
+
+def cmd_lint(args: argparse.Namespace, out: IO[str]) -> int:
+    from .lint import lint, variant_mission
+
+    m = _mission_arg(args)
+    targets = [m]
+    if args.variant:
+        targets = [variant_mission(m, args.variant)]
+    elif args.all_variants:
+        targets += [variant_mission(m, v) for v in m.variants]
+    findings = []
+    for t in targets:
+        fs = lint(t)
+        if args.exact:
+            _confirm_exactly(t, fs)
+        findings += fs
+    if args.json:
+        out.write(json.dumps([f.as_dict() for f in findings], ensure_ascii=False, indent=2) + "\n")
+    else:
+        for f in findings:
+            out.write(f.render() + "\n")
+        warnings = sum(f.level == "warning" for f in findings)
+        infos = len(findings) - warnings
+        out.write(f"{warnings} warning(s), {infos} note(s)\n" if findings else "no findings\n")
+    return EXIT_FALSE if args.strict and any(f.level == "warning" for f in findings) else EXIT_OK
+
+
+def _confirm_exactly(m, findings) -> None:
+    """--exact: check each claimed equivalence with ltlf2dfa + MONA and say what it found."""
+    from .exact import available, equivalent
+    from .formula import atoms
+    from .rewrite import simplify
+
+    missing = available()
+    small, log = simplify(m.formula, {t.formula for t in m.tasks})
+    for f in findings:
+        if f.rule not in ("weaker-than-tree", "smaller-formula") or not log or "formula:" not in "".join(f.details):
+            continue
+        if missing:
+            f.details.append(f"exact check skipped: {missing}")
+        elif len(atoms(m.formula)) > 12:
+            f.details.append("exact check skipped: more than 12 propositions (MONA's DFA grows exponentially)")
+        else:
+            same = equivalent(m.formula, small)
+            f.details.append("exact check (ltlf2dfa + MONA): " + ("equivalent" if same else "NOT equivalent — please report"))
+
+
+def cmd_explain(args: argparse.Namespace, out: IO[str]) -> int:
+    from .explain import explain, render_svg_dot, render_text
+    from .printer import to_infix
+
+    names: dict = {}
+    if args.formula.endswith(".toml"):
+        from .mission import load_mission
+
+        m = load_mission(args.formula)
+        formula = m.formula
+        names = {t.formula: t.name for t in m.tasks}
+    else:
+        from .parser import parse_document
+
+        doc = parse_document(_read_formula_arg(args.formula), args.syntax)
+        if doc.formula is None:
+            raise LtlfbtError("no formula to explain")
+        formula = doc.formula
+        names = {f: n for n, f in doc.definitions.items()}
+    steps = _read_trace_arg(args.trace)
+    r = explain(formula, steps, names=names)
+    out.write(render_text(r, names, max_depth=args.depth) + "\n")
+    if r.value:
+        wit = [(x.formula, x.witness) for x in r.walk() if x.witness is not None and x.value]
+        for f, k in wit:
+            out.write(f"witness: {to_infix(f, names=names)} at step {k}\n")
+    else:
+        c = r.culprit()
+        out.write(f"culprit: {c.note}\n" if c.formula.__class__.__name__ == "Atom"
+                  else f"culprit: {to_infix(c.formula, names=names)} at step {c.step}: {c.note}\n")
+    if args.svg:
+        from .export.dot import run_dot
+
+        Path(args.svg).write_bytes(run_dot(render_svg_dot(formula, steps, names), "svg"))
+        sys.stderr.write(f"wrote {args.svg}\n")
+    return EXIT_OK if r.value else EXIT_FALSE
+
+
+def _read_trace_arg(arg: str) -> list[dict[str, bool]]:
+    from .traceio import read_trace
+
+    if arg == "-":
+        return read_trace(sys.stdin, "<stdin>")
+    path = Path(arg)
+    try:
+        with path.open(encoding="utf-8") as fh:
+            return read_trace(fh, str(path))
+    except OSError as exc:
+        raise TraceError(f"cannot read trace: {exc.strerror or exc}", origin=str(path)) from None
+    except UnicodeDecodeError:
+        raise TraceError("trace file is not UTF-8 text", origin=str(path)) from None
 
 
 # ---------------------------------------------------------------- demo
@@ -355,6 +446,43 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_mission_options(p)
     p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("lint", help="what the formula really requires, and conditions that can never hold",
+                       formatter_class=fmt, description=(
+        "Report findings as FILE:LINE:COL: LEVEL: MESSAGE [rule]. Rules (docs/lint.md):\n"
+        "  weaker-than-tree   the formula is equivalent to a smaller one that drops a task the\n"
+        "                     tree runs (φ U F ψ ≡ F ψ …); an order-enforcing variant is proposed\n"
+        "  unsatisfiable-*    postcondition/precondition/constraints that can never hold\n"
+        "  unknown-proposition, unbound-action, unused-definition, parallel-dependency …\n"
+        "Exit: 0 (also with warnings), 1 on warnings with --strict, 2 on bad input."), epilog=(
+        "examples:\n"
+        "  ltlfbt lint missions/c2h.toml\n"
+        "  ltlfbt lint missions/c2h.toml --variant ordered\n"
+        "  ltlfbt lint missions/keydoor.toml --all-variants --strict --json\n"
+        "  ltlfbt lint missions/c2h.toml --exact        # confirm equivalences with ltlf2dfa + MONA"))
+    p.add_argument("mission", help=_MISSION_HELP)
+    p.add_argument("--json", action="store_true", help="findings as JSON")
+    p.add_argument("--strict", action="store_true", help="exit 1 when there is any warning")
+    p.add_argument("--variant", metavar="NAME", help="lint variants.NAME of the mission file instead")
+    p.add_argument("--all-variants", action="store_true", help="lint the formula and every variant")
+    p.add_argument("--exact", action="store_true", help="confirm equivalences exactly (needs ltlf2dfa and mona)")
+    _add_mission_options(p)
+    p.set_defaults(func=cmd_lint)
+
+    p = sub.add_parser("explain", help="why a trace satisfies or violates a formula", formatter_class=fmt,
+                       description=(
+        "Walk the verdict down the formula: for a violation, the path of counter-witnesses and the\n"
+        "culprit (the smallest subformula and step that make it fail); for a satisfied formula,\n"
+        "the witness step of each F and U. --svg draws the formula tree with each subformula's\n"
+        "verdict at every step. Exit: 0 satisfied, 1 violated, 2 bad input."), epilog=(
+        "example:\n"
+        "  ltlfbt explain missions/c2h.toml runs/x/trace.jsonl --svg why.svg"))
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file")
+    p.add_argument("trace", help="trace file (JSON Lines), or '-'")
+    p.add_argument("--svg", metavar="OUT", help="also draw the verdict table as SVG")
+    p.add_argument("--depth", type=int, default=12, help="how deep to print the reasons (default 12)")
+    p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation")
+    p.set_defaults(func=cmd_explain)
 
     p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=fmt,
                        description="What `make demo` runs until the robot stack exists.")

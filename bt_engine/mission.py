@@ -33,7 +33,8 @@ DEFAULT_THETA = 1
 DEFAULT_TIME_LIMIT = 1000
 DEFAULT_T_TASK_MAX = 200
 
-_TOP_KEYS = {"name", "description", "formula", "theta", "time_limit", "t_task_max", "vocabulary", "notes", "tasks", "syntax", "variants"}
+_TOP_KEYS = {"name", "description", "formula", "theta", "time_limit", "t_task_max", "vocabulary", "notes", "tasks",
+             "syntax", "variants", "planners"}
 _TASK_KEYS = {"formula", "t_task_max", "description"}
 
 
@@ -56,6 +57,17 @@ class Mission:
     origin: str = "<formula>"
     path: Path | None = None
     variants: dict[str, str] = field(default_factory=dict)
+    locations: dict[str, int] = field(default_factory=dict)
+    """Offset in ``source`` of each formula text: ``""`` the mission's, else the task's name."""
+    planners: dict[str, str] | None = None
+    """``[planners]``: action → the planner service meant to serve it (for lint)."""
+
+    def position(self, name: str, offset: int = 0) -> tuple[int, int]:
+        """1-based (line, column) in ``source`` of ``offset`` within formula text ``name``."""
+        pos = self.locations.get(name, 0) + offset
+        line = self.source.count("\n", 0, pos) + 1
+        col = pos - (self.source.rfind("\n", 0, pos) + 1) + 1
+        return line, col
 
     @property
     def tasks(self) -> list[Task]:
@@ -163,6 +175,7 @@ def _from_file(path: Path) -> Mission:
         raise MissionFileError("'tasks' must be a table of [tasks.NAME] sections", origin=origin)
     defs: dict[str, Formula] = {}
     names: dict[Formula, str] = {}
+    locations: dict[str, int] = {}
     action_max: dict[str, int] = {}
     for tname, tdef in tasks_tbl.items():
         torigin = f"{origin} [tasks.{tname}]"
@@ -183,6 +196,8 @@ def _from_file(path: Path) -> Mission:
             raise
         defs[tname] = f
         names[f] = tname
+        if "\n" not in ftext and text.find(ftext) >= 0:
+            locations[tname] = text.find(ftext)
         if "t_task_max" in tdef:
             action_max[task.action] = _int(tdef, "t_task_max", torigin, 0, 1)
     try:
@@ -199,6 +214,11 @@ def _from_file(path: Path) -> Mission:
     vocab = data.get("vocabulary")
     if vocab is not None and (not isinstance(vocab, list) or not all(isinstance(v, str) for v in vocab)):
         raise MissionFileError("'vocabulary' must be a list of proposition names", origin=origin)
+    if "\n" not in formula_text and text.find(formula_text) >= 0:
+        locations[""] = text.find(formula_text)
+    planners = data.get("planners")
+    if planners is not None and (not isinstance(planners, dict) or not all(isinstance(v, str) for v in planners.values())):
+        raise MissionFileError("'planners' must be a table of Action_X = \"planner name\"", origin=origin)
     variants = data.get("variants", {})
     if not isinstance(variants, dict) or not all(isinstance(v, str) for v in variants.values()):
         raise MissionFileError("'variants' must be a table of name = formula strings", origin=origin)
@@ -218,6 +238,8 @@ def _from_file(path: Path) -> Mission:
         origin=origin,
         path=path,
         variants=dict(variants),
+        locations=locations,
+        planners=dict(planners) if planners is not None else None,
     )
 
 

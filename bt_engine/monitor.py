@@ -12,12 +12,12 @@ later than an exact automaton would.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
 
-__all__ = ["Monitor", "Verdict"]
+__all__ = ["Monitor", "Verdict", "bounded_witness"]
 
 # Internal terms are tuples, hashed and compared structurally.
 _T = ("T",)
@@ -157,3 +157,40 @@ class Monitor:
     def verdict(self) -> Verdict | None:
         """The latest verdict; None before the first state (LTLf has no empty traces)."""
         return self._verdict
+
+
+def bounded_witness(
+    formula: Formula,
+    names: list[str],
+    max_len: int,
+    derive: Callable[[dict[str, bool]], dict[str, bool]] | None = None,
+) -> list[dict[str, bool]] | None:
+    """A shortest trace of at most ``max_len`` steps over ``names`` that satisfies
+    ``formula``, or None: an exact bounded search, breadth first over progression states.
+
+    ``derive`` adds propositions fixed by the others (a mission's ``Action_X`` ⇔ PoC).
+    """
+    import itertools
+
+    steps = []
+    for bits in itertools.product((False, True), repeat=len(names)):
+        s = dict(zip(names, bits))
+        if derive is not None:
+            s.update(derive(s))
+        steps.append(s)
+    frontier: dict[tuple, list[dict[str, bool]]] = {("S", _nnf(formula)): []}
+    seen = set(frontier)
+    for _ in range(max_len):
+        nxt: dict[tuple, list[dict[str, bool]]] = {}
+        for state, path in frontier.items():
+            for s in steps:
+                st = _advance(state, s)
+                if _at_end(st):
+                    return path + [s]
+                if st != _F and st not in seen:
+                    seen.add(st)
+                    nxt[st] = path + [s]
+        if not nxt:
+            return None
+        frontier = nxt
+    return None

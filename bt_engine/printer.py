@@ -7,6 +7,7 @@ fewest parentheses that the precedence (unary > U > ∧ > ∨, left-associative)
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Literal
 
 from .formula import And, Atom, Binary, Const, Finally, Formula, Globally, Next, Not, Or, Unary, Until
@@ -26,34 +27,42 @@ def _const(f: Const) -> str:
     return "true" if f.value else "false"
 
 
-def to_prefix(f: Formula, ascii_only: bool = False) -> str:
-    """``∨ (∧ ¬Fire Cheese) (U True (∧ Action_Cheese ¬Fire))`` style text."""
+def to_prefix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str] | None = None) -> str:
+    """``∨ (∧ ¬Fire Cheese) (U True (∧ Action_Cheese ¬Fire))`` style text; subformulas in
+    ``names`` (a mission's tasks) are printed as their names."""
 
     def go(g: Formula) -> str:
+        if names and g in names:
+            return names[g]
         if isinstance(g, Atom):
             return g.name
         if isinstance(g, Const):
             return _const(g)
         if isinstance(g, Unary):
             inner = go(g.arg)
-            if isinstance(g.arg, Binary):
+            if isinstance(g.arg, Binary) and not (names and g.arg in names):
                 inner = f"({inner})"
             sep = "" if isinstance(g, Not) else " "
             return f"{_sym(g, ascii_only)}{sep}{inner}"
         assert isinstance(g, Binary)
-        parts = [go(c) if not isinstance(c, Binary) else f"({go(c)})" for c in (g.left, g.right)]
+        parts = [go(c) if not isinstance(c, Binary) or (names and c in names) else f"({go(c)})"
+                 for c in (g.left, g.right)]
         return f"{_sym(g, ascii_only)} {parts[0]} {parts[1]}"
 
     return go(f)
 
 
-def to_infix(f: Formula, ascii_only: bool = False) -> str:
-    """``!a & b | X c`` style text with minimal parentheses."""
+def to_infix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str] | None = None) -> str:
+    """``!a & b | X c`` style text with minimal parentheses; ``names`` as for to_prefix."""
 
     def prec(g: Formula) -> int:
+        if names and g in names:
+            return 5
         return _PREC.get(type(g), 4 if isinstance(g, Unary) else 5)
 
     def go(g: Formula) -> str:
+        if names and g in names:
+            return names[g]
         if isinstance(g, Atom):
             return g.name
         if isinstance(g, Const):

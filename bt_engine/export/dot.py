@@ -14,7 +14,7 @@ from ..nodes import Node
 from ..tree import BehaviorTree
 from ._labels import STATUS_COLORS, label
 
-__all__ = ["node_name", "render", "to_dot"]
+__all__ = ["node_name", "render", "run_dot", "to_dot"]
 
 FONT = "DejaVu Sans"
 
@@ -113,6 +113,11 @@ def to_dot(tree: BehaviorTree, statuses: bool = False) -> str:
 
 def render(tree: BehaviorTree, fmt: Literal["svg", "png"] = "svg", statuses: bool = False) -> bytes:
     """``tree`` drawn by Graphviz ``dot`` as SVG or PNG bytes (DOT text sent on stdin)."""
+    return run_dot(to_dot(tree, statuses), fmt)
+
+
+def run_dot(dot_text: str, fmt: Literal["svg", "png"] = "svg") -> bytes:
+    """Any DOT text drawn by Graphviz ``dot``; CompileError when dot is missing or fails."""
     if fmt not in ("svg", "png"):
         raise CompileError(f"cannot render to {fmt!r}: choose svg or png")
     exe = shutil.which("dot")
@@ -121,7 +126,7 @@ def render(tree: BehaviorTree, fmt: Literal["svg", "png"] = "svg", statuses: boo
     try:
         proc = subprocess.run(
             [exe, f"-T{fmt}", *(["-Gdpi=110"] if fmt == "png" else [])],
-            input=to_dot(tree, statuses).encode("utf-8"),
+            input=dot_text.encode("utf-8"),
             capture_output=True,
             timeout=120,
             check=False,

@@ -1,0 +1,564 @@
+"""Benchmark 2 — tick: ticks per second of compiled trees, ltlfbt vs the same tree in py_trees 2.6.
+
+Trees: the key-door mission (``missions/keydoor.toml``) and a 100-task mission (a left-deep
+∧ chain of ``F (Ti)``, every task ``∨ (∧ NoErr gi) (∧ (∧ NoErr pi) (U ci (∧ Action_i NoErr)))``),
+each in both constructions (``paper`` and the default ``sound``).
+
+The py_trees tree is a node-for-node mirror of the compiled one (:func:`mirror`): σ →
+``Sequence(memory=False)``, λ → ``Selector(memory=False)``, π → ``Parallel(SuccessOnAll(
+synchronise=False))``, κ → a ``Behaviour`` whose ``update`` calls the same compiled
+condition on the current state (a shared dict), α → a ``Behaviour`` with the same rule as
+:class:`bt_engine.nodes.Action` (SUCCESS when the postcondition holds within T_max, RUNNING
+while it does not and time remains, else FAILURE), and every decorator (δMission, δPPATask,
+δF, F PrC, the sound construction's late guard) a ``Decorator`` subclass whose ``tick``
+follows the bt_engine node line by line, including when it does not tick its child. The
+sound construction's sticky composites are subclasses that keep a failure until reset.
+
+States: a precomputed random sequence that keeps both trees RUNNING, so every tick
+traverses the same nodes (see :func:`states_for`). Both trees see the same sequence; the
+statuses of both are compared tick by tick before timing.
+
+Worker: none (everything runs in this process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from . import REPO, Table, fmt_rate, fmt_ratio
+
+TARGET = 10.0
+
+# ---------------------------------------------------------------- the py_trees mirror
+
+
+class Env:
+    """What the mirror's leaves read: the current state (shared dict) and the tick count."""
+
+    __slots__ = ("state", "t")
+
+    def __init__(self) -> None:
+        self.state: Mapping[str, bool] = {}
+        self.t = 0
+
+
+def _py_trees():
+    import py_trees
+
+    return py_trees
+
+
+def build_mirror_classes():
+    """The mirror's node classes (defined lazily so that importing this module needs no py_trees)."""
+    pt = _py_trees()
+    S = pt.common.Status
+    SUCCESS, FAILURE, RUNNING, INVALID = S.SUCCESS, S.FAILURE, S.RUNNING, S.INVALID
+
+    class Memory:
+        """Mixin: bt_engine-style memory, cleared only by a bt_engine-style reset (see ``bt_reset``)."""
+
+        def clear(self) -> None:
+            pass
+
+    class Condition(pt.behaviour.Behaviour, Memory):
+        def __init__(self, name: str, fn: Callable[[Mapping[str, bool]], bool], env: Env) -> None:
+            super().__init__(name)
+            self.fn, self.env = fn, env
+
+        def update(self):
+            return SUCCESS if self.fn(self.env.state) else FAILURE
+
+    class Action(pt.behaviour.Behaviour, Memory):
+        """α: the same rule as bt_engine's Action (passive: no planner bound)."""
+
+        def __init__(self, name: str, poc, t_max: int, env: Env) -> None:
+            super().__init__(name)
+            self.poc, self.t_max, self.env = poc, t_max, env
+            self.start = 0
+            self.last = None  # bt_engine's status of this node (None = IDLE)
+
+        def clear(self) -> None:
+            self.last = None
+
+        def update(self):
+            t = self.env.t
+            if self.last is None or self.last is SUCCESS:
+                self.start = t
+            elapsed = t - self.start
+            if self.poc(self.env.state):
+                st = SUCCESS if elapsed <= self.t_max else FAILURE
+            elif elapsed < self.t_max:
+                st = RUNNING
+            else:
+                st = FAILURE
+            self.last = st
+            return st
+
+    class Deco(pt.decorators.Decorator, Memory):
+        """Base of the mirror's decorators: each overrides tick(); update() is never called."""
+
+        def update(self):  # pragma: no cover - tick() is overridden
+            return self.status
+
+    def _finish(node, new):
+        """The end of py_trees' Decorator.tick: stop on a final status, set it, yield."""
+        if new is not RUNNING:
+            node.stop(new)
+        node.status = new
+
+    class Mission(Deco):
+        def __init__(self, name: str, child, env: Env, time_limit: int) -> None:
+            super().__init__(name=name, child=child)
+            self.env, self.time_limit = env, time_limit
+
+        def tick(self):
+            if self.env.t >= self.time_limit:
+                bt_reset(self.decorated)
+                new = FAILURE
+            else:
+                yield from self.decorated.tick()
+                new = self.decorated.status
+            _finish(self, new)
+            yield self
+
+    class Task(Deco):
+        def __init__(self, name: str, child, env: Env, sound: bool, obligations) -> None:
+            super().__init__(name=name, child=child)
+            self.env, self.sound, self.obligations = env, sound, tuple(obligations)
+            self.witnessed = False
+            self.start = 0
+            self.last = None
+
+        def clear(self) -> None:
+            self.witnessed = False
+            self.last = None
+
+        def obligations_hold(self, s) -> bool:
+            for ob in self.obligations:
+                if not ob(s):
+                    return False
+            return True
+
+        def tick(self):
+            if self.last is None:
+                self.start = self.env.t
+            elif self.sound and self.last is FAILURE:
+                _finish(self, FAILURE)
+                yield self
+                return
+            if self.sound and self.witnessed and self.obligations and not self.obligations_hold(self.env.state):
+                bt_reset(self.decorated)
+                new = FAILURE
+            else:
+                yield from self.decorated.tick()
+                new = self.decorated.status
+                if new is SUCCESS:
+                    self.witnessed = True
+            self.last = new
+            _finish(self, new)
+            yield self
+
+    class Finally(Deco):
+        def __init__(self, name: str, child, env: Env, theta: int, sound: bool) -> None:
+            super().__init__(name=name, child=child)
+            self.env, self.theta, self.sound = env, theta, sound
+            self.resets = 0
+            self.done = False
+            self.failed = False
+            self.tasks: tuple = ()
+
+        def clear(self) -> None:
+            self.resets = 0
+            self.done = False
+            self.failed = False
+
+        def tick(self):
+            if self.failed:
+                _finish(self, FAILURE)
+                yield self
+                return
+            s = self.env.state
+            if self.done:
+                if not (self.sound and any(t.witnessed and not t.obligations_hold(s) for t in self.tasks)):
+                    _finish(self, SUCCESS)
+                    yield self
+                    return
+                self.done = False
+                st = FAILURE
+            else:
+                yield from self.decorated.tick()
+                st = self.decorated.status
+            if st is SUCCESS:
+                self.done = True
+            elif st is FAILURE:
+                if self.resets < self.theta:
+                    self.resets += 1
+                    bt_reset(self.decorated)
+                    st = RUNNING
+                else:
+                    bt_reset(self.decorated)
+                    self.failed = True
+            _finish(self, st)
+            yield self
+
+    class PreMemory(Deco):
+        def __init__(self, name: str, child) -> None:
+            super().__init__(name=name, child=child)
+            self.latched = False
+
+        def clear(self) -> None:
+            self.latched = False
+
+        def tick(self):
+            if self.latched:
+                _finish(self, SUCCESS)
+                yield self
+                return
+            yield from self.decorated.tick()
+            st = self.decorated.status
+            if st is SUCCESS:
+                self.latched = True
+            _finish(self, st)
+            yield self
+
+    class LateGuard(Deco):
+        def __init__(self, name: str, child, env: Env) -> None:
+            super().__init__(name=name, child=child)
+            self.env = env
+            self.task = None
+
+        def tick(self):
+            task = self.task
+            if task is None or task.witnessed or task.start == self.env.t:
+                _finish(self, SUCCESS)
+                yield self
+                return
+            yield from self.decorated.tick()
+            _finish(self, self.decorated.status)
+            yield self
+
+    def sticky(base):
+        class Sticky(base, Memory):
+            """A composite whose FAILURE sticks until a bt_engine-style reset (sound construction)."""
+
+            def __init__(self, *a, **kw) -> None:
+                super().__init__(*a, **kw)
+                self.failed = False
+
+            def clear(self) -> None:
+                self.failed = False
+
+            def tick(self):
+                if self.failed:
+                    self.status = FAILURE
+                    yield self
+                    return
+                yield from super().tick()
+                if self.status is FAILURE:
+                    self.failed = True
+
+        Sticky.__name__ = f"Sticky{base.__name__}"
+        return Sticky
+
+    def bt_reset(node) -> None:
+        """bt_engine's Node.reset on a mirrored subtree: py_trees' stop(INVALID) plus the memories."""
+        if node.status is not INVALID:
+            node.stop(INVALID)
+        stack = [node]
+        while stack:
+            n = stack.pop()
+            if isinstance(n, Memory):
+                n.clear()
+            n.status = INVALID
+            stack.extend(n.children)
+
+    return {
+        "Condition": Condition, "Action": Action, "Mission": Mission, "Task": Task, "Finally": Finally,
+        "PreMemory": PreMemory, "LateGuard": LateGuard, "sticky": sticky, "bt_reset": bt_reset,
+    }
+
+
+def mirror(tree) -> tuple[Any, Env, Callable[[], None]]:
+    """The py_trees mirror of a compiled tree: (root, env, reset)."""
+    pt = _py_trees()
+    from bt_engine import nodes as N
+
+    C = build_mirror_classes()
+    env = Env()
+    by_bt: dict[int, Any] = {}
+    late: list[tuple[Any, Any]] = []
+    finals: list[tuple[Any, Any]] = []
+
+    def go(n):
+        kids = [go(c) for c in n.children]
+        if isinstance(n, N.Sequence):
+            cls = C["sticky"](pt.composites.Sequence) if n.sticky else pt.composites.Sequence
+            m = cls(name=n.name, memory=False, children=kids)
+        elif isinstance(n, N.Selector):
+            if not all(n.floating):
+                raise NotImplementedError("mirror: a selector with non-floating alternatives (mission ∨, sound)")
+            cls = C["sticky"](pt.composites.Selector) if n.sticky else pt.composites.Selector
+            m = cls(name=n.name, memory=False, children=kids)
+        elif isinstance(n, N.Parallel):
+            cls = C["sticky"](pt.composites.Parallel) if n.sticky else pt.composites.Parallel
+            m = cls(name=n.name, policy=pt.common.ParallelPolicy.SuccessOnAll(synchronise=False), children=kids)
+        elif isinstance(n, N.MissionDecorator):
+            m = C["Mission"](n.name, kids[0], env, n.time_limit)
+        elif isinstance(n, N.TaskDecorator):
+            m = C["Task"](n.name, kids[0], env, n.sound, n.obligations)
+        elif isinstance(n, N.FinallyDecorator):
+            m = C["Finally"](n.name, kids[0], env, n.theta, n.sound)
+            finals.append((m, n))
+        elif isinstance(n, N.PreconditionMemory):
+            m = C["PreMemory"](n.name, kids[0])
+        elif isinstance(n, N.LateGuard):
+            m = C["LateGuard"](n.name, kids[0], env)
+            late.append((m, n))
+        elif isinstance(n, N.Condition):
+            m = C["Condition"](n.name, n.fn, env)
+        elif isinstance(n, N.Action):
+            if n.planner is not None:
+                raise NotImplementedError("mirror: an action with a bound planner")
+            m = C["Action"](n.name, n.poc, n.t_max, env)
+        else:
+            raise NotImplementedError(f"mirror: {type(n).__name__}")
+        by_bt[id(n)] = m
+        return m
+
+    root = go(tree.root)
+    for m, n in late:
+        m.task = by_bt[id(n.task)] if n.task is not None else None
+    for m, n in finals:
+        m.tasks = tuple(by_bt[id(t)] for t in n.tasks)
+
+    def reset() -> None:
+        C["bt_reset"](root)
+        env.t = 0
+
+    return root, env, reset
+
+
+def count_nodes(root) -> int:
+    return sum(1 for _ in root.iterate())
+
+
+# ---------------------------------------------------------------- missions and states
+
+
+def hundred_task_text(n: int = 100) -> str:
+    defs = "".join(
+        f"T{i} := ∨ (∧ NoErr g{i}) (∧ (∧ NoErr p{i}) (U c{i} (∧ Action_{i} NoErr)));\n" for i in range(n)
+    )
+    parts = ["F (T0)"]
+    for i in range(1, n):
+        parts.insert(0, "∧ (")
+        parts.append(f") (F (T{i}))")
+    return defs + "".join(parts)
+
+
+def states_for(mission, count: int, seed: int = 7) -> list[dict[str, bool]]:
+    """``count`` random states that keep every task of ``mission`` in its action branch.
+
+    Every proposition is a fair coin, except: the global, task and holding constraints of
+    every task are made true (here they are atoms or ``true``: NoErr, ci, VisibleKeyDoor …),
+    every postcondition false, and every precondition true in the first state (F PrC then
+    remembers it). So no node ever halts and both trees tick the same nodes every tick.
+    """
+    from bt_engine.formula import Atom, Const
+
+    rng = random.Random(seed)
+    props = sorted(mission.propositions)
+    force_true: set[str] = set()
+    force_false: set[str] = set()
+    pre: set[str] = set()
+    for t in mission.tasks:
+        for f in (t.global_post, t.global_action, t.task_constraint, t.holding):
+            if isinstance(f, Atom):
+                force_true.add(f.name)
+            elif not isinstance(f, Const):
+                raise ValueError("states_for: constraints must be atoms or constants")
+        if not isinstance(t.postcondition, Atom):
+            raise ValueError("states_for: postconditions must be atoms")
+        force_false.add(t.postcondition.name)
+        if isinstance(t.precondition, Atom):
+            pre.add(t.precondition.name)
+    if force_true & force_false:
+        # keydoor: KeyStacked is psi_key's postcondition and psi_door's precondition and constraint,
+        # but psi_door is never reached while psi_key runs (U ticks its left side only).
+        force_true -= force_false
+    out = []
+    for i in range(count):
+        s = {p: rng.random() < 0.5 for p in props}
+        s.update(dict.fromkeys(force_true, True))
+        s.update(dict.fromkeys(force_false, False))
+        if i == 0:
+            s.update({p: True for p in pre if p not in force_false})
+        out.append(s)
+    return out
+
+
+# ---------------------------------------------------------------- measuring
+
+
+def _run_bt(tree, states) -> int:
+    """Tick through ``states``; reset and go on when the tree halts. Returns the resets."""
+    resets = 0
+    tick = tree.tick
+    RUNNING = type(tree.status).RUNNING
+    for s in states:
+        if tick(s) is not RUNNING:
+            tree.reset()
+            resets += 1
+    return resets
+
+
+def _run_pt(root, env, reset, states) -> int:
+    pt = _py_trees()
+    RUNNING = pt.common.Status.RUNNING
+    resets = 0
+    tick_once = root.tick_once
+    t = 0
+    for s in states:
+        env.state = s
+        env.t = t
+        tick_once()
+        t += 1
+        if root.status is not RUNNING:
+            reset()
+            resets += 1
+            t = 0
+    return resets
+
+
+def compare(tree, root, env, reset, states) -> tuple[int, int, int]:
+    """Tick both from a reset through ``states``; (ticks, root mismatches, node mismatches).
+
+    A node mismatch is a node whose py_trees status is not INVALID and differs from the
+    bt_engine node's status after the same tick (py_trees invalidates nodes more often)."""
+    pt = _py_trees()
+    from bt_engine.status import Status
+
+    tree.reset()
+    reset()
+    pairs = list(zip(tree.nodes, _preorder(root)))
+    root_bad = node_bad = 0
+    for t, s in enumerate(states):
+        a = tree.tick(s)
+        env.state, env.t = s, t
+        root.tick_once()
+        if a.value != root.status.value:
+            root_bad += 1
+        for bn, pn in pairs:
+            if pn.status is not pt.common.Status.INVALID and pn.status.value != bn.status.value:
+                node_bad += 1
+        if a is not Status.RUNNING:
+            break
+    tree.reset()
+    reset()
+    return len(states), root_bad, node_bad
+
+
+def _preorder(root):
+    stack = [root]
+    while stack:
+        n = stack.pop()
+        yield n
+        stack.extend(reversed(n.children))
+
+
+def _rate(fn, states, reset, k: int, budget: float) -> float:
+    """Best ticks/s over up to ``k`` passes through ``states`` (a reset before each, untimed)."""
+    best = float("inf")
+    reset()
+    fn(states[: max(1, len(states) // 10)])  # warm-up
+    spent = 0.0
+    for _ in range(k):
+        reset()
+        t0 = time.perf_counter()
+        fn(states)
+        dt = time.perf_counter() - t0
+        best = min(best, dt)
+        spent += dt
+        if spent >= budget:
+            break
+    reset()
+    return len(states) / best
+
+
+def run(quick: bool = False) -> list[Table]:
+    import py_trees  # noqa: F401 - fail early when the peer is missing
+
+    import bt_engine as bt
+
+    k, budget = (2, 1.0) if quick else (7, 20.0)
+    n_states = {"keydoor": 300 if quick else 2000, "100 tasks": 30 if quick else 200}
+    big = 1_000_000_000
+    missions = {
+        "keydoor": bt.load_mission(str(REPO / "missions" / "keydoor.toml"), time_limit=big, t_task_max=big),
+        "100 tasks": bt.load_mission(hundred_task_text(100), time_limit=big, t_task_max=big),
+    }
+    t = Table(
+        "tick",
+        "tick: ticks/s of a compiled tree, ltlfbt vs the same tree in py_trees 2.6",
+        ["mission", "construction", "nodes bt", "nodes py_trees", "states", "statuses agree", "ltlfbt ticks/s",
+         "py_trees ticks/s", "ltlfbt/py_trees", f"≥ ×{TARGET:.0f}"],
+    )
+    for label, m in missions.items():
+        states = states_for(m, n_states[label])
+        for construction in ("paper", "sound"):
+            tree = bt.compile_mission(m, construction=construction)
+            root, env, reset = mirror(tree)
+            n_bt, n_pt = len(tree), count_nodes(root)
+            ticks, root_bad, node_bad = compare(tree, root, env, reset, states)
+            agree = "yes" if root_bad == node_bad == 0 else f"NO ({root_bad} root, {node_bad} node)"
+            res_bt = _run_bt(tree, states)
+            tree.reset()
+            res_pt = _run_pt(root, env, reset, states)
+            reset()
+            bt_rate = _rate(lambda ss: _run_bt(tree, ss), states, tree.reset, k, budget)
+            pt_rate = _rate(lambda ss: _run_pt(root, env, reset, ss), states, reset, k, budget)
+            ratio = bt_rate / pt_rate
+            halts = "" if res_bt == res_pt == 0 else f" ({res_bt}/{res_pt} halts)"
+            t.targets.append((f"tick {label} ({construction}) ≥ ×{TARGET:.0f} py_trees",
+                              f"{fmt_rate(bt_rate)} vs {fmt_rate(pt_rate)} ticks/s = {fmt_ratio(ratio)}"
+                              + ("" if agree == "yes" else " (statuses differ!)"), ratio >= TARGET and agree == "yes"))
+            t.add(label, construction, n_bt, n_pt, f"{len(states)}{halts}", agree, fmt_rate(bt_rate),
+                  fmt_rate(pt_rate), fmt_ratio(ratio), "yes" if ratio >= TARGET else "NO")
+    t.notes += [
+        "keydoor = missions/keydoor.toml; 100 tasks = ∧ (… ∧ (F (T0)) (F (T1)) …) (F (T99)) with "
+        "Ti := ∨ (∧ NoErr gi) (∧ (∧ NoErr pi) (U ci (∧ Action_i NoErr))). time_limit and t_task_max set to 10⁹ "
+        "so no timer ends a run.",
+        "States (the same list for both): fair coins, except NoErr, every task constraint and holding constraint "
+        "true, every postcondition false, every precondition true in the first state — the trees stay RUNNING "
+        "and each tick traverses the same nodes in both (keydoor: U ticks only F ψkey; 100 tasks: all 100 tasks "
+        "every tick).",
+        "statuses agree: both trees ticked through the states side by side; the root status after every tick and "
+        "every py_trees node status that is not INVALID equal the bt_engine node's.",
+        f"Ticks/s: best of up to {k} passes through the states (≤ {budget:.0f} s each side) after a warm-up, "
+        "the tree reset (untimed) before each pass. ltlfbt: BehaviorTree.tick(state); py_trees: env.state = state, "
+        "root.tick_once() (no BehaviourTree wrapper, visitors or blackboard; conditions read a shared dict and "
+        "call the same compiled condition functions as ltlfbt).",
+        "py_trees mirror: Sequence/Selector(memory=False), Parallel(SuccessOnAll(synchronise=False)); decorators and "
+        "leaves are py_trees Decorator/Behaviour subclasses with bt_engine's rules; memories (F PrC latch, δF "
+        "resets, α start) are cleared only where bt_engine resets a subtree, not on every py_trees stop(INVALID).",
+    ]
+    return [t]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.tick")
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args(argv)
+    for tbl in run(a.quick):
+        print(tbl.text(), end="\n\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
