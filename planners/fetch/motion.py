@@ -1,0 +1,121 @@
+"""Joint-space motion for the Fetch arm: IK with SAPIEN's Pinocchio model, then joint
+targets interpolated over control steps (the end-effector controllers do not move the arm
+on ManiSkill's CPU backend, so the planners do this themselves)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+from transforms3d.euler import euler2quat
+from transforms3d.quaternions import qmult
+
+__all__ = ["ArmKinematics", "Waypoint", "down_pose"]
+
+GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, -1.0
+
+
+def down_pose(x: float, y: float, z: float, yaw: float = 0.0) -> sapien.Pose:
+    """World pose of the gripper link pointing straight down at (x, y, z), turned by ``yaw``."""
+    q = qmult(euler2quat(0, 0, yaw), euler2quat(0, np.pi / 2, 0))
+    return sapien.Pose(p=[x, y, z], q=q)
+
+
+@dataclass(slots=True)
+class Waypoint:
+    """Arm joint targets and gripper command to reach in ``steps`` control steps."""
+
+    arm: np.ndarray
+    gripper: float
+    steps: int
+
+
+class ArmKinematics:
+    """IK for the gripper link over the 7 arm joints of the env's Fetch."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+        robot = env.agent.robot
+        self.art = robot._objs[0]
+        self.model = self.art.create_pinocchio_model()
+        links = [l.name for l in self.art.get_links()]
+        # SAPIEN names links with the articulation's prefix (e.g. "scene-0-fetch_keydoor_gripper_link").
+        self.ee = next(i for i, n in enumerate(links) if n.endswith("gripper_link") and "finger" not in n)
+        joints = [j.name.split("_", 0)[0] for j in self.art.get_active_joints()]
+        names = [j.name for j in env.agent.robot.get_active_joints()]
+        joints = names if len(names) == len(joints) else joints
+        self.arm_idx = np.array([joints.index(n) for n in env.agent.arm_joint_names])
+        self.mask = np.zeros(len(joints), dtype=int)
+        self.mask[self.arm_idx] = 1
+        lim = np.array([j.get_limits()[0] for j in self.art.get_active_joints()], dtype=float)[self.arm_idx]
+        self.lower, self.upper = lim[:, 0], lim[:, 1]
+        self.continuous = ~np.isfinite(self.lower)
+        self.rng = np.random.default_rng(0)
+
+    def qpos(self) -> np.ndarray:
+        """The full current joint vector."""
+        return np.asarray(self.art.get_qpos(), dtype=float)
+
+    def arm(self) -> np.ndarray:
+        """The current arm joint angles."""
+        return self.qpos()[self.arm_idx]
+
+    def _fit(self, q: np.ndarray, near: np.ndarray) -> np.ndarray | None:
+        """Wrap each angle to the copy nearest ``near`` (IK ignores 2π); None outside the limits."""
+        q = near + (q - near + np.pi) % (2 * np.pi) - np.pi
+        finite = ~self.continuous
+        lim_ok = np.all(q[finite] >= self.lower[finite] - 1e-6) and np.all(q[finite] <= self.upper[finite] + 1e-6)
+        if not lim_ok:
+            # a limited joint may need the other copy of its angle, not the nearest one
+            for i in np.flatnonzero(finite):
+                for cand in (q[i] - 2 * np.pi, q[i] + 2 * np.pi):
+                    if self.lower[i] <= cand <= self.upper[i]:
+                        q[i] = cand
+            if not (np.all(q[finite] >= self.lower[finite] - 1e-6) and np.all(q[finite] <= self.upper[finite] + 1e-6)):
+                return None
+        return q
+
+    def ik(self, pose: sapien.Pose, seed: np.ndarray | None = None, tries: int = 6) -> np.ndarray | None:
+        """Arm joints within limits that put the gripper link at world ``pose``, or None.
+
+        Starts from ``seed`` (default: the current arm), then from random seeds.
+        """
+        base = self.qpos()
+        near = self.arm() if seed is None else np.asarray(seed, dtype=float)
+        target = self.art.get_root_pose().inv() * pose
+        for k in range(tries):
+            q0 = base.copy()
+            q0[self.arm_idx] = near if k == 0 else self.rng.uniform(
+                np.where(self.continuous, -np.pi, self.lower), np.where(self.continuous, np.pi, self.upper))
+            q, ok, _err = self.model.compute_inverse_kinematics(
+                self.ee, target, initial_qpos=q0, active_qmask=self.mask, max_iterations=1000
+            )
+            if ok:
+                fit = self._fit(np.asarray(q, dtype=float)[self.arm_idx], near)
+                if fit is not None:
+                    return fit
+        return None
+
+    def line(self, start: sapien.Pose, end: sapien.Pose, seed: np.ndarray, pieces: int) -> list[np.ndarray] | None:
+        """IK along a straight line (for approach and retreat), each solution seeding the next."""
+        out = []
+        for k in range(1, pieces + 1):
+            a = k / pieces
+            p = sapien.Pose(p=(1 - a) * np.asarray(start.p) + a * np.asarray(end.p), q=end.q)
+            q = self.ik(p, seed)
+            if q is None:
+                return None
+            out.append(q)
+            seed = q
+        return out
+
+
+def interpolate(start: np.ndarray, wps: list[Waypoint]) -> Iterator[tuple[np.ndarray, float]]:
+    """Per control step (arm target, gripper) through the waypoints."""
+    cur = np.asarray(start, dtype=float)
+    for wp in wps:
+        for k in range(1, wp.steps + 1):
+            yield cur + (wp.arm - cur) * (k / wp.steps), wp.gripper
+        cur = wp.arm

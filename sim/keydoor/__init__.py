@@ -1,0 +1,4 @@
+"""The Fetch key-door task: layout and predicates (``layout``), the ManiSkill env (``env``).
+
+Importing ``sim.keydoor.env`` registers ``FetchKeyDoor-v1`` with ManiSkill.
+"""
