@@ -35,6 +35,8 @@ $(STAMP): pyproject.toml $(SYSTEM_SH)
 	@$(VENV_PY) -c 'import sys' 2>/dev/null || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
 	@echo "==> upgrading pip"
 	@$(VENV_PY) -m pip install -q --upgrade pip
+	@echo "==> installing torch 2.13.0 (the CPU build on this machine's disk, before mani-skill asks for torch)"
+	@$(VENV_PY) -m pip install -q torch==2.13.0
 	@echo "==> installing ltlfbt[dev,bench] (editable)"
 	@$(VENV_PY) -m pip install -q -e '.[dev,bench]'
 	@echo "==> installing benchmark peer $(PEERS_NODEPS) (--no-deps)"

@@ -188,6 +188,33 @@ class FetchKeyDoorEnv(BaseEnv):
             sim_time=float(self.elapsed_steps[0]) / self.control_freq if hasattr(self, "elapsed_steps") else 0.0,
         )
 
+    _ARM_LINKS = ("shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link", "forearm_roll_link",
+                  "wrist_flex_link", "wrist_roll_link", "gripper_link", "l_gripper_finger_link", "r_gripper_finger_link")
+
+    def arm_in_view(self, frame: Frame, margin: int = 100) -> bool:
+        """True when the robot's own arm is in (or at the edge of) the head camera's view.
+
+        Robot self-knowledge (joint state and camera calibration), not ground truth of the
+        scene: the arm's link chain is sampled and projected into the image; a point within
+        ``margin`` pixels of the image counts, because the arm's bulk reaches well beyond its
+        link axes (a real robot's self-filter would use the URDF's meshes).
+        """
+        links = self.agent.robot.links_map
+        pts = np.array([links[n].pose.p[0].cpu().numpy() for n in self._ARM_LINKS])
+        chain = np.concatenate([pts[i] + (pts[i + 1] - pts[i]) * a[:, None]
+                                for i in range(len(pts) - 1) for a in [np.linspace(0, 1, 10)]])
+        uv, _z = self._project(frame, chain)
+        h, w = frame.depth.shape
+        inside = (uv[:, 0] > -margin) & (uv[:, 0] < w + margin) & (uv[:, 1] > -margin) & (uv[:, 1] < h + margin)
+        return bool(inside.any())
+
+    @staticmethod
+    def _project(frame: Frame, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cam = (frame.extrinsic @ np.c_[pts, np.ones(len(pts))].T).T
+        keep = cam[:, 2] > 0.05
+        uvw = (frame.intrinsic @ cam[keep, :3].T).T
+        return uvw[:, :2] / uvw[:, 2:3], cam[keep, 2]
+
     # ---- manipulation of the scene (disturbances, tests)
 
     def set_block(self, name: str, x: float, y: float, yaw: float = 0.0, z: float | None = None) -> None:

@@ -1,0 +1,139 @@
+"""The Fetch skills as action-node planners (the bt_engine planner protocol).
+
+One :class:`ArmDriver` owns the arm; each :class:`SkillPlanner` serves one action of Ψ^KD.
+On ``start`` a planner plans its skill from the latest perception (never ground truth) and
+hands the plan to the driver, which the trial loop steps once per control step. On
+``poll`` it checks the grasp, re-plans when an attempt ended without the postcondition
+(up to ``retries`` times), and reports an error — the paper's NoErr false — when it cannot
+plan or a grasp closes on nothing. Cancelling stops the arm and sends it back to the pose
+that clears the camera.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bt_engine.planning import Feedback, Goal
+
+from .motion import GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
+from .skills import SKILLS, Plan, SkillError, plan_pick_place, skill_targets
+
+__all__ = ["ArmDriver", "SkillPlanner", "planners_for"]
+
+EMPTY_GRIP = 0.004  # finger joint opening (m) below which a closed gripper holds nothing
+
+
+@dataclass(slots=True)
+class ArmDriver:
+    """The one arm: a queue of per-step targets, or a hold of the last one."""
+
+    kin: ArmKinematics
+    clear: np.ndarray
+    target: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    gripper: float = GRIPPER_OPEN
+    queue: list = field(default_factory=list)
+    step_index: int = 0
+    owner: str | None = None
+    check_at: int | None = None
+    grasp_failed: bool = False
+
+    def __post_init__(self) -> None:
+        self.target = np.array(self.clear, dtype=float)
+
+    def run(self, owner: str, plan: Plan) -> None:
+        """Start executing ``plan`` for ``owner``."""
+        self.queue = list(interpolate(self.kin.arm(), plan.waypoints))
+        self.step_index = 0
+        self.owner = owner
+        self.check_at = plan.grasp_check_after
+        self.grasp_failed = False
+
+    def retreat(self) -> None:
+        """Abandon the current plan and go back to the clear pose with the gripper open."""
+        self.queue = list(interpolate(self.target, [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
+        self.step_index = 0
+        self.check_at = None
+        self.owner = None
+
+    @property
+    def busy(self) -> bool:
+        return self.step_index < len(self.queue)
+
+    def next(self) -> tuple[np.ndarray, float]:
+        """Arm target and gripper for the next control step."""
+        if self.busy:
+            self.target, self.gripper = self.queue[self.step_index]
+            self.step_index += 1
+            if self.check_at is not None and self.step_index == self.check_at:
+                fingers = self.kin.qpos()[-2:]
+                if float(np.mean(fingers)) < EMPTY_GRIP:
+                    self.grasp_failed = True
+                    self.retreat()
+        return self.target, self.gripper
+
+
+class SkillPlanner:
+    """Serves one Ψ^KD action with its pick-and-place skill."""
+
+    def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str],
+                 retries: int = 2, settle_ticks: int = 3) -> None:
+        self.action = action
+        self.skill = SKILLS[action]
+        self.driver = driver
+        self.seen = seen
+        self.errors = errors
+        self.retries = retries
+        self.settle_ticks = settle_ticks
+        self.attempts = 0
+        self.waiting = 0
+        self.goal: Goal | None = None
+
+    def _attempt(self) -> None:
+        self.attempts += 1
+        self.waiting = 0
+        try:
+            pick, pz, drop, dz = skill_targets(self.skill, self.seen())
+            plan = plan_pick_place(self.driver.kin, pick, pz, drop, dz, self.driver.clear)
+        except SkillError as exc:
+            self.errors[self.action] = str(exc)
+            self.driver.retreat()
+            return
+        self.driver.run(self.action, plan)
+
+    def start(self, goal: Goal, state: Mapping[str, bool]) -> None:
+        self.goal = goal
+        self.attempts = 0
+        self.errors.pop(self.action, None)
+        self._attempt()
+
+    def poll(self, state: Mapping[str, bool]) -> Feedback:
+        if self.action in self.errors:
+            return Feedback.RUNNING  # NoErr is false now; the tree reacts through its constraints
+        d = self.driver
+        if d.owner == self.action and d.grasp_failed:
+            self.errors[self.action] = f"{self.skill}: the grasp closed on nothing"
+            return Feedback.RUNNING
+        if d.busy:
+            return Feedback.RUNNING
+        # The attempt is over and the tree still runs this action: its postcondition is not
+        # (yet) seen. Wait for perception to settle, then try again with what it sees now.
+        self.waiting += 1
+        if self.waiting >= self.settle_ticks:
+            if self.attempts > self.retries:
+                self.errors[self.action] = f"{self.skill}: {self.attempts} attempts, postcondition still false"
+            else:
+                self._attempt()
+        return Feedback.RUNNING
+
+    def cancel(self) -> None:
+        self.errors.pop(self.action, None)
+        if self.driver.owner == self.action:
+            self.driver.retreat()
+
+
+def planners_for(driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str], **kw) -> dict[str, SkillPlanner]:
+    """One planner per Ψ^KD action."""
+    return {a: SkillPlanner(a, driver, seen, errors, **kw) for a in SKILLS}
