@@ -225,8 +225,8 @@ class FetchKeyDoorEnv(BaseEnv):
         if spec.shape == "cylinder":  # ManiSkill's cylinders lie along x: stand it up
             q = qmult(q, euler2quat(0, -np.pi / 2, 0))
         b = self.blocks[name]
-        b.set_pose(Pose.create_from_pq(p=torch.tensor([[x, y, zz]], dtype=torch.float32),
-                                       q=torch.tensor([q], dtype=torch.float32)))
+        b.set_pose(Pose.create_from_pq(p=torch.tensor(np.array([[x, y, zz]]), dtype=torch.float32),
+                                       q=torch.tensor(np.array([q]), dtype=torch.float32)))
         b.set_linear_velocity(torch.zeros((1, 3)))
         b.set_angular_velocity(torch.zeros((1, 3)))
 

@@ -1,0 +1,171 @@
+"""The Fetch key-door task on the real simulator, real renderer and real OpenCV (no mocks).
+
+One env serves the whole module: creating it and compiling the renderer's shaders takes
+about half a minute on the CPU.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bt_engine import holds, load_mission
+
+from .conftest import MISSIONS
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def env():
+    from experiments.keydoor_trial import make_env
+
+    e = make_env()
+    yield e
+    e.close()
+
+
+def settle(env, steps: int = 5) -> None:
+    from sim.keydoor import env as kd
+
+    for _ in range(steps):
+        env.step(np.r_[kd.ARM_CLEAR, 1.0, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+
+
+def test_env_predicates_follow_the_scene(env):
+    """evaluate() names the paper's predicates and tracks stacking, regions and removal."""
+    from sim.keydoor.layout import PASSIVE
+
+    env.reset(seed=4)
+    u = env.unwrapped
+    settle(env)
+    gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
+    assert gt["IsKeyDoor"] and gt["VisibleKeyDoor"] and gt["PrizeVisible"] and not gt["KeyStacked"]
+    d = u.block_poses()["door"]
+    u.set_block("key", float(d[0]), float(d[1]), 0.0, z=0.05 + 0.02)
+    u.set_block("prize", *PASSIVE.center)
+    settle(env, 10)
+    gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
+    assert gt["KeyStacked"] and not gt["VisibleKeyDoor"] and gt["PrizePassive"] and not gt["PrizeVisible"]
+    u.remove_block("door")
+    settle(env)
+    assert not bool(u.evaluate()["IsKeyDoor"][0])
+
+
+def test_same_seed_same_scene(env):
+    """Placements are seeded."""
+    env.reset(seed=9)
+    a = env.unwrapped.block_poses()
+    env.reset(seed=9)
+    b = env.unwrapped.block_poses()
+    env.reset(seed=10)
+    c = env.unwrapped.block_poses()
+    assert all(np.allclose(a[n][:3], b[n][:3]) for n in a)
+    assert not np.allclose(a["key"][:3], c["key"][:3])
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_perception_matches_ground_truth_on_rendered_frames(env, seed):
+    """Pixels in, propositions out: they agree with evaluate() on seeded scenes."""
+    from perception.keydoor import detect, propositions_from
+    from sim.keydoor.layout import PASSIVE
+
+    env.reset(seed=seed)
+    u = env.unwrapped
+    if seed % 2:
+        d = u.block_poses()["door"]
+        u.set_block("key", float(d[0]), float(d[1]), 0.3, z=0.07)
+    else:
+        u.set_block("prize", PASSIVE.center[0] + 0.05, PASSIVE.center[1])
+    settle(env, 8)
+    f = u.capture_head()
+    assert not u.arm_in_view(f)
+    props = propositions_from(detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
+    gt = {k: bool(v[0]) for k, v in u.evaluate().items() if k != "success"}
+    assert props == gt
+
+
+def test_perception_reports_a_removed_block_as_unseen(env):
+    """A block off the table is not detected and its propositions are false."""
+    from perception.keydoor import detect, propositions_from
+
+    env.reset(seed=15)
+    u = env.unwrapped
+    u.remove_block("prize")
+    settle(env)
+    f = u.capture_head()
+    dets = detect(f.rgb, f.depth, f.intrinsic, f.extrinsic)
+    assert "prize" not in dets and {"key", "door"} <= set(dets)
+    p = propositions_from(dets)
+    assert not p["PrizeVisible"] and not p["PrizePassive"]
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_each_skill_on_seeded_scenes(env, seed):
+    """StackKey, MoveKeyDoorPassive, MovePrizePassive in turn, planned from perception only."""
+    from perception.keydoor import detect
+    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.skills import plan_pick_place, skill_targets
+    from sim.keydoor import env as kd
+
+    env.reset(seed=seed)
+    u = env.unwrapped
+    kin = ArmKinematics(u)
+    settle(env)
+    expect = {"StackKey": "KeyStacked", "MoveKeyDoorPassive": "KeyDoorPassive", "MovePrizePassive": "PrizePassive"}
+    for skill, pred in expect.items():
+        f = u.capture_head()
+        pick, pz, drop, dz = skill_targets(skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
+        plan = plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR)
+        from planners.fetch.motion import interpolate
+
+        for arm, g in interpolate(kin.arm(), plan.waypoints):
+            env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        settle(env, 15)
+        assert bool(u.evaluate()[pred][0]), f"{skill} did not make {pred} true"
+
+
+def test_bt_trial_succeeds_and_its_trace_satisfies_the_mission(env, tmp_path):
+    """An undisturbed trial with the compiled Ψ^KD tree: success, a satisfying trace, the files."""
+    from experiments.keydoor_trial import run_trial
+
+    s = run_trial("bt", 1, None, tmp_path, env=env)
+    assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
+    lines = (tmp_path / "trace.jsonl").read_text(encoding="utf-8").splitlines()
+    assert len(lines) == s.ticks
+    steps = [{k: v for k, v in json.loads(x).items() if not k.startswith("@")} for x in lines]
+    assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
+    assert json.loads((tmp_path / "summary.json").read_text())["outcome"] == "SUCCESS"
+    assert (tmp_path / "video.mp4").stat().st_size > 10_000
+
+
+def test_baseline_succeeds_undisturbed_and_fails_when_a_block_moves(env, tmp_path):
+    """The if-else baseline: fine without disturbance, lost when the door moves during its first task."""
+    from experiments.keydoor_trial import run_trial
+    from sim.keydoor.disturb import parse_disturbance
+
+    ok = run_trial("baseline", 1, None, tmp_path / "a", env=env)
+    assert ok.outcome == "SUCCESS" and ok.ground_truth["success"]
+    bad = run_trial("baseline", 1, parse_disturbance("key:move-door", 1), tmp_path / "b", env=env)
+    assert bad.outcome == "FAILURE" and not bad.ground_truth["success"]
+    assert any("moved the door" in e for e in bad.events)
+
+
+def test_bt_recovers_from_a_disturbance_during_the_key_task(env, tmp_path):
+    """The door moved while the robot carries the key: the tree's action retries and the mission succeeds."""
+    from experiments.keydoor_trial import run_trial
+    from sim.keydoor.disturb import parse_disturbance
+
+    s = run_trial("bt", 1, parse_disturbance("key:move-door", 1), tmp_path, env=env)
+    assert any("moved the door" in e for e in s.events)
+    assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
+
+
+def test_bad_disturbance_is_a_clear_error():
+    """A malformed --disturb names the choices."""
+    from sim.keydoor.disturb import parse_disturbance
+
+    with pytest.raises(ValueError, match="STAGE:KIND"):
+        parse_disturbance("kitchen:explode")
