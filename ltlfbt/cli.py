@@ -1,13 +1,22 @@
 """``ltlfbt``: dispatches to the pure bt_engine commands (parse, check, compile, verify,
-demo) and to the commands of the upper floors as they are added."""
+lint, explain, demo) and to the commands of the upper floors (run, experiment, watch).
+
+Each floor registers its commands through an ``add_commands(subparsers)`` function in the
+modules listed in ``_FLOORS``; registering imports nothing heavy (no simulator, no Zenoh):
+the handlers import what they need when they run.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 
 from bt_engine import cli as core_cli
 
 __all__ = ["build_parser", "main"]
+
+# Modules above bt_engine that add subcommands, in the order they appear in --help.
+_FLOORS = ("ltlfbt.run_cmd", "experiments.cli", "services.cli")
 
 _DESCRIPTION = """\
 Write a robot's goal as an LTLf mission, check it against the PPA task and mission
@@ -17,6 +26,7 @@ goal, and check traces against it.
 start here:
   ltlfbt compile missions/keydoor.toml            the key-door tree, drawn in the terminal
   ltlfbt compile missions/keydoor.toml --format png -o tree.png
+  ltlfbt lint missions/c2h.toml                   what the formula really requires
   ltlfbt verify missions/keydoor.toml --episodes 10000
   ltlfbt parse 'U F (a) F (b)' --infix
 """
@@ -30,6 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     core_cli.add_commands(sub)
+    for name in _FLOORS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:  # a real missing dependency inside the module: say so
+                raise
+            continue
+        mod.add_commands(sub)
     return ap
 
 
