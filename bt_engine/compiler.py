@@ -40,6 +40,7 @@ from .nodes import (
 )
 from .printer import to_infix, to_prefix
 from .tree import BehaviorTree
+from ._deep import deep
 
 __all__ = ["Construction", "compile_condition", "compile_mission", "condition_source"]
 
@@ -66,22 +67,43 @@ def compile_condition(f: Formula) -> Callable[[Mapping[str, bool]], bool]:
     return eval(f"lambda s: {condition_source(f)}", {"__builtins__": {}})  # noqa: S307 - source built from the AST
 
 
+def _never(s: Mapping[str, bool]) -> bool:  # placeholder until the batch compile below
+    raise RuntimeError("condition used before the tree was finished")
+
+
 class _Builder:
     def __init__(self, mission: Mission, construction: Construction) -> None:
         self.m = mission
         self.sound = construction == "sound"
         self.ctx = Context()
+        # Conditions are compiled in one batch at the end: one eval for the whole tree is far
+        # cheaper than one per condition (a 1000-task mission has 7000 of them).
+        self.pending: dict[str, list[Callable[[Callable], None]]] = {}
+        self.built_tasks: list[TaskDecorator] = []  # in build order, so a subtree's tasks are a slice
+
+    def fn(self, f: Formula, assign: Callable[[Callable], None]) -> None:
+        """Ask for the predicate of ``f``; ``assign`` receives it after :meth:`finish`."""
+        self.pending.setdefault(condition_source(f), []).append(assign)
+
+    def finish(self) -> None:
+        """Compile every requested predicate at once and hand each to whoever asked."""
+        sources = list(self.pending)
+        if not sources:
+            return
+        fns = eval("(" + ",".join(f"lambda s: {src}" for src in sources) + ",)", {"__builtins__": {}})  # noqa: S307
+        for src, fn in zip(sources, fns):
+            for assign in self.pending[src]:
+                assign(fn)
 
     def cond(self, f: Formula, role: str) -> Condition:
-        return Condition(f"{role}: {to_infix(f)}", compile_condition(f), to_infix(f), self.ctx)
+        text = to_infix(f)
+        node = Condition(f"{role}: {text}", _never, text, self.ctx)
+        self.fn(f, lambda fn, node=node: setattr(node, "fn", fn))
+        return node
 
     def task(self, t: Task) -> Node:
         ctx, sound = self.ctx, self.sound
-        obligations = []
-        if t.g_global:
-            obligations += [compile_condition(t.global_post), compile_condition(t.global_action)]
-        if t.g_holding:
-            obligations.append(compile_condition(t.holding))
+        g_parts = ([t.global_post, t.global_action] if t.g_global else []) + ([t.holding] if t.g_holding else [])
         # The task decorator is created first so that the late guard can point at it.
         post_children: list[Node] = [self.cond(t.global_post, "GC"), self.cond(t.postcondition, "PoC")]
         guard = None
@@ -91,12 +113,13 @@ class _Builder:
         post = Parallel("postcondition", post_children, ctx)
         action = Action(
             t.action,
-            compile_condition(t.postcondition),
+            _never,
             self.m.t_task_max_for(t.action),
             ctx,
             task_name=t.name,
             post_text=to_infix(t.postcondition),
         )
+        self.fn(t.postcondition, lambda fn, a=action: setattr(a, "poc", fn))
         pre = Parallel(
             "GC ∧ F PrC",
             [self.cond(t.global_action, "GC"), PreconditionMemory("F PrC", self.cond(t.precondition, "PrC"), ctx)],
@@ -104,9 +127,19 @@ class _Builder:
         )
         until = Sequence("U", [self.cond(t.task_constraint, "TC"), Parallel("Action ∧ HC", [action, self.cond(t.holding, "HC")], ctx)], ctx)
         body = Selector("PPA", [post, Parallel("action branch", [pre, until], ctx)], ctx)
-        deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound, obligations=obligations if sound else ())
+        deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound)
+        if sound and g_parts:
+            slots: list = [None] * len(g_parts)
+            for i, part in enumerate(g_parts):
+                def put(fn, i=i, deco=deco, slots=slots):
+                    slots[i] = fn
+                    if all(x is not None for x in slots):
+                        deco.obligations = tuple(slots)
+                self.fn(part, put)
+            deco.obligations = (_never,) * len(g_parts)  # non-empty now: F decorators collect this task
         if guard is not None:
             guard.task = deco
+        self.built_tasks.append(deco)
         return deco
 
     def mission(self, e: MissionExpr) -> Node:
@@ -114,7 +147,10 @@ class _Builder:
         if isinstance(e, MTask):
             return self.task(e.task)
         if isinstance(e, MFinally):
-            return FinallyDecorator("F", self.mission(e.child), ctx, self.m.theta, sound=sound)
+            first = len(self.built_tasks)
+            child = self.mission(e.child)
+            return FinallyDecorator("F", child, ctx, self.m.theta, sound=sound,
+                                    tasks=self.built_tasks[first:] if sound else [])
         if isinstance(e, MOr):
             kids = [self.mission(e.left), self.mission(e.right)]
             flo = (True, floating(e.right)) if sound else None
@@ -145,6 +181,7 @@ def _unanchored_until(m: Mission, e: MUntil) -> MissionGrammarError:
     )
 
 
+@deep
 def compile_mission(mission: Mission | str, construction: Construction = "sound") -> BehaviorTree:
     """The behavior tree for a mission (or mission text / file path)."""
     from .mission import load_mission
@@ -163,4 +200,5 @@ def compile_mission(mission: Mission | str, construction: Construction = "sound"
         actions[t.action] = t
     b = _Builder(m, construction)
     root = MissionDecorator("mission", b.mission(m.expr), b.ctx, m.time_limit)
+    b.finish()
     return BehaviorTree(root, b.ctx, mission=m, construction=construction)

@@ -18,6 +18,7 @@ from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or
 from .printer import to_infix
 from .printer import to_infix as _infix
 from .semantics import TraceLike, evaluate
+from ._deep import deep
 
 __all__ = ["Reason", "explain", "render_text", "render_svg_dot"]
 
@@ -52,6 +53,7 @@ def _first(v: np.ndarray, start: int, want: bool = True) -> int | None:
     return int(idx[0]) + start if len(idx) else None
 
 
+@deep
 def explain(formula: Formula, trace: TraceLike, step: int = 0, names: Mapping[Formula, str] | None = None) -> Reason:
     """The reason tree for the verdict of ``formula`` at ``step``; ``names`` label tasks."""
     table = evaluate(formula, trace)

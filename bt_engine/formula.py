@@ -35,9 +35,21 @@ __all__ = [
 
 @dataclass(frozen=True, slots=True)
 class Formula:
-    """Base of every formula node."""
+    """Base of every formula node.
+
+    The structural hash is computed on first use and cached, from the children's cached
+    hashes, so hashing a formula again (dict lookups of tasks, memo tables) is O(1).
+    """
 
     span: Span | None = field(default=None, compare=False, hash=False, repr=False, kw_only=True)
+    _hash: int | None = field(default=None, init=False, compare=False, hash=False, repr=False)
+
+    def _cached_hash(self) -> int:
+        h = self._hash
+        if h is None:
+            h = hash((type(self).__name__, *(getattr(self, f) for f in self._fields)))  # type: ignore[attr-defined]
+            object.__setattr__(self, "_hash", h)
+        return h
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,18 +116,36 @@ class Until(Binary):
     """φ U ψ — strong until: ψ at some step, φ at every step before it."""
 
 
+for _cls in (Atom, Const, Not, Next, Finally, Globally, And, Or, Until):
+    _cls._fields = tuple(  # type: ignore[attr-defined]
+        f for f in _cls.__dataclass_fields__ if f not in ("span", "_hash")
+    )
+    _cls.__hash__ = Formula._cached_hash  # type: ignore[method-assign]
+Formula._fields = ()  # type: ignore[attr-defined]
+Unary._fields = ("arg",)  # type: ignore[attr-defined]
+Binary._fields = ("left", "right")  # type: ignore[attr-defined]
+
 TRUE = Const(True)
 FALSE = Const(False)
 
 
 def subformulas(f: Formula) -> Iterator[Formula]:
-    """Every subformula, children before parents (post-order), repeats included."""
-    if isinstance(f, Unary):
-        yield from subformulas(f.arg)
-    elif isinstance(f, Binary):
-        yield from subformulas(f.left)
-        yield from subformulas(f.right)
-    yield f
+    """Every subformula, children before parents (post-order), repeats included.
+
+    Iterative, so a 1000-deep mission costs O(size), not O(size × depth).
+    """
+    stack: list[tuple[Formula, bool]] = [(f, False)]
+    while stack:
+        g, expanded = stack.pop()
+        if expanded:
+            yield g
+            continue
+        stack.append((g, True))
+        if isinstance(g, Binary):
+            stack.append((g.right, False))
+            stack.append((g.left, False))
+        elif isinstance(g, Unary):
+            stack.append((g.arg, False))
 
 
 def atoms(f: Formula) -> set[str]:

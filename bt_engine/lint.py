@@ -19,6 +19,7 @@ from .mission import Mission
 from .printer import to_prefix
 from .rewrite import RULES, simplify
 from .semantics import holds
+from ._deep import deep
 
 __all__ = ["Finding", "LINT_RULES", "lint", "named", "ordered_variant", "variant_mission"]
 
@@ -277,6 +278,7 @@ def _same(m: Mission, text: str, f: Formula) -> bool:
         return False
 
 
+@deep
 def lint(m: Mission) -> list[Finding]:
     """Every finding for ``m``, mission-level first."""
     L = _Linter(m)

@@ -26,6 +26,7 @@ from .errors import MissionFileError, MissionGrammarError, ParseError, Span
 from .formula import Formula, atoms
 from .grammar import MissionExpr, Task, iter_tasks, recognise_mission, recognise_task
 from .parser import parse_document, substitute
+from ._deep import deep
 
 __all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "load_mission"]
 
@@ -243,6 +244,7 @@ def _from_file(path: Path) -> Mission:
     )
 
 
+@deep
 def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **overrides: Any) -> Mission:
     """A Mission from a mission file path, a formula text, or a Mission (returned as is).
 

@@ -63,19 +63,22 @@ class Node:
 
     def reset(self) -> None:
         """Forget everything since the start (statuses, memories, planners) in this subtree."""
-        self.status = IDLE
-        self._clear()
-        for c in self.children:
-            c.reset()
+        for n in self.walk():
+            n.status = IDLE
+            n._clear()
 
     def _clear(self) -> None:
         """Hook: forget this node's own memory."""
 
-    def walk(self):
-        """This node and its descendants, pre-order."""
-        yield self
-        for c in self.children:
-            yield from c.walk()
+    def walk(self) -> list[Node]:
+        """This node and its descendants, pre-order (iterative: deep trees are fine)."""
+        out: list[Node] = []
+        stack: list[Node] = [self]
+        while stack:
+            n = stack.pop()
+            out.append(n)
+            stack.extend(reversed(n.children))
+        return out
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.id} {self.name!r} {self.status}>"
@@ -266,15 +269,16 @@ class FinallyDecorator(Node):
     __slots__ = ("theta", "resets", "done", "sound", "tasks")
     kind = "finally"
 
-    def __init__(self, name: str, child: Node, ctx: Context, theta: int, sound: bool = False) -> None:
+    def __init__(self, name: str, child: Node, ctx: Context, theta: int, sound: bool = False,
+                 tasks: Sequence[TaskDecorator] | None = None) -> None:
         super().__init__(name, (child,), ctx)
         self.theta = theta
         self.resets = 0
         self.done = False
         self.sound = sound
-        self.tasks: tuple[TaskDecorator, ...] = tuple(
-            n for n in child.walk() if isinstance(n, TaskDecorator) and n.obligations
-        )
+        if tasks is None:  # only the sound construction guards obligations
+            tasks = [n for n in child.walk() if isinstance(n, TaskDecorator)] if sound else []
+        self.tasks: tuple[TaskDecorator, ...] = tuple(t for t in tasks if t.obligations)
 
     def _clear(self) -> None:
         self.resets = 0

@@ -17,8 +17,10 @@ from typing import Literal
 from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
+from ._fastparse import fast_parse, token_kinds
 from .errors import ParseError, Span
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
+from ._deep import deep
 
 __all__ = ["Document", "Syntax", "detect_syntax", "parse", "parse_document", "substitute"]
 
@@ -159,29 +161,28 @@ def detect_syntax(text: str) -> Literal["prefix", "infix"]:
     definition (``k := F a⏎U k d`` is prefix). Texts without a binary operator read the
     same in both syntaxes; they are reported as prefix.
     """
-    try:
-        tokens = list(_PARSERS["prefix"].lex(text))
-    except UnexpectedInput:
+    tokens = token_kinds(text)
+    if tokens is None:
         return "prefix"
     i = 0
     seen_operand = False
     after_definition = False
     line = 0
     while i < len(tokens):
-        t = tokens[i]
-        if after_definition and t.line != line:
+        kind, tline = tokens[i]
+        if after_definition and tline != line:
             seen_operand = False
-        line = t.line or line
-        if t.type == "NAME" and i + 1 < len(tokens) and tokens[i + 1].type == "DEFINE":
+        line = tline
+        if kind == "NAME" and i + 1 < len(tokens) and tokens[i + 1][0] == "DEFINE":
             i += 2
             seen_operand = False
             after_definition = True
             continue
-        if t.type == "SEMI":
+        if kind == "SEMI":
             seen_operand = False
-        elif t.type in _BINARY:
+        elif kind in _BINARY:
             return "infix" if seen_operand else "prefix"
-        elif t.type in _OPERAND:
+        elif kind in _OPERAND:
             seen_operand = True
         i += 1
     return "prefix"
@@ -287,11 +288,15 @@ def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> Parse
     return ParseError(msg, source=text, span=span, hint=hint, origin=origin)
 
 
+@deep
 def parse_document(text: str, syntax: Syntax = "auto", origin: str = "<formula>") -> Document:
     """Parse definitions and an optional final formula; defined names are expanded."""
     chosen = detect_syntax(text) if syntax == "auto" else syntax
     if chosen not in _PARSERS:
         raise ValueError(f"unknown syntax {syntax!r}")
+    fast = fast_parse(text, chosen)
+    if fast is not None:
+        return Document(fast[0], fast[1], chosen)  # type: ignore[arg-type]
     build = _Build(text, origin)
     try:
         tree = _PARSERS[chosen].parse(text)

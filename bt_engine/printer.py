@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from typing import Literal
 
 from .formula import And, Atom, Binary, Const, Finally, Formula, Globally, Next, Not, Or, Unary, Until
+from ._deep import deep
 
 __all__ = ["to_infix", "to_prefix", "to_text"]
 
@@ -27,6 +28,7 @@ def _const(f: Const) -> str:
     return "true" if f.value else "false"
 
 
+@deep
 def to_prefix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str] | None = None) -> str:
     """``∨ (∧ ¬Fire Cheese) (U True (∧ Action_Cheese ¬Fire))`` style text; subformulas in
     ``names`` (a mission's tasks) are printed as their names."""
@@ -52,6 +54,7 @@ def to_prefix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str]
     return go(f)
 
 
+@deep
 def to_infix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str] | None = None) -> str:
     """``!a & b | X c`` style text with minimal parentheses; ``names`` as for to_prefix."""
 

@@ -11,6 +11,7 @@ from collections.abc import Callable, Container
 from dataclasses import dataclass
 
 from .formula import FALSE, TRUE, And, Binary, Const, Finally, Formula, Globally, Next, Not, Or, Unary, Until
+from ._deep import deep
 
 __all__ = ["RULES", "Rewrite", "simplify"]
 
@@ -105,6 +106,7 @@ RULES: dict[str, tuple[str, Callable[[Formula], Formula | None]]] = {
 }
 
 
+@deep
 def simplify(
     f: Formula, opaque: Container[Formula] = (), rules: Container[str] | None = None
 ) -> tuple[Formula, list[Rewrite]]:

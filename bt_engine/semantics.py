@@ -17,6 +17,7 @@ import numpy as np
 
 from .errors import TraceError
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until, atoms
+from ._deep import deep
 
 __all__ = ["Trace", "TraceLike", "evaluate", "holds", "truth_table"]
 
@@ -93,6 +94,7 @@ def _next_true(v: np.ndarray) -> np.ndarray:
     return np.minimum.accumulate(idx[::-1])[::-1]
 
 
+@deep
 def evaluate(formula: Formula, trace: TraceLike) -> dict[Formula, np.ndarray]:
     """Truth vector of every subformula over every position of the trace."""
     tr = _as_trace(trace, atoms(formula))

@@ -4,6 +4,7 @@ node ids, the action nodes to bind planners to, per-tick trace recording."""
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Iterable, Mapping
 from typing import IO, Any
 
@@ -26,11 +27,12 @@ class BehaviorTree:
         self.ctx = ctx
         self.mission = mission
         self.construction = construction
-        self._assign_ids(root, "0")
-        self.nodes: list[Node] = list(root.walk())
+        self._assign_ids(root)
+        self.nodes: list[Node] = root.walk()
         self.by_id: dict[str, Node] = {n.id: n for n in self.nodes}
         self.actions: list[Action] = [n for n in self.nodes if isinstance(n, Action)]
         self.tasks: list[TaskDecorator] = [n for n in self.nodes if isinstance(n, TaskDecorator)]
+        self.depth = self._depth(root)
         self.ticks = 0
         self.status = Status.IDLE
         self.trace: list[dict[str, bool]] | None = None
@@ -38,10 +40,23 @@ class BehaviorTree:
         self._keys: tuple[str, ...] = ()
 
     @staticmethod
-    def _assign_ids(node: Node, path: str) -> None:
-        node.id = path
-        for i, c in enumerate(node.children):
-            BehaviorTree._assign_ids(c, f"{path}.{i}")
+    def _assign_ids(root: Node) -> None:
+        root.id = "0"
+        stack = [root]
+        while stack:
+            n = stack.pop()
+            for i, c in enumerate(n.children):
+                c.id = f"{n.id}.{i}"
+                stack.append(c)
+
+    @staticmethod
+    def _depth(root: Node) -> int:
+        best, stack = 0, [(root, 1)]
+        while stack:
+            n, d = stack.pop()
+            best = max(best, d)
+            stack.extend((c, d + 1) for c in n.children)
+        return best
 
     @property
     def blackboard(self) -> dict[str, Any]:
@@ -84,7 +99,15 @@ class BehaviorTree:
         if self.done:
             return self.status
         self.ctx.t = self.ticks
-        st = self.root.tick(state)
+        if self.depth > 400:  # a very deep mission: the recursive tick needs a deeper stack
+            old = sys.getrecursionlimit()
+            sys.setrecursionlimit(max(old, 4 * self.depth + 1000))
+            try:
+                st = self.root.tick(state)
+            finally:
+                sys.setrecursionlimit(old)
+        else:
+            st = self.root.tick(state)
         if self.trace is not None:
             step = self.trace_step(state)
             self.trace.append(step)

@@ -196,17 +196,18 @@ def run_trial(
 
 
 def _baseline(u, driver, perception, observe, control, disturbance, events, video, sink, limit, progress):
-    """The paper's baseline: the three skills chained with if-else, no failure tracking, no retry."""
-    from planners.fetch.planner import SKILLS
+    """Run planners/baseline_keydoor.py's if-else chain; the trace is recorded like the tree's."""
+    from planners.baseline_keydoor import STEPS, baseline_plan
     from planners.fetch.skills import SkillError, plan_pick_place, skill_targets
 
     trace: list[dict[str, bool]] = []
     ticks = 0
-    posts = {"Action_KeyStacked": "KeyStacked", "Action_KeyDoorPassive": "KeyDoorPassive",
-             "Action_PrizePassive": "PrizePassive"}
+    posts = {action: post for action, _skill, post in STEPS}
+    action_of = {skill: action for action, skill, _post in STEPS}
+    state: dict[str, bool] = {}
 
     def tick(running: str | None) -> dict[str, bool]:
-        nonlocal ticks
+        nonlocal ticks, state
         ticks += 1
         state, frame, in_view = observe()
         step = {**state, **{a: bool(state.get(p, False)) for a, p in posts.items()}}
@@ -222,21 +223,20 @@ def _baseline(u, driver, perception, observe, control, disturbance, events, vide
             events.append(disturbance.apply(u, ticks))
         return state
 
-    state = tick(None)
-    for action in posts:
-        if state.get(posts[action]):
-            continue  # if-else: already done, skip it
+    tick(None)
+    for skill in baseline_plan(lambda: state):
+        action = action_of[skill]
         try:
-            pick, pz, drop, dz = skill_targets(SKILLS[action], perception.detections)
+            pick, pz, drop, dz = skill_targets(skill, perception.detections)
             driver.run(action, plan_pick_place(driver.kin, pick, pz, drop, dz, driver.clear))
         except SkillError as exc:
             events.append(f"baseline: {exc}")
             break
         while driver.busy and ticks < limit:
             control(10)
-            state = tick(action)
+            tick(action)
         for _ in range(2):  # let perception see the result with the arm out of the way
             control(10)
-            state = tick(None)
+            tick(None)
     ok = all(state.get(p) for p in posts.values())
     return ("SUCCESS" if ok else "FAILURE"), ticks, trace

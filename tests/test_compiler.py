@@ -153,3 +153,22 @@ def test_shipped_missions_load_with_their_notes():
     assert bt.to_prefix(c2h.formula.right) == bt.to_prefix(bt.Finally(c2h.definitions["psi_home"]))
     kd = bt.load_mission(MISSIONS / "keydoor.toml")
     assert kd.theta == 1 and len(kd.tasks) == 3
+
+
+def test_a_thousand_task_chain_compiles_ticks_and_checks():
+    """Deep missions (a left-deep ∧ of 1000 tasks) work end to end: no RecursionError."""
+    import random
+
+    from bt_engine.fuzz import random_task
+
+    rng = random.Random(1)
+    n = 1000
+    defs = "".join(f"T{i} := {bt.to_prefix(random_task(rng, i))};\n" for i in range(n))
+    f = "F T0"
+    for i in range(1, n):
+        f = f"∧ ({f}) (F T{i})"
+    tree = bt.compile_mission(defs + f)
+    assert len(tree.tasks) == n
+    assert tree.tick({}) is bt.Status.RUNNING
+    assert not bt.holds(tree.mission.formula, [{}] * 5)
+    assert bt.parse(bt.to_prefix(tree.mission.formula)) == tree.mission.formula

@@ -169,3 +169,12 @@ def test_bad_disturbance_is_a_clear_error():
 
     with pytest.raises(ValueError, match="STAGE:KIND"):
         parse_disturbance("kitchen:explode")
+
+
+def test_baseline_is_if_else_without_retry():
+    """The baseline skips done skills and never repeats one."""
+    from planners.baseline_keydoor import baseline_plan
+
+    seen = {"KeyStacked": True}
+    assert list(baseline_plan(lambda: seen)) == ["MoveKeyDoorPassive", "MovePrizePassive"]
+    assert list(baseline_plan(lambda: {})) == ["StackKey", "MoveKeyDoorPassive", "MovePrizePassive"]

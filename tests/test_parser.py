@@ -206,3 +206,30 @@ def test_round_trip_infix(f):
     """parse(to_infix(f)) == f, Unicode and ASCII."""
     assert bt.parse(to_infix(f)) == f
     assert bt.parse(to_infix(f, ascii_only=True)) == f
+
+
+@settings(max_examples=400, deadline=None)
+@given(formulas())
+def test_fast_path_agrees_with_lark(f):
+    """The hand-written fast path and the lark grammar build the same formula."""
+    from bt_engine._fastparse import fast_parse
+    from bt_engine.parser import _PARSERS, _Build
+
+    for text, syntax in ((to_prefix(f), "prefix"), (to_infix(f, ascii_only=True), "infix")):
+        fast = fast_parse(text, syntax)
+        assert fast is not None
+        assert fast[1] == _Build(text, "<t>").transform(_PARSERS[syntax].parse(text))
+
+
+def test_fast_path_defers_every_error_to_lark():
+    """Bad input never comes out of the fast path: lark reports it."""
+    from bt_engine._fastparse import fast_parse
+
+    for text in ["∧ a", "a &", "(a", "a @ b", "", "x := a; x := b; x", "a b"]:
+        assert fast_parse(text, "prefix") is None or fast_parse(text, "infix") is None
+
+
+def test_deep_missions_parse():
+    """A 3000-deep chain parses (no RecursionError)."""
+    text = "a" + " & a" * 3000
+    assert isinstance(bt.parse(text), And)
