@@ -171,4 +171,5 @@ def test_a_thousand_task_chain_compiles_ticks_and_checks():
     assert len(tree.tasks) == n
     assert tree.tick({}) is bt.Status.RUNNING
     assert not bt.holds(tree.mission.formula, [{}] * 5)
-    assert bt.parse(bt.to_prefix(tree.mission.formula)) == tree.mission.formula
+    text = bt.to_prefix(tree.mission.formula)
+    assert bt.to_prefix(bt.parse(text)) == text
