@@ -12,9 +12,11 @@ import sapien
 from transforms3d.euler import euler2quat
 from transforms3d.quaternions import qmult
 
-__all__ = ["ArmKinematics", "Waypoint", "down_pose"]
+__all__ = ["FETCH_ARM_JOINTS", "ArmKinematics", "Waypoint", "down_pose"]
 
 GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, -1.0
+FETCH_ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
+                    "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 
 
 def down_pose(x: float, y: float, z: float, yaw: float = 0.0) -> sapien.Pose:
@@ -35,18 +37,28 @@ class Waypoint:
 class ArmKinematics:
     """IK for the gripper link over the 7 arm joints of the env's Fetch."""
 
-    def __init__(self, env) -> None:
+    def __init__(self, env=None, *, articulation=None, arm_joint_names=None) -> None:
+        """From the env's Fetch, or (``env=None``) from an ``articulation`` of a private
+        scene — see :meth:`from_urdf` — whose joint state :meth:`set_state` keeps current."""
         self.env = env
-        robot = env.agent.robot
-        self.art = robot._objs[0]
+        self._state: np.ndarray | None = None
+        if env is not None:
+            robot = env.agent.robot
+            self.art = robot._objs[0]
+            names = [j.name for j in env.agent.robot.get_active_joints()]
+            arm_names = list(env.agent.arm_joint_names)
+        else:
+            self.art = articulation
+            names = [j.name for j in articulation.get_active_joints()]
+            arm_names = list(arm_joint_names or FETCH_ARM_JOINTS)
         self.model = self.art.create_pinocchio_model()
         links = [l.name for l in self.art.get_links()]
         # SAPIEN names links with the articulation's prefix (e.g. "scene-0-fetch_keydoor_gripper_link").
         self.ee = next(i for i, n in enumerate(links) if n.endswith("gripper_link") and "finger" not in n)
-        joints = [j.name.split("_", 0)[0] for j in self.art.get_active_joints()]
-        names = [j.name for j in env.agent.robot.get_active_joints()]
+        joints = [j.name for j in self.art.get_active_joints()]
         joints = names if len(names) == len(joints) else joints
-        self.arm_idx = np.array([joints.index(n) for n in env.agent.arm_joint_names])
+        self.joint_names = joints
+        self.arm_idx = np.array([joints.index(n) for n in arm_names])
         self.mask = np.zeros(len(joints), dtype=int)
         self.mask[self.arm_idx] = 1
         lim = np.array([j.get_limits()[0] for j in self.art.get_active_joints()], dtype=float)[self.arm_idx]
@@ -54,8 +66,43 @@ class ArmKinematics:
         self.continuous = ~np.isfinite(self.lower)
         self.rng = np.random.default_rng(0)
 
+    @classmethod
+    def from_urdf(cls, urdf: str | None = None, arm_joint_names=None) -> ArmKinematics:
+        """Kinematics of the Fetch URDF that ships in mani_skill, loaded into a private SAPIEN
+        scene (no env, no rendering): for a planner process that gets the joint state over
+        the wire. Call :meth:`set_state` with the sim's joints before planning."""
+        if urdf is None:
+            import importlib.util
+            from pathlib import Path
+
+            spec = importlib.util.find_spec("mani_skill")  # located, not imported (that takes seconds)
+            if spec is None or not spec.submodule_search_locations:
+                raise RuntimeError("mani_skill is not installed: no Fetch URDF")
+            urdf = str(Path(spec.submodule_search_locations[0]) / "assets" / "robots" / "fetch" / "fetch.urdf")
+        scene = sapien.Scene()
+        loader = scene.create_urdf_loader()
+        loader.fix_root_link = True
+        art = loader.load(urdf)
+        kin = cls(None, articulation=art, arm_joint_names=arm_joint_names)
+        kin._scene = scene  # keep the scene alive with its articulation
+        return kin
+
+    def set_state(self, names: list[str], qpos, root: list[float] | None = None) -> None:
+        """The robot's joint state (by joint name) and root pose [x, y, z, qw, qx, qy, qz]."""
+        q = np.asarray(self.art.get_qpos(), dtype=float) if self._state is None else self._state.copy()
+        index = {n: i for i, n in enumerate(self.joint_names)}
+        for n, v in zip(names, qpos):
+            i = index.get(n)
+            if i is not None:
+                q[i] = float(v)
+        self._state = q
+        if root is not None:
+            self.art.set_root_pose(sapien.Pose(p=list(root[:3]), q=list(root[3:7])))
+
     def qpos(self) -> np.ndarray:
         """The full current joint vector."""
+        if self._state is not None:
+            return self._state.copy()
         return np.asarray(self.art.get_qpos(), dtype=float)
 
     def arm(self) -> np.ndarray:

@@ -21,8 +21,10 @@ from bt_engine.planning import Feedback, Goal
 from .motion import GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
 from .skills import SKILLS, Plan, SkillError, plan_pick_place, skill_targets
 
-__all__ = ["ArmDriver", "SkillPlanner", "planners_for"]
+__all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "planners_for", "retime"]
 
+STRATEGIES = ("direct", "gentle")
+GENTLE = 1.6  # the "gentle" back end moves through the same waypoints 1.6× slower (less swing at the grasp)
 EMPTY_GRIP = 0.004  # finger joint opening (m) below which a closed gripper holds nothing
 
 
@@ -75,11 +77,25 @@ class ArmDriver:
         return self.target, self.gripper
 
 
+def retime(plan: Plan, factor: float) -> Plan:
+    """The same waypoints, each reached in ``factor`` times as many control steps."""
+    wps, total, check = [], 0, None
+    for w in plan.waypoints:
+        if check is None and total >= plan.grasp_check_after:
+            check = sum(x.steps for x in wps)
+        total += w.steps
+        wps.append(Waypoint(w.arm, w.gripper, max(1, round(w.steps * factor))))
+    return Plan(wps, check if check is not None else sum(x.steps for x in wps))
+
+
 class SkillPlanner:
     """Serves one Ψ^KD action with its pick-and-place skill."""
 
     def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str],
-                 retries: int = 2, settle_ticks: int = 3) -> None:
+                 retries: int = 2, settle_ticks: int = 3, strategy: str = "direct") -> None:
+        if strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {strategy!r}: {', '.join(STRATEGIES)}")
+        self.strategy = strategy
         self.action = action
         self.skill = SKILLS[action]
         self.driver = driver
@@ -101,6 +117,8 @@ class SkillPlanner:
             self.errors[self.action] = str(exc)
             self.driver.retreat()
             return
+        if self.strategy == "gentle":
+            plan = retime(plan, GENTLE)
         self.driver.run(self.action, plan)
 
     def start(self, goal: Goal, state: Mapping[str, bool]) -> None:

@@ -1,0 +1,95 @@
+"""Start stack processes with subprocess (tests, benchmarks; deploy/up uses supervisord).
+
+Each process is ``python -m services.<name> …`` with ``LTLFBT_ZENOH_CONNECT`` pointing at
+the router's port, its output in ``<logdir>/<label>.log``; :meth:`Stack.close` ends every
+process it started (SIGTERM, then SIGKILL) — use it as a context manager.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["Stack", "free_port"]
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Stack:
+    def __init__(self, logdir: Path, port: int | None = None, ns: str | None = None) -> None:
+        self.logdir = Path(logdir)
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        self.port = port or free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.ns = ns or f"ltlfbt/test{self.port}"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.env = {**os.environ, "LTLFBT_ZENOH_CONNECT": self.endpoint, "LTLFBT_NS": self.ns,
+                    "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT)}
+
+    def start(self, label: str, module: str, *args: str) -> subprocess.Popen:
+        log = (self.logdir / f"{label}.log").open("ab")
+        cmd = [sys.executable, "-m", f"services.{module}", *args]
+        if module == "router":
+            cmd += ["--listen", self.endpoint]
+        p = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        self.procs[label] = p
+        return p
+
+    def log(self, label: str) -> str:
+        path = self.logdir / f"{label}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def wait_log(self, label: str, text: str, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in self.log(label):
+                return True
+            p = self.procs.get(label)
+            if p is not None and p.poll() is not None:
+                return text in self.log(label)
+            time.sleep(0.2)
+        return False
+
+    def kill(self, label: str, sig: int = signal.SIGKILL) -> None:
+        p = self.procs.get(label)
+        if p is not None and p.poll() is None:
+            p.send_signal(sig)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+    def alive(self, label: str) -> bool:
+        p = self.procs.get(label)
+        return p is not None and p.poll() is None
+
+    def close(self) -> None:
+        for p in reversed(list(self.procs.values())):
+            if p.poll() is None:
+                p.terminate()
+        end = time.monotonic() + 10
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+    def __enter__(self) -> Stack:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,177 @@
+"""A Fetch planner service: serves the key-door actions (all three by default) over the
+planner protocol, with one arm and one of two interchangeable back ends (``--strategy
+direct`` or ``gentle``, the same skills retimed 1.6× slower).
+
+- ``<ns>/planner/<action>`` (queryable): goal ``start``/``cancel`` with a goal id; a start
+  for the goal already running is acknowledged again (the ticker re-sends after a restart
+  or silence); a goal is accepted at once and begins when joint state and detections
+  have arrived;
+- ``<ns>/planner/<action>/feedback``: goal id and state every ``poll_every`` sim steps;
+- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second;
+- ``<ns>/sim/cmd``: an arm target and gripper command per sim step while it moves the arm;
+- ``<ns>/@alive/planner/<action>/<instance>``: one liveliness token per action served.
+
+IK runs on the Fetch URDF in a private SAPIEN scene (ArmKinematics.from_urdf), kept in step
+with ``<ns>/sim/joints``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .keys import Keys, Rejects, encode
+
+__all__ = ["ARM_CLEAR", "main"]
+
+# sim.keydoor.env.ARM_CLEAR (importing that module costs seconds of mani_skill imports;
+# tests/test_stack_units.py checks the copy).
+ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
+
+
+def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = "direct",
+         instance: str | None = None, poll_every: int = 10) -> None:
+    import zenoh
+
+    from bt_engine.planning import Goal
+    from perception.keydoor import Detection
+    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.planner import ArmDriver, SkillPlanner
+    from planners.fetch.skills import SKILLS
+
+    log = setup_logging(f"planner[{strategy}]")
+    zenoh.init_log_from_env_or("error")
+    keys = Keys(ns)
+    stop = Stop()
+    rejects = Rejects(log)
+    actions = tuple(actions or SKILLS)
+    instance = instance or f"{strategy}-{os.getpid()}"
+    kin = ArmKinematics.from_urdf()
+    driver = ArmDriver(kin, ARM_CLEAR)
+    errors: dict[str, str] = {}
+    seen: dict[str, Detection] = {}
+    planners = {a: SkillPlanner(a, driver, lambda: seen, errors, strategy=strategy) for a in actions}
+    active: dict = {"action": None, "goal": None, "started": False}
+    last_step: int | None = None
+    have_joints = have_dets = False
+    seq = 0
+    with zenoh.open(conf) as session:
+        joints_sub = session.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(64))
+        dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
+        goal_qs = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in actions}
+        fb_pubs = {a: session.declare_publisher(keys.feedback(a)) for a in actions}
+        cmd_pub = session.declare_publisher(keys.sim_cmd)
+        props_pub = session.declare_publisher(keys.props("planner"))
+        tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
+        log.info("serving %s as %s", ", ".join(actions), instance)
+
+        def feedback(action: str, goal_id: int, state: str, error: str = "") -> None:
+            fb_pubs[action].put(encode("feedback", goal_id=goal_id, state=state, planner=instance, error=error,
+                                       t=time.time()))
+
+        def stop_active() -> None:
+            if active["action"] and active["started"]:
+                planners[active["action"]].cancel()
+            active.update(action=None, goal=None, started=False)
+
+        def serve(action: str, query) -> None:
+            with query:
+                msg = rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
+                if msg is None or msg["action"] != action:
+                    query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
+                                                       planner=instance, msg="malformed goal"))
+                    return
+                gid = msg["goal_id"]
+                if msg["op"] == "cancel":
+                    if active["goal"] is not None and active["goal"].goal_id == gid and active["action"] == action:
+                        stop_active()
+                        feedback(action, gid, "cancelled")
+                        log.info("%s: goal %d cancelled", action, gid)
+                    query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
+                    return
+                if active["goal"] is None or active["goal"].goal_id != gid or active["action"] != action:
+                    stop_active()  # one arm: a new goal replaces the old one
+                    active.update(action=action, goal=Goal(action, msg.get("task", ""), msg.get("postcondition", ""),
+                                                           goal_id=gid, params=msg.get("params", {})), started=False)
+                    log.info("%s: goal %d accepted", action, gid)
+                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
+                feedback(action, gid, "accepted")
+
+        def poll() -> None:
+            nonlocal seq
+            a, goal = active["action"], active["goal"]
+            if a is not None and not active["started"] and have_joints and have_dets:
+                planners[a].start(goal, {})
+                active["started"] = True
+            if a is not None and active["started"]:
+                planners[a].poll({})
+                feedback(a, goal.goal_id, "running", errors.get(a, ""))
+            elif a is not None:
+                feedback(a, goal.goal_id, "accepted")
+            seq += 1
+            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors}))
+
+        next_props = time.monotonic()
+        try:
+            while not stop:
+                busy = False
+                for a, q in goal_qs.items():
+                    while (query := q.try_recv()) is not None:
+                        serve(a, query)
+                        busy = True
+                d = dets_sub.try_recv()
+                if d is not None:
+                    msg = rejects.decode("detections", d.payload, str(d.key_expr))
+                    if msg is not None:
+                        seen = {n: Detection(n, float(v["x"]), float(v["y"]), float(v["top"]), int(v.get("area", 0)),
+                                             tuple(v.get("pixel", (0.0, 0.0))), float(v.get("confidence", 1.0)))
+                                for n, v in msg["dets"].items()}
+                        have_dets = True
+                latest = None
+                while (s := joints_sub.try_recv()) is not None:
+                    m = rejects.decode("joints", s.payload, str(s.key_expr))
+                    if m is not None:
+                        latest = m
+                if latest is not None:
+                    busy = True
+                    kin.set_state(latest["names"], latest["qpos"], latest["root"])
+                    if not have_joints:
+                        driver.target = kin.arm()  # hold where the arm is (a restart mid-action)
+                        have_joints = True
+                    step = latest["step"]
+                    n = 1 if last_step is None or not 0 < step - last_step <= 50 else step - last_step
+                    polled = last_step is not None and step // poll_every != last_step // poll_every
+                    last_step = step
+                    moving = driver.busy
+                    for _ in range(n):
+                        arm, g = driver.next()
+                    if moving or active["started"]:
+                        cmd_pub.put(encode("cmd", arm=[float(x) for x in arm], gripper=float(g), source=instance,
+                                           step=step))
+                    if polled:
+                        poll()
+                        next_props = time.monotonic() + 0.5
+                if time.monotonic() >= next_props:  # no sim steps: keep NoErr (and feedback) alive
+                    poll()
+                    next_props = time.monotonic() + 0.5
+                if not busy:
+                    stop.wait(0.002)
+        finally:
+            for t in tokens:
+                t.undeclare()
+    log.info("planner %s stopped", instance)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    add_config_arguments(ap)
+    ap.add_argument("--actions", default="", help="comma-separated actions to serve (default: all three)")
+    ap.add_argument("--strategy", choices=("direct", "gentle"), default="direct")
+    ap.add_argument("--instance", help="instance name in the liveliness tokens (default STRATEGY-PID)")
+    args = ap.parse_args()
+    main(config_from_args(args), args.ns, tuple(filter(None, args.actions.split(","))) or None, args.strategy,
+         args.instance)

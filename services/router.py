@@ -1,0 +1,35 @@
+"""The embedded Zenoh router: a Python session in ``mode: "router"`` listening on loopback
+(tcp/127.0.0.1:7447 by default). Every other process of the stack is a client of it. For
+several machines the same deploy/zenoh/*.json5 configs serve zenohd."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import Stop, add_config_arguments, make_config, setup_logging
+from .keys import DEFAULT_PORT, Keys
+
+__all__ = ["main"]
+
+
+def main(conf, ns: str) -> None:
+    import zenoh
+
+    log = setup_logging("router")
+    zenoh.init_log_from_env_or("error")
+    stop = Stop()
+    with zenoh.open(conf) as session:
+        token = session.liveliness().declare_token(Keys(ns).alive("router"))
+        log.info("router %s up: %s", session.zid(), conf.get_json("listen/endpoints"))
+        while not stop.wait(1.0):
+            pass
+        token.undeclare()
+    log.info("router stopped")
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    add_config_arguments(ap)
+    args = ap.parse_args()
+    listen = args.listen or [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+    main(make_config("router", args.connect, listen, args.config), args.ns)

@@ -1,0 +1,103 @@
+"""The ticker's state vector from proposition sources, with staleness (no Zenoh here).
+
+Each source (``<ns>/props/<source>``) sends a map of propositions; the store keeps the last
+map of each source and when it arrived (the receiver's monotonic clock, so clocks of other
+machines never matter). A source whose last message is older than its bound is *stale*.
+
+The rule for a stale source's propositions (docs/keys.md § Staleness says why):
+
+- an atom that occurs in the mission formula only positively (under an even number of ¬)
+  evaluates to **false**;
+- an atom that occurs only negatively evaluates to **true** (so ¬p is false);
+- an atom that occurs with both polarities has no conservative value: while it is stale
+  the ticker **skips the tick** (no tick, no trace step; planners keep their goals);
+- an atom that the formula does not mention keeps its last value (it cannot change Ψ).
+
+Every value chosen this way can only make the formula harder to satisfy, so a success the
+tree reports on the resulting trace is never bought with a value the world no longer has.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from bt_engine.formula import Atom, Binary, Const, Formula, Not, Unary
+
+__all__ = ["PropStore", "polarities"]
+
+
+def polarities(f: Formula) -> dict[str, set[bool]]:
+    """Atom name → the polarities it occurs with (True: positive, False: under an odd number of ¬)."""
+    out: dict[str, set[bool]] = {}
+
+    def walk(g: Formula, pos: bool) -> None:
+        if isinstance(g, Atom):
+            out.setdefault(g.name, set()).add(pos)
+        elif isinstance(g, Not):
+            walk(g.arg, not pos)
+        elif isinstance(g, Unary):
+            walk(g.arg, pos)
+        elif isinstance(g, Binary):
+            walk(g.left, pos)
+            walk(g.right, pos)
+        elif not isinstance(g, Const):
+            raise TypeError(f"unknown formula node {type(g).__name__}")
+
+    walk(f, True)
+    return out
+
+
+@dataclass(slots=True)
+class _Source:
+    props: dict[str, bool]
+    received: float
+    seq: int
+
+
+@dataclass
+class PropStore:
+    """Last propositions per source, and the state vector the ticker ticks on."""
+
+    formula: Formula
+    bounds: Mapping[str, float] = field(default_factory=dict)
+    default_bound: float = 3.0
+    sources: dict[str, _Source] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.polarity = polarities(self.formula)
+
+    def update(self, source: str, props: Mapping[str, bool], now: float, seq: int = 0) -> None:
+        self.sources[source] = _Source(dict(props), now, seq)
+
+    def bound(self, source: str) -> float:
+        return self.bounds.get(source, self.default_bound)
+
+    def stale(self, now: float) -> list[str]:
+        """Sources whose last message is older than their bound."""
+        return sorted(s for s, v in self.sources.items() if now - v.received > self.bound(s))
+
+    def heard(self, sources: Iterable[str]) -> bool:
+        return all(s in self.sources for s in sources)
+
+    def state(self, now: float) -> tuple[dict[str, bool] | None, list[str]]:
+        """(the state vector, the stale sources); the state is None when the tick must be skipped."""
+        stale = set(self.stale(now))
+        state: dict[str, bool] = {}
+        skip = False
+        for name, src in sorted(self.sources.items(), key=lambda kv: kv[0] in stale):
+            for prop, value in src.props.items():
+                if name in stale:
+                    pol = self.polarity.get(prop)
+                    if pol is None:
+                        value = state.get(prop, value)
+                    elif pol == {True}:
+                        value = False
+                    elif pol == {False}:
+                        value = True
+                    else:
+                        skip = True
+                    if prop in state:  # a fresh source's value wins over a stale one
+                        continue
+                state[prop] = bool(value)
+        return (None if skip else state), sorted(stale)

@@ -1,0 +1,132 @@
+"""The key-door mission over the stack: real processes, real Zenoh (loopback), the real
+simulator. One stack (router, sim, perception, planner) serves the whole module.
+
+In order: a plain Zenoh client reads propositions and injects a disturbance; the mission
+runs to success while every subscribed key is flooded with malformed payloads and the
+planner is SIGKILLed mid-action and restarted; a ticker SIGKILLed mid-mission leaves a
+trace readable up to its last tick.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import msgpack
+import pytest
+
+from bt_engine import holds, load_mission
+from bt_engine.traceio import read_trace
+from services.launch import ROOT, Stack
+
+from .conftest import MISSIONS
+
+pytestmark = pytest.mark.sim
+
+SERVICES = ("router", "sim", "perception", "planner")
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    st = Stack(tmp_path_factory.mktemp("stack"))
+    try:
+        st.start("router", "router")
+        assert st.wait_log("router", "up:", 20), st.log("router")
+        st.start("sim", "sim", "--seed", "1")
+        st.start("perception", "perception")
+        st.start("planner", "planner", "--instance", "p1")
+        assert st.wait_log("sim", "steps/s", 120), st.log("sim")
+        assert st.wait_log("planner", "serving", 60), st.log("planner")
+        yield st
+    finally:
+        st.close()
+
+
+def _session(st):
+    import zenoh
+
+    from services.common import make_config
+
+    return zenoh.open(make_config("client", [st.endpoint]))
+
+
+def test_plain_client_reads_props_and_disturbs(stack):
+    p = subprocess.run([sys.executable, str(ROOT / "deploy" / "examples" / "plain_client.py"), "--connect", stack.endpoint,
+                        "--ns", stack.ns, "--disturb", "move-prize"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "props/perception:" in p.stdout and "PrizeVisible" in p.stdout
+    assert "sim: tick" in p.stdout and "moved the prize" in p.stdout
+
+
+def _flood(st) -> None:
+    """Malformed payloads on every key some service subscribes to or serves."""
+    from services.keys import Keys
+
+    k = Keys(st.ns)
+    junk = [b"", b"\x00\xff\x13 random bytes", msgpack.packb({"v": 1, "seq": 1})[:-1],
+            msgpack.packb({"v": 99, "seq": 1, "t": 0.0, "props": {"NoErr": True}}), msgpack.packb([1, 2, 3]),
+            msgpack.packb({"v": 1, "seq": "x", "t": 0.0, "props": {"NoErr": "yes"}})]
+    pub_keys = [k.sim_cmd, k.camera("head"), k.sim_joints, k.detections, k.props("perception"), k.props("planner"),
+                k.props("intruder")] + [k.feedback(a) for a in ("Action_KeyStacked", "Action_KeyDoorPassive",
+                                                              "Action_PrizePassive")]
+    query_keys = [k.sim_control] + [k.planner(a) for a in ("Action_KeyStacked", "Action_KeyDoorPassive",
+                                                            "Action_PrizePassive")]
+    with _session(st) as s:
+        for _ in range(3):
+            for key in pub_keys:
+                for j in junk:
+                    s.put(key, j)
+            for key in query_keys:
+                for j in junk[1:]:
+                    list(s.get(key, payload=j, timeout=3.0))
+        time.sleep(0.5)
+
+
+def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
+    out = tmp_path / "run"
+    stack.start("ticker", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
+    assert stack.wait_log("planner", "goal", 90), stack.log("planner") + stack.log("ticker")
+    _flood(stack)
+    time.sleep(4)  # well inside the first pick-and-place
+    stack.kill("planner", signal.SIGKILL)
+    stack.start("planner2", "planner", "--instance", "p2")
+    assert stack.wait_log("planner2", "accepted", 90), stack.log("planner2") + stack.log("ticker")
+    p = stack.procs["ticker"]
+    try:
+        rc = p.wait(240)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the mission did not finish:\n" + stack.log("ticker")[-3000:])
+    summary = json.loads((out / "summary.json").read_text())
+    assert rc == 0 and summary["outcome"] == "SUCCESS", summary
+    assert summary["trace_satisfies"] is True
+    steps = read_trace((out / "trace.jsonl").open(), "trace")
+    assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
+    assert summary["rejected"], "the ticker counted no malformed messages"
+    for name in ("router", "sim", "perception", "planner2"):
+        assert stack.alive(name), f"{name} died:\n{stack.log(name)[-2000:]}"
+    for name in ("sim", "perception", "planner", "ticker"):  # planner: the one killed after the flood
+        assert "malformed" in stack.log(name), f"{name} logged no malformed message"
+
+
+def test_ticker_sigkill_leaves_a_readable_trace(stack, tmp_path):
+    from services.keys import decode, encode
+
+    with _session(stack) as s:
+        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", op="reset", seed=2), timeout=30.0))
+        assert decode("control_reply", replies[0].ok.payload)["ok"]
+    out = tmp_path / "killed"
+    stack.start("ticker2", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out), "--period", "0.2")
+    trace = out / "trace.jsonl"
+    end = time.monotonic() + 60
+    while time.monotonic() < end and (not trace.exists() or trace.read_text().count("\n") < 8):
+        time.sleep(0.1)
+    stack.kill("ticker2", signal.SIGKILL)
+    text = trace.read_text()
+    steps = read_trace(trace.open(), "trace")
+    assert len(steps) >= 8 and len(steps) == text.count("\n")
+    assert json.loads(text.splitlines()[-1])["@t"] == len(steps) - 1
+    for name in ("router", "sim", "perception", "planner2"):
+        assert stack.alive(name)

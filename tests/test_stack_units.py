@@ -1,0 +1,124 @@
+"""Unit tests of the stack's pure parts: message schemas, staleness, the proposition store."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+
+from bt_engine import load_mission, parse
+from services.keys import SCHEMAS, VERSION, BadMessage, Keys, Rejects, decode, encode
+from services.state import PropStore, polarities
+
+from .conftest import MISSIONS
+
+
+def test_roundtrip_props():
+    raw = encode("props", seq=3, t=1.5, props={"NoErr": True, "KeyStacked": False})
+    msg = decode("props", raw)
+    assert msg["v"] == VERSION and msg["props"] == {"NoErr": True, "KeyStacked": False}
+
+
+def test_roundtrip_camera():
+    raw = encode("camera", seq=0, t=0.0, width=2, height=1, rgb=bytes(6), depth=bytes(8), intrinsic=[0.0] * 9,
+                 extrinsic=[0.0] * 16, arm_in_view=False)
+    assert decode("camera", raw)["width"] == 2
+
+
+@pytest.mark.parametrize("payload", [
+    b"", b"\xff\xfe garbage", msgpack.packb([1, 2, 3]), msgpack.packb({"v": 2, "seq": 1, "t": 0.0, "props": {}}),
+    msgpack.packb({"seq": 1, "t": 0.0, "props": {}}), msgpack.packb({"v": 1, "seq": "1", "t": 0.0, "props": {}}),
+    msgpack.packb({"v": 1, "seq": 1, "t": 0.0, "props": {"a": 1}}), msgpack.packb({"v": True, "seq": 1, "t": 0, "props": {}}),
+    encode("props", seq=1, t=0.0, props={"a": True})[:-3],
+])
+def test_malformed_props_rejected(payload):
+    with pytest.raises(BadMessage):
+        decode("props", payload)
+
+
+def test_camera_size_checked():
+    bad = msgpack.packb({"v": 1, "seq": 0, "t": 0.0, "width": 2, "height": 2, "rgb": bytes(6), "depth": bytes(16),
+                         "intrinsic": [0.0] * 9, "extrinsic": [0.0] * 16, "arm_in_view": False})
+    with pytest.raises(BadMessage):
+        decode("camera", bad)
+
+
+def test_encode_refuses_off_schema():
+    with pytest.raises(BadMessage):
+        encode("feedback", goal_id=1, state="sleeping", planner="x")
+    with pytest.raises(BadMessage):
+        encode("cmd", arm=[0.0] * 6, gripper=1.0)
+
+
+def test_every_schema_has_a_version_check():
+    for kind in SCHEMAS:
+        with pytest.raises(BadMessage):
+            decode(kind, msgpack.packb({"v": 99}))
+
+
+def test_rejects_counts_and_logs_once(caplog):
+    r = Rejects()
+    with caplog.at_level("WARNING"):
+        for _ in range(5):
+            assert r.decode("props", b"junk", "src/a") is None
+        r.decode("props", b"junk", "src/b")
+    assert r.counts == {"src/a": 5, "src/b": 1}
+    assert sum("malformed" in rec.message for rec in caplog.records) == 2
+
+
+def test_keys():
+    k = Keys("ltlfbt/fetch")
+    assert k.props("perception") == "ltlfbt/fetch/props/perception"
+    assert k.source_of(k.props("planner")) == "planner"
+    assert k.alive("planner", "Action_X", "a1") == "ltlfbt/fetch/@alive/planner/Action_X/a1"
+
+
+def test_polarities():
+    f = parse("∧ (U ¬Fire Cheese) (∨ Fire ¬Wet)")
+    assert polarities(f) == {"Fire": {True, False}, "Cheese": {True}, "Wet": {False}}
+
+
+def test_stale_positive_atoms_read_false():
+    m = load_mission(MISSIONS / "keydoor.toml")
+    s = PropStore(m.formula, {"perception": 1.0})
+    s.update("perception", {"KeyStacked": True, "Extra": True}, now=0.0)
+    s.update("planner", {"NoErr": True}, now=0.0)
+    state, stale = s.state(0.5)
+    assert state["KeyStacked"] and stale == []
+    state, stale = s.state(2.0)
+    assert stale == ["perception"] and state["KeyStacked"] is False and state["Extra"] is True
+    assert state["NoErr"] is True  # the planner source (default bound 3 s) is still fresh
+
+
+def test_stale_negative_atoms_read_true_and_mixed_skip():
+    s = PropStore(parse("∧ (U ¬Fire Cheese) (F ¬Wet)"), {"a": 1.0})
+    s.update("a", {"Wet": False, "Cheese": True}, now=0.0)
+    state, _ = s.state(5.0)
+    assert state == {"Wet": True, "Cheese": False}
+    s.update("a", {"Fire": False}, now=0.0)
+    s2 = PropStore(parse("∨ (U ¬Fire Cheese) Fire"), {"a": 1.0})
+    s2.update("a", {"Fire": False}, now=0.0)
+    assert s2.state(5.0)[0] is None
+    assert s2.state(0.5)[0] == {"Fire": False}
+
+
+def test_arm_clear_copy_matches_the_env():
+    layout_env = pytest.importorskip("sim.keydoor.env")
+    import numpy as np
+
+    from services.planner import ARM_CLEAR
+
+    assert np.allclose(ARM_CLEAR, layout_env.ARM_CLEAR)
+
+
+def test_gentle_back_end_retimes_the_same_waypoints():
+    import numpy as np
+
+    from planners.fetch.motion import Waypoint
+    from planners.fetch.planner import retime
+    from planners.fetch.skills import Plan
+
+    wps = [Waypoint(np.zeros(7), 1.0, 10), Waypoint(np.ones(7), -1.0, 20), Waypoint(np.ones(7), 1.0, 30)]
+    slow = retime(Plan(wps, 30), 1.5)
+    assert [w.steps for w in slow.waypoints] == [15, 30, 45]
+    assert slow.grasp_check_after == 45  # still right after the gripper closes
+    assert all((a.arm == b.arm).all() and a.gripper == b.gripper for a, b in zip(wps, slow.waypoints))
