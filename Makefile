@@ -59,8 +59,12 @@ test: setup
 	  exit $$rc
 
 demo: setup
-	@echo "==> running ltlfbt demo"
-	@$(VENV)/bin/ltlfbt demo
+	@echo "==> the key-door mission: compiled, drawn, and its tree fuzzed for soundness"
+	@$(VENV)/bin/ltlfbt demo --episodes 3000
+	@echo "==> the key-door mission on the distributed stack (router, sim, perception, planner,"
+	@echo "    ticker: separate processes over Zenoh), with the door moved during the key task"
+	@if [ -t 1 ]; then live=--watch; else live=--wait; fi; \
+	  deploy/up missions/keydoor.toml --disturb move-door --after 30 $$live
 
 bench: setup
 	@echo "==> running benchmarks"

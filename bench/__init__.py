@@ -149,6 +149,7 @@ class Table:
     rows: list[list[str]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     targets: list[tuple[str, str, bool]] = field(default_factory=list)
+    right_align_numbers: bool = True
     """(target, what was measured, met?) — collected into the summary."""
 
     def add(self, *cells: Any) -> None:
@@ -163,7 +164,7 @@ class Table:
 
     @staticmethod
     def _numeric(cell: str) -> bool:
-        return bool(re.match(r"^[×>~≈<]?[-\d.,]+[kM%]?( ?[a-zA-Z/]+)?$", cell)) and any(ch.isdigit() for ch in cell)
+        return bool(re.match(r"^×?[-\d.,]+[kM]?$", cell)) and any(ch.isdigit() for ch in cell)
 
     def text(self) -> str:
         """Plain aligned columns (numbers right-aligned)."""
@@ -172,7 +173,8 @@ class Table:
         out.append("  ".join(c.ljust(w[i]) for i, c in enumerate(self.columns)).rstrip())
         out.append("  ".join("-" * w[i] for i in range(len(w))))
         for r in self.rows:
-            cells = [c.rjust(w[i]) if self._numeric(c) else c.ljust(w[i]) for i, c in enumerate(r)]
+            cells = [c.rjust(w[i]) if self.right_align_numbers and self._numeric(c) else c.ljust(w[i])
+                     for i, c in enumerate(r)]
             out.append("  ".join(cells).rstrip())
         for n in self.notes:
             out.append(f"  * {n}")
@@ -185,7 +187,8 @@ class Table:
 
         out = [f"### {self.title}", ""]
         out.append("| " + " | ".join(esc(c) for c in self.columns) + " |")
-        out.append("| " + " | ".join("---:" if any(self._numeric(r[i]) for r in self.rows) else "---"
+        out.append("| " + " | ".join("---:" if self.right_align_numbers and any(self._numeric(r[i]) for r in self.rows)
+                                     else "---"
                                      for i in range(len(self.columns))) + " |")
         for r in self.rows:
             out.append("| " + " | ".join(esc(c) for c in r) + " |")
@@ -248,6 +251,11 @@ def machine_info() -> dict[str, str]:
                                capture_output=True, text=True, timeout=10).stdout.strip()
         if rev:
             info["commit"] = rev + (" (+ uncommitted changes)" if dirty else "")
+        core = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "bt_engine"],
+                              capture_output=True, text=True, timeout=10).stdout.splitlines()
+        if core:
+            info["bt_engine differs from the commit in"] = ", ".join(
+                sorted(ln[3:].removeprefix("bt_engine/") for ln in core))
     except (OSError, subprocess.SubprocessError):
         pass
     return info

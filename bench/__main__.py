@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import importlib
+import os
 import shlex
 import sys
 import time
@@ -46,7 +47,7 @@ is there to filter that out, but expect a few per cent of noise.
 
 
 def _summary(tables: list[Table]) -> Table:
-    s = Table("targets", "targets", ["target", "measured", "met"])
+    s = Table("targets", "targets", ["target", "measured", "met"], right_align_numbers=False)
     for t in tables:
         for what, measured, ok in t.targets:
             info = what.startswith("(info)")
@@ -62,6 +63,18 @@ def _markdown(tables: list[Table], summary: Table, info: dict[str, str], command
                f"the whole run took {elapsed / 60:.1f} min")
     for k, v in info.items():
         out.append(f"- {k}: {v}")
+    busy = []
+    for key in ("load average at start", "load average at end"):
+        try:
+            if float(info.get(key, "0").split()[0]) >= 0.5 * float(info.get("nproc", "1")):
+                busy.append(f"{key} {info[key].split()[0]}")
+        except ValueError:
+            pass
+    if busy:
+        out.append("")
+        out.append(f"**The machine was busy during this run** ({', '.join(busy)} on {info.get('nproc', '?')} cores): "
+                   "absolute times are slower and noisier than on an idle machine. Ratios suffer less (in the tick "
+                   "benchmark the two contestants' passes are interleaved), but compare them across runs with care.")
     out.append("")
     out.append("## Targets\n")
     out.append(summary.markdown().split("\n", 2)[2])
@@ -108,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
             print(t.text(), end="\n\n", flush=True)
         print(f"({name}: {time.perf_counter() - t1:.0f} s)\n", flush=True)
     elapsed = time.perf_counter() - t0
+    try:
+        info["load average at end"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        pass
     summary = _summary(tables)
     print(summary.text(), end="\n\n")
     print(f"(all: {elapsed:.0f} s)")

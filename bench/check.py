@@ -255,7 +255,7 @@ def run(quick: bool = False) -> list[Table]:
         theirs = [r["verdict"] for r in res]
         same = sum(a == b for a, b in zip(ours, theirs))
         agree_all &= same == batch_n
-        p.targets.append(("(info) ltlfbt and flloat verdicts agree", f"{same}/{batch_n} short traces + every row above",
+        p.targets.append(("ltlfbt and flloat verdicts agree", f"{same}/{batch_n} short traces + every row above",
                           agree_all))
         batch_line = (f"Verdict agreement on {batch_n} further short traces (1–12 steps; half biased coins, half fail/end): "
                       f"{same}/{batch_n} agree ({sum(ours)} true, {batch_n - sum(ours)} false by ltlfbt).")

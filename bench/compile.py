@@ -29,7 +29,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from . import Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, reset_peak_rss, rss_mib, run_worker, to_peer_infix
+from . import REPO, Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, reset_peak_rss, rss_mib, run_worker, to_peer_infix
 
 SIZES = (1, 2, 10, 100, 1000)
 QUICK_SIZES = (1, 2, 10, 100)
@@ -107,7 +107,7 @@ def _worker_ltlf2dfa(path: str, max_runs: int = 3) -> None:
             dot = f.to_dfa()
         except TypeError:
             # invoke_mona() returns False after MONA's own 30 s timeout; to_dfa then fails.
-            emit({"error": "MONA gave up after ltlf2dfa's internal 30 s timeout"})
+            emit({"error": "MONA > 30 s", "elapsed": time.perf_counter() - t0})
             return
         t2 = time.perf_counter()
         times.append(t2 - t0)
@@ -157,12 +157,13 @@ def _worker_raised(shape: str, n: int, limit: int, reruns: int) -> None:
 # ---------------------------------------------------------------- the benchmark
 
 
-def _peer_row(n: int, timeout: float, max_runs: int) -> tuple[str, float | None, bool]:
-    """ltlf2dfa on the n-task chain formula: (cell, seconds or None, stop after this)."""
+def _peer_row(n: int | str, timeout: float, max_runs: int) -> tuple[str, float | None, bool]:
+    """ltlf2dfa on the n-task chain formula (or a mission file's): (cell, seconds or None, stop after this)."""
     import bt_engine as bt
 
     try:
-        peer_text, _ = to_peer_infix(bt.load_mission(mission_text(n, "chain")).formula)
+        spec = n if isinstance(n, str) else mission_text(n, "chain")
+        peer_text, _ = to_peer_infix(bt.load_mission(spec).formula)
     except RecursionError:
         return "not run (ltlfbt RecursionError)", None, False
     with tempfile.NamedTemporaryFile("w", suffix=".ltlf", delete=False, encoding="utf-8") as fh:
@@ -176,6 +177,9 @@ def _peer_row(n: int, timeout: float, max_runs: int) -> tuple[str, float | None,
         return f"{fmt_s(data['seconds'], 's')} ({data['dfa_states']} st.)", data["seconds"], False
     if status == "timeout":
         return f"timeout > {timeout:.0f} s", None, True
+    if status == "error: MONA > 30 s":
+        # ltlf2dfa's invoke_mona() kills MONA after its own 30 s and returns False; to_dfa() then fails.
+        return f"gave up: MONA > 30 s (after {data['elapsed']:.0f} s)" if data else "gave up: MONA > 30 s", None, True
     return status, None, True
 
 
@@ -199,7 +203,7 @@ def run(quick: bool = False) -> list[Table]:
     for n in sizes:
         # ltlf2dfa first, one run at a time; for n ≤ 2 both shapes are the same formula.
         if peer_stopped:
-            peer_cell, peer_s = "skipped (smaller timed out)", None
+            peer_cell, peer_s = "skipped (a smaller size did not finish)", None
         elif n > peer_max:
             peer_cell, peer_s = "not run (--quick)", None
         else:
@@ -229,6 +233,16 @@ def run(quick: bool = False) -> list[Table]:
             t.add(n, SHAPE_LABEL[shape] if n > 2 else "chain = balanced", f"{len(text.encode()) / 1024:.1f}", nodes,
                   fmt_s(tp) if tp is not None else ep, fmt_s(tl) if tl is not None else el,
                   fmt_s(tc) if tc is not None else ec, met, cell, ratio)
+    # The paper's key-door mission, from its file (3 tasks, 10 propositions).
+    kd = str(REPO / "missions" / "keydoor.toml")
+    peer_cell, peer_s, _ = _peer_row(kd, timeout, 1 if quick else 3)
+    tl, el = _measure(lambda: bt.load_mission(kd), k, budget, reruns)
+    tc, ec = _measure(lambda: bt.compile_mission(kd), k, budget, reruns)
+    ratio = fmt_ratio(peer_s / tc) if peer_s is not None and tc else "—"
+    if peer_s is not None and tc:
+        t.targets.append(("(info) ltlf2dfa vs ltlfbt, keydoor mission", f"{fmt_s(peer_s, 's')} s vs {fmt_s(tc)} ms = {ratio}", True))
+    t.add(3, "keydoor.toml", f"{Path(kd).stat().st_size / 1024:.1f}", len(bt.compile_mission(kd)), "—",
+          fmt_s(tl) if tl is not None else el, fmt_s(tc) if tc is not None else ec, "—", peer_cell, ratio)
     # Diagnostic: what a failed size costs once the recursion limit is out of the way.
     for shape, n in failed:
         args = ["--raised", shape, str(n), str(RAISED_LIMIT)] + (["--quick"] if quick else [])
@@ -257,8 +271,12 @@ def run(quick: bool = False) -> list[Table]:
         f"ltlf2dfa: LTLfParser()(text).to_dfa() on the expanded chain formula (atoms lower-cased; st. = DFA states), "
         f"timed inside a worker process (best of up to 3 runs within 5 s; parser construction not timed); "
         f"{timeout:.0f} s wall-clock timeout per size, larger sizes skipped after the first timeout. "
-        "Its DFA step shells out to MONA, then simplifies every edge guard with sympy.",
-        "ltlf2dfa/ltlfbt = ltlf2dfa time / ltlfbt total time, where both finished.",
+        "Its DFA step shells out to MONA (which ltlf2dfa itself kills after 30 s: 'gave up'), then simplifies "
+        "every edge guard with sympy.",
+        "keydoor.toml = the paper's key-door mission Ψ^KD from its file (total = bt.compile_mission(path): file read, "
+        "TOML, parse, recognise, build; +recognise = bt.load_mission(path)); ltlf2dfa on the expanded Ψ^KD.",
+        "ltlf2dfa/ltlfbt = ltlf2dfa time / ltlfbt total time, where both finished. ltlf2dfa's time depends much on "
+        "the task formulas (their atoms and nesting), so it differs from mission to mission of the same size.",
     ]
     if failed:
         t.notes.append(

@@ -245,23 +245,30 @@ def build_mirror_classes():
 
     def sticky(base):
         class Sticky(base, Memory):
-            """A composite whose FAILURE sticks until a bt_engine-style reset (sound construction)."""
+            """A composite whose FAILURE sticks until a bt_engine-style reset (sound construction).
 
-            def __init__(self, *a, **kw) -> None:
-                super().__init__(*a, **kw)
-                self.failed = False
+            py_trees composites end a failing tick with ``self.stop(FAILURE)``; that is where the
+            failure is noted. ``tick`` returns the base generator itself (no extra generator
+            frame, which py_trees would pay for on every node yielded through it)."""
+
+            failed = False  # a class default: py_trees calls tick() inside Behaviour.__init__
 
             def clear(self) -> None:
                 self.failed = False
 
+            def stop(self, new_status=INVALID) -> None:
+                if new_status is FAILURE:
+                    self.failed = True
+                super().stop(new_status)
+
+            def _stuck(self):
+                self.status = FAILURE
+                yield self
+
             def tick(self):
                 if self.failed:
-                    self.status = FAILURE
-                    yield self
-                    return
-                yield from super().tick()
-                if self.status is FAILURE:
-                    self.failed = True
+                    return self._stuck()
+                return super().tick()
 
         Sticky.__name__ = f"Sticky{base.__name__}"
         return Sticky
@@ -285,13 +292,15 @@ def build_mirror_classes():
 
 
 def mirror(tree) -> tuple[Any, Env, Callable[[], None]]:
-    """The py_trees mirror of a compiled tree: (root, env, reset)."""
+    """The py_trees mirror of a compiled tree: (root, env, reset); ``reset.pairs`` lists
+    (bt_engine node, py_trees node) for every node."""
     pt = _py_trees()
     from bt_engine import nodes as N
 
     C = build_mirror_classes()
     env = Env()
     by_bt: dict[int, Any] = {}
+    pairs: list[tuple[Any, Any]] = []
     late: list[tuple[Any, Any]] = []
     finals: list[tuple[Any, Any]] = []
 
@@ -329,6 +338,7 @@ def mirror(tree) -> tuple[Any, Env, Callable[[], None]]:
         else:
             raise NotImplementedError(f"mirror: {type(n).__name__}")
         by_bt[id(n)] = m
+        pairs.append((n, m))
         return m
 
     root = go(tree.root)
@@ -341,6 +351,7 @@ def mirror(tree) -> tuple[Any, Env, Callable[[], None]]:
         C["bt_reset"](root)
         env.t = 0
 
+    reset.pairs = pairs  # (bt_engine node, py_trees node), for compare()
     return root, env, reset
 
 
@@ -351,15 +362,27 @@ def count_nodes(root) -> int:
 # ---------------------------------------------------------------- missions and states
 
 
-def hundred_task_text(n: int = 100) -> str:
+def hundred_task_text(n: int = 100, shape: str = "chain") -> str:
+    """``n`` tasks ``Ti := ∨ (∧ NoErr gi) (∧ (∧ NoErr pi) (U ci (∧ Action_i NoErr)))`` under F,
+    joined by ∧ as a left-deep chain or a balanced tree (compound right operands under F)."""
     defs = "".join(
         f"T{i} := ∨ (∧ NoErr g{i}) (∧ (∧ NoErr p{i}) (U c{i} (∧ Action_{i} NoErr)));\n" for i in range(n)
     )
-    parts = ["F (T0)"]
-    for i in range(1, n):
-        parts.insert(0, "∧ (")
-        parts.append(f") (F (T{i}))")
-    return defs + "".join(parts)
+    if shape == "chain":
+        parts = ["F (T0)"]
+        for i in range(1, n):
+            parts.insert(0, "∧ (")
+            parts.append(f") (F (T{i}))")
+        return defs + "".join(parts)
+
+    def bal(lo: int, hi: int) -> str:
+        if hi - lo == 1:
+            return f"F (T{lo})"
+        mid = (lo + hi) // 2
+        right = bal(mid, hi)
+        return f"∧ ({bal(lo, mid)}) ({right if hi - mid == 1 else f'F ({right})'})"
+
+    return defs + bal(0, n)
 
 
 def states_for(mission, count: int, seed: int = 7) -> list[dict[str, bool]]:
@@ -446,7 +469,7 @@ def compare(tree, root, env, reset, states) -> tuple[int, int, int]:
 
     tree.reset()
     reset()
-    pairs = list(zip(tree.nodes, _preorder(root)))
+    pairs = reset.pairs
     root_bad = node_bad = 0
     for t, s in enumerate(states):
         a = tree.tick(s)
@@ -464,31 +487,28 @@ def compare(tree, root, env, reset, states) -> tuple[int, int, int]:
     return len(states), root_bad, node_bad
 
 
-def _preorder(root):
-    stack = [root]
-    while stack:
-        n = stack.pop()
-        yield n
-        stack.extend(reversed(n.children))
-
-
-def _rate(fn, states, reset, k: int, budget: float) -> float:
-    """Best ticks/s over up to ``k`` passes through ``states`` (a reset before each, untimed)."""
-    best = float("inf")
-    reset()
-    fn(states[: max(1, len(states) // 10)])  # warm-up
-    spent = 0.0
-    for _ in range(k):
+def _rates(runs, k: int, budget: float) -> list[float]:
+    """Best ticks/s of each ``(run_pass, states, reset)`` over up to ``k`` rounds; in each round
+    every contestant makes one pass (interleaved, so that a slow patch of the machine hits
+    both), the tree reset (untimed) before each pass. A contestant stops after ``budget`` s."""
+    best = [float("inf")] * len(runs)
+    spent = [0.0] * len(runs)
+    for fn, states, reset in runs:  # warm-up
         reset()
-        t0 = time.perf_counter()
-        fn(states)
-        dt = time.perf_counter() - t0
-        best = min(best, dt)
-        spent += dt
-        if spent >= budget:
-            break
-    reset()
-    return len(states) / best
+        fn(states[: max(1, len(states) // 10)])
+    for _ in range(k):
+        for i, (fn, states, reset) in enumerate(runs):
+            if spent[i] >= budget:
+                continue
+            reset()
+            t0 = time.perf_counter()
+            fn(states)
+            dt = time.perf_counter() - t0
+            best[i] = min(best[i], dt)
+            spent[i] += dt
+    for _, _, reset in runs:
+        reset()
+    return [len(states) / b for (_, states, _), b in zip(runs, best)]
 
 
 def run(quick: bool = False) -> list[Table]:
@@ -496,12 +516,14 @@ def run(quick: bool = False) -> list[Table]:
 
     import bt_engine as bt
 
-    k, budget = (2, 1.0) if quick else (7, 20.0)
-    n_states = {"keydoor": 300 if quick else 2000, "100 tasks": 30 if quick else 200}
+    k, budget = (2, 1.0) if quick else (30, 20.0)
+    n_states = {"keydoor": 300 if quick else 2000, "100 tasks": 30 if quick else 200,
+                "100 tasks, balanced": 30 if quick else 200}
     big = 1_000_000_000
     missions = {
         "keydoor": bt.load_mission(str(REPO / "missions" / "keydoor.toml"), time_limit=big, t_task_max=big),
         "100 tasks": bt.load_mission(hundred_task_text(100), time_limit=big, t_task_max=big),
+        "100 tasks, balanced": bt.load_mission(hundred_task_text(100, "balanced"), time_limit=big, t_task_max=big),
     }
     t = Table(
         "tick",
@@ -521,8 +543,8 @@ def run(quick: bool = False) -> list[Table]:
             tree.reset()
             res_pt = _run_pt(root, env, reset, states)
             reset()
-            bt_rate = _rate(lambda ss: _run_bt(tree, ss), states, tree.reset, k, budget)
-            pt_rate = _rate(lambda ss: _run_pt(root, env, reset, ss), states, reset, k, budget)
+            bt_rate, pt_rate = _rates([(lambda ss: _run_bt(tree, ss), states, tree.reset),
+                                       (lambda ss: _run_pt(root, env, reset, ss), states, reset)], k, budget)
             ratio = bt_rate / pt_rate
             halts = "" if res_bt == res_pt == 0 else f" ({res_bt}/{res_pt} halts)"
             t.targets.append((f"tick {label} ({construction}) ≥ ×{TARGET:.0f} py_trees",
@@ -531,9 +553,12 @@ def run(quick: bool = False) -> list[Table]:
             t.add(label, construction, n_bt, n_pt, f"{len(states)}{halts}", agree, fmt_rate(bt_rate),
                   fmt_rate(pt_rate), fmt_ratio(ratio), "yes" if ratio >= TARGET else "NO")
     t.notes += [
-        "keydoor = missions/keydoor.toml; 100 tasks = ∧ (… ∧ (F (T0)) (F (T1)) …) (F (T99)) with "
-        "Ti := ∨ (∧ NoErr gi) (∧ (∧ NoErr pi) (U ci (∧ Action_i NoErr))). time_limit and t_task_max set to 10⁹ "
-        "so no timer ends a run.",
+        "keydoor = missions/keydoor.toml; 100 tasks = the left-deep chain ∧ (… ∧ (F (T0)) (F (T1)) …) (F (T99)) "
+        "(tree depth ≈ 110) with Ti := ∨ (∧ NoErr gi) (∧ (∧ NoErr pi) (U ci (∧ Action_i NoErr))); "
+        "100 tasks, balanced = the same tasks in a balanced ∧ tree (compound right operands under F; depth ≈ 25). "
+        "time_limit and t_task_max set to 10⁹ so no timer ends a run.",
+        "py_trees ticks with generators: every node a tick visits is yielded up through the generator of each of "
+        "its ancestors, so part of its cost per tick grows with nodes × depth; ltlfbt's tick is plain recursion.",
         "States (the same list for both): fair coins, except NoErr, every task constraint and holding constraint "
         "true, every postcondition false, every precondition true in the first state — the trees stay RUNNING "
         "and each tick traverses the same nodes in both (keydoor: U ticks only F ψkey; 100 tasks: all 100 tasks "
@@ -541,7 +566,7 @@ def run(quick: bool = False) -> list[Table]:
         "statuses agree: both trees ticked through the states side by side; the root status after every tick and "
         "every py_trees node status that is not INVALID equal the bt_engine node's.",
         f"Ticks/s: best of up to {k} passes through the states (≤ {budget:.0f} s each side) after a warm-up, "
-        "the tree reset (untimed) before each pass. ltlfbt: BehaviorTree.tick(state); py_trees: env.state = state, "
+        "ltlfbt and py_trees passes interleaved, the tree reset (untimed) before each pass. ltlfbt: BehaviorTree.tick(state); py_trees: env.state = state, "
         "root.tick_once() (no BehaviourTree wrapper, visitors or blackboard; conditions read a shared dict and "
         "call the same compiled condition functions as ltlfbt).",
         "py_trees mirror: Sequence/Selector(memory=False), Parallel(SuccessOnAll(synchronise=False)); decorators and "

@@ -50,6 +50,33 @@ class _Fail(Exception):
     pass
 
 
+class _OffsetSpan:
+    """A Span whose line and column are worked out only when an error message asks."""
+
+    __slots__ = ("start", "end", "_lines")
+
+    def __init__(self, start: int, end: int, lines: list[int]) -> None:
+        self.start, self.end, self._lines = start, end, lines
+
+    @property
+    def line(self) -> int:
+        import bisect
+
+        return bisect.bisect_right(self._lines, self.start)
+
+    @property
+    def column(self) -> int:
+        return self.start - self._lines[self.line - 1] + 1
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, (Span, _OffsetSpan)) and (self.start, self.end) == (other.start, other.end)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"Span(line={self.line}, column={self.column}, start={self.start}, end={self.end})"
+
+
 _cache: tuple[str, list[tuple[str, str, int]] | None] = ("", [])
 
 
@@ -90,10 +117,7 @@ class _Parser:
         self.lines = [0] + [m.end() for m in re.finditer("\n", text)]
 
     def span(self, start: int, end: int) -> Span:
-        import bisect
-
-        line = bisect.bisect_right(self.lines, start)
-        return Span(line, start - self.lines[line - 1] + 1, start, end)
+        return _OffsetSpan(start, end, self.lines)  # type: ignore[return-value]
 
     def peek(self, k: int = 0) -> str:
         j = self.i + k

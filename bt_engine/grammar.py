@@ -113,14 +113,17 @@ class MUntil(MissionExpr):
 
 
 def iter_tasks(e: MissionExpr) -> Iterator[Task]:
-    """The tasks of a mission, left to right."""
-    if isinstance(e, MTask):
-        yield e.task
-    elif isinstance(e, MFinally):
-        yield from iter_tasks(e.child)
-    else:
-        yield from iter_tasks(e.left)  # type: ignore[attr-defined]
-        yield from iter_tasks(e.right)  # type: ignore[attr-defined]
+    """The tasks of a mission, left to right (iterative: deep missions cost O(size))."""
+    stack = [e]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, MTask):
+            yield x.task
+        elif isinstance(x, MFinally):
+            stack.append(x.child)
+        else:
+            stack.append(x.right)  # type: ignore[attr-defined]
+            stack.append(x.left)  # type: ignore[attr-defined]
 
 
 def floating(e: MissionExpr) -> bool:

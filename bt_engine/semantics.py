@@ -13,6 +13,9 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Union
 
+import itertools
+import operator
+
 import numpy as np
 
 from .errors import TraceError
@@ -51,12 +54,36 @@ class Trace:
             for r in rows:
                 seen.update(dict.fromkeys(r))
             names = list(seen)
+        names = list(names)
         n = len(rows)
-        cols = {}
-        for name in names:
-            cols[name] = np.fromiter((bool(r.get(name, False)) for r in rows), dtype=bool, count=n)
-        t = cls(cols, length=n)
-        return t
+        if not names:
+            return cls({}, length=n)
+        try:
+            # Every step has every name (recorded traces do): one pass in C, no Python loop.
+            flat = itertools.chain.from_iterable(map(operator.itemgetter(*names), rows))
+            table = np.fromiter(flat, dtype=bool, count=n * len(names)).reshape(n, len(names))
+            if len(names) == 1:
+                table = table.reshape(n, 1)
+            cols = {name: table[:, i] for i, name in enumerate(names)}
+        except (KeyError, TypeError, ValueError):
+            cols = {name: np.fromiter((bool(r.get(name, False)) for r in rows), dtype=bool, count=n) for name in names}
+        return cls(cols, length=n)
+
+    def append(self, step: Mapping[str, bool]) -> None:
+        """Add one step at the end (amortised O(1) per column); a new name starts all false."""
+        n = self._length
+        cap = len(next(iter(self._columns.values()))) if self._columns else 0
+        for name in set(step) - set(self._columns):
+            self._columns[name] = np.zeros(cap, dtype=bool)
+        if n >= cap:
+            new_cap = max(16, 2 * cap)
+            for name, col in self._columns.items():
+                grown = np.zeros(new_cap, dtype=bool)
+                grown[:n] = col[:n]
+                self._columns[name] = grown
+        for name, col in self._columns.items():
+            col[n] = bool(step.get(name, False))
+        self._length = n + 1
 
     def __len__(self) -> int:
         return self._length
@@ -69,10 +96,12 @@ class Trace:
     def column(self, name: str) -> np.ndarray:
         """The proposition's values; all false when the trace never mentions it."""
         col = self._columns.get(name)
-        return col if col is not None else np.zeros(self._length, dtype=bool)
+        return col[: self._length] if col is not None else np.zeros(self._length, dtype=bool)
 
     def step(self, i: int) -> dict[str, bool]:
         """The mapping at position ``i``."""
+        if not 0 <= i < self._length:
+            raise IndexError(i)
         return {k: bool(v[i]) for k, v in self._columns.items()}
 
 

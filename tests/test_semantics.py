@@ -139,3 +139,19 @@ def test_monitor_reports_when_final():
     g = bt.Monitor(bt.parse("G a"))
     assert g.step({"a": True}) == bt.Verdict(True, False, 1)
     assert g.step({}) == bt.Verdict(False, True, 2)
+
+
+def test_trace_append_matches_from_steps():
+    """A Trace grown one step at a time equals the one built from the same steps."""
+    rng = np.random.default_rng(3)
+    steps = [{"a": bool(x), "b": bool(y)} for x, y in rng.random((40, 2)) < 0.5]
+    steps[7]["c"] = True  # a name that shows up late
+    grown = bt.Trace()
+    for s in steps:
+        grown.append(s)
+    built = bt.Trace.from_steps(steps)
+    assert len(grown) == len(built) == 40
+    for name in ("a", "b", "c"):
+        assert list(grown.column(name)) == list(built.column(name))
+    f = bt.parse("a U (b | c)")
+    assert bt.holds(f, grown) == bt.holds(f, steps)
