@@ -88,6 +88,9 @@ def _markdown(tables: list[Table], summary: Table, info: dict[str, str], command
             done.add(head)
         out.append(t.markdown())
         out.append("")
+    robot = REPO / "bench" / "robot_results.md"
+    if robot.exists():  # the simulator and stack benchmarks, run by their own commands
+        out.append(robot.read_text(encoding="utf-8"))
     return "\n".join(out).rstrip() + "\n"
 
 
