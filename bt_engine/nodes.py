@@ -94,15 +94,21 @@ def _halt_from(children: tuple[Node, ...], start: int) -> None:
 # ---------------------------------------------------------------- composites
 
 
-class Sequence(Node):
-    """σ, reactive: ticks children left to right from the first each tick; U in missions."""
+class _Composite(Node):
+    """A control node over several children; ``sticky``: a FAILURE stays until a reset."""
 
     __slots__ = ("sticky",)
-    kind = "sequence"
 
     def __init__(self, name: str, children: Sequence[Node], ctx: Context, sticky: bool = False) -> None:
         super().__init__(name, children, ctx)
         self.sticky = sticky
+
+
+class Sequence(_Composite):
+    """σ, reactive: ticks children left to right from the first each tick; U in missions."""
+
+    __slots__ = ()
+    kind = "sequence"
 
     def tick(self, s: State) -> Status:
         if self.sticky and self.status is FAILURE:
@@ -118,7 +124,7 @@ class Sequence(Node):
         return SUCCESS
 
 
-class Selector(Node):
+class Selector(_Composite):
     """λ, reactive: the first child that does not fail decides; ∨ in tasks and missions.
 
     ``floating[i]`` says child i's formula still holds at the selector's start when it
@@ -126,7 +132,7 @@ class Selector(Node):
     started after the tick the selector started on.
     """
 
-    __slots__ = ("sticky", "floating", "start")
+    __slots__ = ("floating", "start")
     kind = "selector"
 
     def __init__(
@@ -137,8 +143,7 @@ class Selector(Node):
         sticky: bool = False,
         floating: Sequence[bool] | None = None,
     ) -> None:
-        super().__init__(name, children, ctx)
-        self.sticky = sticky
+        super().__init__(name, children, ctx, sticky)
         self.floating = tuple(floating) if floating is not None else (True,) * len(self.children)
         self.start = 0
 
@@ -160,15 +165,11 @@ class Selector(Node):
         return FAILURE
 
 
-class Parallel(Node):
+class Parallel(_Composite):
     """π: ticks every child every tick; SUCCESS when all succeed, FAILURE when one fails; ∧."""
 
-    __slots__ = ("sticky",)
+    __slots__ = ()
     kind = "parallel"
-
-    def __init__(self, name: str, children: Sequence[Node], ctx: Context, sticky: bool = False) -> None:
-        super().__init__(name, children, ctx)
-        self.sticky = sticky
 
     def tick(self, s: State) -> Status:
         if self.sticky and self.status is FAILURE:
