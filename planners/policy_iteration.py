@@ -113,7 +113,7 @@ class Solution:
     iterations: int
 
     def arrows(self) -> str:
-        """The policy drawn on the grid (``·`` for terminal cells is not distinguished)."""
+        """The policy drawn on the grid as arrows (terminal cells show ↑: their action is never used)."""
         return render([_ARROWS[a] for a in self.policy])
 
 
@@ -166,7 +166,7 @@ def _policy_iteration(P, R, terminal, gamma, policy, max_iterations):
 
 def solve_many(rewards: list[Rewards], p_in: float, gamma: float = GAMMA) -> list[tuple[np.ndarray, np.ndarray]]:
     """(cheese policy, home policy) for each reward triple at one ``p_in``, all solved in
-    one batch (what the sweep uses: a few ms for the 576 reward triples of the paper)."""
+    one batch (what the sweep uses: tens of ms for the 576 reward triples of the paper)."""
     if not rewards:
         return []
     P = transition_tensor(p_in)
