@@ -642,7 +642,7 @@ def plot_learning(rows: list[dict[str, Any]], path: Path) -> None:
     axes[0].set_ylim(-0.03, 1.03)
     _boxes(axes[1], length, "mean trace length (ticks)")
     r0 = lr[0]
-    n_inf = next(iter(inf.values()))["episodes"] if inf else 0
+    n_inf = int(next(iter(inf.values()))["episodes"]) if inf else 0
     fig.suptitle(f"BT-feedback action nodes (Eq. 1, μ = {r0['mu']:g}): {len(lr) // max(1, len(succ))} learning runs per p_in, "
                  f"ξ = {int(r0['xi'])} episodes from {r0['start']}; inference {n_inf} episodes from random starts",
                  fontsize=9.5)
