@@ -102,8 +102,10 @@ def test_stale_negative_atoms_read_true_and_mixed_skip():
 
 
 def test_arm_clear_copy_matches_the_env():
-    layout_env = pytest.importorskip("sim.keydoor.env")
+    """The planner's copy of the clear arm pose (kept to spare it a ManiSkill import) matches the env's."""
     import numpy as np
+
+    import sim.keydoor.env as layout_env
 
     from services.planner import ARM_CLEAR
 
