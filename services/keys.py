@@ -54,6 +54,10 @@ class Keys:
         return f"{self.ns}/sim/cmd"
 
     @property
+    def sim_move(self) -> str:
+        return f"{self.ns}/sim/move"
+
+    @property
     def sim_control(self) -> str:
         return f"{self.ns}/sim/control"
 
@@ -121,8 +125,10 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     "state": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "blocks": ((dict,), _REQ), "predicates": ((dict,), _REQ)},
     # planners -> sim: absolute arm joint targets and the gripper command
     "cmd": {"arm": ((list,), _REQ), "gripper": (_NUM, _REQ), "source": ((str,), _OPT), "step": ((int,), _OPT)},
+    # grid-world planners -> grid-world sim: one move for the state of sim step ``step``
+    "move": {"action": ((str,), _REQ), "step": ((int,), _REQ), "source": ((str,), _OPT)},
     # anyone -> sim: the control queryable's request and reply
-    "control": {"op": ((str,), _REQ), "seed": ((int,), _OPT), "kind": ((str,), _OPT)},
+    "control": {"op": ((str,), _REQ), "seed": ((int,), _OPT), "kind": ((str,), _OPT), "start": ((str,), _OPT)},
     "control_reply": {"ok": ((bool,), _REQ), "msg": ((str,), _REQ), "events": ((list,), _OPT)},
     # perception / planners -> ticker: propositions of one source
     "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT)},
@@ -239,6 +245,14 @@ def _check_cmd(m: Mapping[str, Any]) -> None:
     _numbers("cmd", "arm", m["arm"], 7)
 
 
+MOVES = ("up", "down", "left", "right")  # sim.gridworld.ACTIONS (kept import-light)
+
+
+def _check_move(m: Mapping[str, Any]) -> None:
+    if m["action"] not in MOVES:
+        raise BadMessage(f"move: action {m['action']!r} is not one of {', '.join(MOVES)}")
+
+
 def _check_control(m: Mapping[str, Any]) -> None:
     if m["op"] not in ("reset", "disturb", "state"):
         raise BadMessage(f"control: op {m['op']!r} is not reset, disturb or state")
@@ -283,7 +297,7 @@ def _check_trace(m: Mapping[str, Any]) -> None:
 
 
 _CHECKS = {
-    "camera": _check_camera, "joints": _check_joints, "cmd": _check_cmd, "control": _check_control,
+    "camera": _check_camera, "joints": _check_joints, "cmd": _check_cmd, "move": _check_move, "control": _check_control,
     "props": _check_props, "detections": _check_dets, "goal": _check_goal, "feedback": _check_feedback,
     "status": _check_status, "trace": _check_trace,
 }

@@ -124,3 +124,30 @@ def test_gentle_back_end_retimes_the_same_waypoints():
     assert [w.steps for w in slow.waypoints] == [15, 30, 45]
     assert slow.grasp_check_after == 45  # still right after the gripper closes
     assert all((a.arm == b.arm).all() and a.gripper == b.gripper for a, b in zip(wps, slow.waypoints))
+
+
+def test_move_schema():
+    from services.keys import MOVES
+    from sim.gridworld import ACTIONS
+
+    assert MOVES == ACTIONS  # the import-light copy
+    assert decode("move", encode("move", action="left", step=7, source="pi-1"))["action"] == "left"
+    assert Keys("ltlfbt/mouse").sim_move == "ltlfbt/mouse/sim/move"
+    for bad in ({"v": 1, "action": "jump", "step": 1}, {"v": 1, "action": "up"}, {"v": 1, "action": "up", "step": True}):
+        with pytest.raises(BadMessage):
+            decode("move", msgpack.packb(bad))
+
+
+def test_grid_planners_reach_the_goals():
+    """Both grid planner services' policies lead the mouse (no slips) from home to the
+    cheese without the fire, and back."""
+    from services.planner_grid import learned_policies, pi_policies
+    from sim.gridworld import CHEESE_CELL, FIRE_CELL, HOME_CELL, move
+
+    for pol in (pi_policies(0.95, (-0.04, 1.0, -10.0)), learned_policies(0.95, 300, 1)):
+        for action, start, goal in (("Action_Cheese", HOME_CELL, CHEESE_CELL), ("Action_Home", CHEESE_CELL, HOME_CELL)):
+            cell, seen = start, []
+            while cell != goal and len(seen) < 16:
+                seen.append(cell)
+                cell = move(cell, pol[action][cell])
+            assert cell == goal and FIRE_CELL not in seen, (action, seen)

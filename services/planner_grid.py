@@ -1,0 +1,168 @@
+"""A grid-world planner service: serves ``Action_Cheese`` and ``Action_Home`` of Ψ^C2H over
+the planner protocol, with one of two interchangeable policy sources:
+
+- ``--kind pi``: policy iteration (planners/policy_iteration.py) for ``--rewards`` and
+  ``--p-in``, solved at start-up;
+- ``--kind learned``: BT-feedback tables (planners/bt_feedback.py, Eq. (1)) learned
+  in-process at start-up on the compiled ``missions/c2h.toml`` tree (``--episodes``
+  episodes from home, seeded by ``--seed``; well under a second), then followed greedily
+  (the most probable move of each cell).
+
+Keys (the same protocol as the Fetch planner, services/planner.py):
+
+- ``<ns>/planner/<action>`` (queryable): goal ``start``/``cancel``; a start for the goal
+  already running is acknowledged again; one mouse, so a new goal replaces the old one;
+- ``<ns>/planner/<action>/feedback``: ``running`` with every sim state while a goal is
+  active (and twice a second without states);
+- ``<ns>/sim/move``: for each new state on ``<ns>/props/sim`` while a goal is active, the
+  policy's move for the mouse's cell, tagged with the state's step (none on the task's
+  goal cell or the fire: those are terminal for the task);
+- ``<ns>/@alive/planner/<action>/<instance>``: one liveliness token per action.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import time
+
+from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .keys import Keys, Rejects, encode
+
+__all__ = ["ACTIONS_SERVED", "learned_policies", "main", "pi_policies"]
+
+ACTIONS_SERVED = ("Action_Cheese", "Action_Home")
+
+
+def pi_policies(p_in: float, rewards: tuple[float, float, float]) -> dict[str, list[int]]:
+    from planners.policy_iteration import Rewards, solve_c2h
+
+    cheese, home = solve_c2h(Rewards(*rewards), p_in)
+    return {"Action_Cheese": [int(a) for a in cheese.policy], "Action_Home": [int(a) for a in home.policy]}
+
+
+def learned_policies(p_in: float, episodes: int = 300, seed: int = 1) -> dict[str, list[int]]:
+    """BT-feedback learning (ξ = ``episodes`` from home) on the c2h tree; the greedy tables."""
+    from experiments.mouse_cheese import C2HRunner
+    from planners.bt_feedback import BTFeedbackLearner
+    from sim.gridworld import HOME_CELL, GridWorld
+
+    runner = C2HRunner()
+    rng = random.Random(f"{seed}/learned/{p_in:g}")
+    world = GridWorld(p_in, rng=rng)
+    learner = BTFeedbackLearner(world.motor, rng)
+    runner.bind(learner.cheese, learner.home)
+    for _ in range(episodes):
+        learner.new_episode()
+        o = runner.episode(world, HOME_CELL)
+        learner.learn(o.cheese, o.success)
+    return {"Action_Cheese": [int(a) for a in learner.cheese.table.argmax(axis=1)],
+            "Action_Home": [int(a) for a in learner.home.table.argmax(axis=1)]}
+
+
+def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[float, float, float] = (-0.04, 1.0, -10.0),
+         episodes: int = 300, seed: int = 1, instance: str | None = None) -> None:
+    import zenoh
+
+    from sim.gridworld import ACTIONS, CHEESE_CELL, FIRE_CELL, HOME_CELL, cell_of, render
+
+    log = setup_logging(f"planner-grid[{kind}]")
+    zenoh.init_log_from_env_or("error")
+    keys = Keys(ns)
+    stop = Stop()
+    rejects = Rejects(log)
+    instance = instance or f"{kind}-{os.getpid()}"
+    policies = pi_policies(p_in, rewards) if kind == "pi" else learned_policies(p_in, episodes, seed)
+    for a, pol in policies.items():
+        log.info("%s policy:\n%s", a, render(["↑↓←→"[x] for x in pol]))
+    terminal = {"Action_Cheese": {CHEESE_CELL, FIRE_CELL}, "Action_Home": {HOME_CELL, FIRE_CELL}}
+    active: dict = {"action": None, "goal_id": None}
+    with zenoh.open(conf) as session:
+        props_sub = session.declare_subscriber(keys.props("sim"), zenoh.handlers.RingChannel(16))
+        goal_qs = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in ACTIONS_SERVED}
+        fb_pubs = {a: session.declare_publisher(keys.feedback(a)) for a in ACTIONS_SERVED}
+        move_pub = session.declare_publisher(keys.sim_move)
+        tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in ACTIONS_SERVED]
+        log.info("serving %s as %s", ", ".join(ACTIONS_SERVED), instance)
+
+        def feedback(action: str, goal_id: int, state: str) -> None:
+            fb_pubs[action].put(encode("feedback", goal_id=goal_id, state=state, planner=instance, t=time.time()))
+
+        def serve(action: str, query) -> None:
+            with query:
+                msg = rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
+                if msg is None or msg["action"] != action:
+                    query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
+                                                       planner=instance, msg="malformed goal"))
+                    return
+                gid = msg["goal_id"]
+                if msg["op"] == "cancel":
+                    if active["goal_id"] == gid and active["action"] == action:
+                        active.update(action=None, goal_id=None)
+                        feedback(action, gid, "cancelled")
+                        log.info("%s: goal %d cancelled", action, gid)
+                    query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
+                    return
+                if active["goal_id"] != gid or active["action"] != action:
+                    active.update(action=action, goal_id=gid)
+                    log.info("%s: goal %d accepted", action, gid)
+                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
+                feedback(action, gid, "accepted")
+
+        next_fb = time.monotonic()
+        try:
+            while not stop:
+                busy = False
+                for a, q in goal_qs.items():
+                    while (query := q.try_recv()) is not None:
+                        serve(a, query)
+                        busy = True
+                latest = None
+                while (s := props_sub.try_recv()) is not None:
+                    m = rejects.decode("props", s.payload, str(s.key_expr))
+                    if m is not None:
+                        latest = m
+                a, gid = active["action"], active["goal_id"]
+                if latest is not None and a is not None:
+                    busy = True
+                    try:
+                        cell = cell_of(latest["props"])
+                    except ValueError as exc:
+                        rejects.add(keys.props("sim"), exc)
+                        cell = None
+                    if cell is not None and cell not in terminal[a]:
+                        move_pub.put(encode("move", action=ACTIONS[policies[a][cell]], step=latest["seq"],
+                                            source=instance))
+                    feedback(a, gid, "running")
+                    next_fb = time.monotonic() + 0.5
+                elif a is not None and time.monotonic() >= next_fb:
+                    feedback(a, gid, "running")
+                    next_fb = time.monotonic() + 0.5
+                if not busy:
+                    stop.wait(0.002)
+        finally:
+            for t in tokens:
+                t.undeclare()
+    log.info("planner %s stopped", instance)
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    parts = [float(x) for x in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("rewards are r_other,r_good,r_fire")
+    return parts[0], parts[1], parts[2]
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_config_arguments(ap)
+    ap.add_argument("--kind", choices=("pi", "learned"), default="pi", help="policy iteration or BT-feedback learning")
+    ap.add_argument("--p-in", type=float, default=0.9, help="the slip model the policies are made for (default 0.9)")
+    ap.add_argument("--rewards", type=_triple, default=(-0.04, 1.0, -10.0),
+                    help="pi: r_other,r_good,r_fire (default -0.04,1,-10)")
+    ap.add_argument("--episodes", type=int, default=300, help="learned: learning episodes at start-up (default 300)")
+    ap.add_argument("--seed", type=int, default=1, help="learned: seed of the learning run")
+    ap.add_argument("--instance", help="instance name in the liveliness tokens (default KIND-PID)")
+    args = ap.parse_args()
+    main(config_from_args(args), args.ns, args.kind, args.p_in, args.rewards, args.episodes, args.seed, args.instance)
