@@ -130,3 +130,29 @@ def test_ticker_sigkill_leaves_a_readable_trace(stack, tmp_path):
     assert json.loads(text.splitlines()[-1])["@t"] == len(steps) - 1
     for name in ("router", "sim", "perception", "planner2"):
         assert stack.alive(name)
+
+
+def test_mission_survives_a_perception_restart(stack, tmp_path):
+    """Perception SIGKILLed while the robot works and started again: the mission still finishes."""
+    from services.keys import decode, encode
+
+    with _session(stack) as s:
+        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", op="reset", seed=3), timeout=30.0))
+        assert decode("control_reply", replies[0].ok.payload)["ok"]
+    out = tmp_path / "perception-restart"
+    stack.start("ticker3", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
+    trace = out / "trace.jsonl"
+    end = time.monotonic() + 90
+    while time.monotonic() < end and (not trace.exists() or trace.read_text().count("\n") < 6):
+        time.sleep(0.1)
+    stack.kill("perception", signal.SIGKILL)
+    stack.start("perception2", "perception")
+    p = stack.procs["ticker3"]
+    try:
+        rc = p.wait(240)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the mission did not finish:\n" + stack.log("ticker3")[-3000:])
+    summary = json.loads((out / "summary.json").read_text())
+    assert rc == 0 and summary["outcome"] == "SUCCESS", (summary, stack.log("ticker3")[-2000:])
+    assert summary["trace_satisfies"] is True
+    assert stack.alive("perception2") and stack.alive("sim") and stack.alive("planner2")
