@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .goals import GoalDesk
 from .keys import Keys, Rejects, encode
 
 __all__ = ["ARM_CLEAR", "main"]
@@ -37,7 +38,6 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
          instance: str | None = None, poll_every: int = 10) -> None:
     import zenoh
 
-    from bt_engine.planning import Goal
     from perception.keydoor import Detection
     from planners.fetch.motion import ArmKinematics
     from planners.fetch.planner import ArmDriver, SkillPlanner
@@ -55,74 +55,42 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     errors: dict[str, str] = {}
     seen: dict[str, Detection] = {}
     planners = {a: SkillPlanner(a, driver, lambda: seen, errors, strategy=strategy) for a in actions}
-    active: dict = {"action": None, "goal": None, "started": False}
+    started = {"yes": False}  # has the active goal's planner been started (needs joints and detections)?
     last_step: int | None = None
     have_joints = have_dets = False
     seq = 0
     with zenoh.open(conf) as session:
         joints_sub = session.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(64))
         dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
-        goal_qs = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in actions}
-        fb_pubs = {a: session.declare_publisher(keys.feedback(a)) for a in actions}
         cmd_pub = session.declare_publisher(keys.sim_cmd)
         props_pub = session.declare_publisher(keys.props("planner"))
-        tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
+
+        def ended(action: str, _goal) -> None:  # cancelled or replaced: stop the skill
+            if started["yes"]:
+                planners[action].cancel()
+            started["yes"] = False
+
+        desk = GoalDesk(session, keys, actions, instance, rejects, log, on_end=ended)
         log.info("serving %s as %s", ", ".join(actions), instance)
-
-        def feedback(action: str, goal_id: int, state: str, error: str = "") -> None:
-            fb_pubs[action].put(encode("feedback", goal_id=goal_id, state=state, planner=instance, error=error,
-                                       t=time.time()))
-
-        def stop_active() -> None:
-            if active["action"] and active["started"]:
-                planners[active["action"]].cancel()
-            active.update(action=None, goal=None, started=False)
-
-        def serve(action: str, query) -> None:
-            with query:
-                msg = rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
-                if msg is None or msg["action"] != action:
-                    query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
-                                                       planner=instance, msg="malformed goal"))
-                    return
-                gid = msg["goal_id"]
-                if msg["op"] == "cancel":
-                    if active["goal"] is not None and active["goal"].goal_id == gid and active["action"] == action:
-                        stop_active()
-                        feedback(action, gid, "cancelled")
-                        log.info("%s: goal %d cancelled", action, gid)
-                    query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
-                    return
-                if active["goal"] is None or active["goal"].goal_id != gid or active["action"] != action:
-                    stop_active()  # one arm: a new goal replaces the old one
-                    active.update(action=action, goal=Goal(action, msg.get("task", ""), msg.get("postcondition", ""),
-                                                           goal_id=gid, params=msg.get("params", {})), started=False)
-                    log.info("%s: goal %d accepted", action, gid)
-                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
-                feedback(action, gid, "accepted")
 
         def poll() -> None:
             nonlocal seq
-            a, goal = active["action"], active["goal"]
-            if a is not None and not active["started"] and have_joints and have_dets:
+            a, goal = desk.active, desk.goal
+            if a is not None and not started["yes"] and have_joints and have_dets:
                 planners[a].start(goal, {})
-                active["started"] = True
-            if a is not None and active["started"]:
+                started["yes"] = True
+            if a is not None and started["yes"]:
                 planners[a].poll({})
-                feedback(a, goal.goal_id, "running", errors.get(a, ""))
+                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time())
             elif a is not None:
-                feedback(a, goal.goal_id, "accepted")
+                desk.feedback(a, goal.goal_id, "accepted", t=time.time())
             seq += 1
             props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors}))
 
         next_props = time.monotonic()
         try:
             while not stop:
-                busy = False
-                for a, q in goal_qs.items():
-                    while (query := q.try_recv()) is not None:
-                        serve(a, query)
-                        busy = True
+                busy = desk.serve_pending()
                 d = dets_sub.try_recv()
                 if d is not None:
                     msg = rejects.decode("detections", d.payload, str(d.key_expr))
@@ -149,7 +117,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                     moving = driver.busy
                     for _ in range(n):
                         arm, g = driver.next()
-                    if moving or active["started"]:
+                    if moving or started["yes"]:
                         cmd_pub.put(encode("cmd", arm=[float(x) for x in arm], gripper=float(g), source=instance,
                                            step=step))
                     if polled:
@@ -161,8 +129,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 if not busy:
                     stop.wait(0.002)
         finally:
-            for t in tokens:
-                t.undeclare()
+            desk.close()
     log.info("planner %s stopped", instance)
 
 

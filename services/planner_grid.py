@@ -28,6 +28,7 @@ import random
 import time
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .goals import GoalDesk
 from .keys import Keys, Rejects, encode
 
 __all__ = ["ACTIONS_SERVED", "learned_policies", "main", "pi_policies"]
@@ -77,53 +78,22 @@ def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[floa
     for a, pol in policies.items():
         log.info("%s policy:\n%s", a, render(["↑↓←→"[x] for x in pol]))
     terminal = {"Action_Cheese": {CHEESE_CELL, FIRE_CELL}, "Action_Home": {HOME_CELL, FIRE_CELL}}
-    active: dict = {"action": None, "goal_id": None}
     with zenoh.open(conf) as session:
         props_sub = session.declare_subscriber(keys.props("sim"), zenoh.handlers.RingChannel(16))
-        goal_qs = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in ACTIONS_SERVED}
-        fb_pubs = {a: session.declare_publisher(keys.feedback(a)) for a in ACTIONS_SERVED}
         move_pub = session.declare_publisher(keys.sim_move)
-        tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in ACTIONS_SERVED]
+        desk = GoalDesk(session, keys, ACTIONS_SERVED, instance, rejects, log)
         log.info("serving %s as %s", ", ".join(ACTIONS_SERVED), instance)
-
-        def feedback(action: str, goal_id: int, state: str) -> None:
-            fb_pubs[action].put(encode("feedback", goal_id=goal_id, state=state, planner=instance, t=time.time()))
-
-        def serve(action: str, query) -> None:
-            with query:
-                msg = rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
-                if msg is None or msg["action"] != action:
-                    query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
-                                                       planner=instance, msg="malformed goal"))
-                    return
-                gid = msg["goal_id"]
-                if msg["op"] == "cancel":
-                    if active["goal_id"] == gid and active["action"] == action:
-                        active.update(action=None, goal_id=None)
-                        feedback(action, gid, "cancelled")
-                        log.info("%s: goal %d cancelled", action, gid)
-                    query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
-                    return
-                if active["goal_id"] != gid or active["action"] != action:
-                    active.update(action=action, goal_id=gid)
-                    log.info("%s: goal %d accepted", action, gid)
-                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=instance))
-                feedback(action, gid, "accepted")
 
         next_fb = time.monotonic()
         try:
             while not stop:
-                busy = False
-                for a, q in goal_qs.items():
-                    while (query := q.try_recv()) is not None:
-                        serve(a, query)
-                        busy = True
+                busy = desk.serve_pending()
                 latest = None
                 while (s := props_sub.try_recv()) is not None:
                     m = rejects.decode("props", s.payload, str(s.key_expr))
                     if m is not None:
                         latest = m
-                a, gid = active["action"], active["goal_id"]
+                a, gid = desk.active, (desk.goal.goal_id if desk.goal else None)
                 if latest is not None and a is not None:
                     busy = True
                     try:
@@ -134,16 +104,15 @@ def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[floa
                     if cell is not None and cell not in terminal[a]:
                         move_pub.put(encode("move", action=ACTIONS[policies[a][cell]], step=latest["seq"],
                                             source=instance))
-                    feedback(a, gid, "running")
+                    desk.feedback(a, gid, "running", t=time.time())
                     next_fb = time.monotonic() + 0.5
                 elif a is not None and time.monotonic() >= next_fb:
-                    feedback(a, gid, "running")
+                    desk.feedback(a, gid, "running", t=time.time())
                     next_fb = time.monotonic() + 0.5
                 if not busy:
                     stop.wait(0.002)
         finally:
-            for t in tokens:
-                t.undeclare()
+            desk.close()
     log.info("planner %s stopped", instance)
 
 

@@ -1,0 +1,84 @@
+"""The planner side of the goal protocol, shared by every planner service.
+
+One queryable per action (``<ns>/planner/<action>``), one feedback publisher per action,
+one liveliness token per action. A ``start`` for a new goal replaces the active one (one
+planner, one goal at a time); a ``start`` for the active goal is acknowledged again (the
+ticker re-sends after a restart or a silence); a ``cancel`` for the active goal ends it;
+anything malformed is answered ``accepted: false`` and counted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from bt_engine.planning import Goal
+
+from .keys import Keys, Rejects, encode
+
+__all__ = ["GoalDesk"]
+
+
+class GoalDesk:
+    """Serves goals for ``actions``; ``active``/``goal`` say what the planner should do now."""
+
+    def __init__(self, session, keys: Keys, actions: tuple[str, ...], instance: str, rejects: Rejects, log,
+                 on_end: Callable[[str, Goal], None] | None = None) -> None:
+        import zenoh
+
+        self.keys, self.instance, self.rejects, self.log = keys, instance, rejects, log
+        self.on_end = on_end  # called when the active goal is cancelled or replaced
+        self.queryables = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in actions}
+        self.publishers = {a: session.declare_publisher(keys.feedback(a)) for a in actions}
+        self.tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
+        self.active: str | None = None
+        self.goal: Goal | None = None
+
+    def feedback(self, action: str, goal_id: int, state: str, error: str = "", **extra) -> None:
+        """Publish the state of a goal."""
+        self.publishers[action].put(encode("feedback", goal_id=goal_id, state=state, planner=self.instance,
+                                           error=error, **extra))
+
+    def end(self) -> None:
+        """Forget the active goal (after telling ``on_end``)."""
+        if self.active is not None and self.goal is not None and self.on_end is not None:
+            self.on_end(self.active, self.goal)
+        self.active, self.goal = None, None
+
+    def serve_pending(self) -> bool:
+        """Answer every query waiting; True when there was one."""
+        busy = False
+        for action, q in self.queryables.items():
+            while (query := q.try_recv()) is not None:
+                self._serve(action, query)
+                busy = True
+        return busy
+
+    def _serve(self, action: str, query) -> None:
+        with query:
+            msg = self.rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
+            if msg is None or msg["action"] != action:
+                query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
+                                                   planner=self.instance, msg="malformed goal"))
+                return
+            gid = msg["goal_id"]
+            mine = self.goal is not None and self.goal.goal_id == gid and self.active == action
+            if msg["op"] == "cancel":
+                if mine:
+                    self.end()
+                    self.feedback(action, gid, "cancelled")
+                    self.log.info("%s: goal %d cancelled", action, gid)
+                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=self.instance))
+                return
+            if not mine:
+                self.end()  # one planner, one goal: a new goal replaces the old one
+                self.active = action
+                self.goal = Goal(action, msg.get("task", ""), msg.get("postcondition", ""), goal_id=gid,
+                                 params=msg.get("params", {}))
+                self.log.info("%s: goal %d accepted", action, gid)
+            query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=self.instance))
+            self.feedback(action, gid, "accepted")
+
+    def close(self) -> None:
+        """Drop the liveliness tokens."""
+        for t in self.tokens:
+            t.undeclare()
