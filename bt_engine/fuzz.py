@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import random
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from .compiler import Construction, compile_condition, compile_mission
@@ -25,7 +25,7 @@ from .planning import Feedback, Goal, PlannerRegistry
 from .semantics import holds
 from .status import Status
 
-__all__ = ["Episode", "FuzzReport", "World", "fuzz", "random_mission", "replay", "shrink"]
+__all__ = ["Episode", "FuzzReport", "World", "fuzz", "fuzz_random", "random_mission", "replay", "shrink"]
 
 
 def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
@@ -141,25 +141,19 @@ def run_episode(mission: Mission, construction: Construction, seed: int, disturb
     tree = compile_mission(mission, construction)
     reg = PlannerRegistry()
     reg.register("*", lambda a: _WorldPlanner(world, a))
-    tree.bind(reg)
+    tree.bind(reg).record(keys=mission.propositions)
     states: list[dict[str, bool]] = []
-    trace: list[dict[str, bool]] = []
-    keys = mission.propositions
     st = Status.RUNNING
     for _ in range(mission.time_limit + 1):
         s = dict(world.state)
         states.append(s)
-        trace.append(tree.trace_step(s) if not keys else {**{k: s[k] for k in keys}, **_acts(tree, s)})
         st = tree.tick(s)
         if st is not Status.RUNNING:
             break
         world.step()
+    trace = tree.trace or []
     sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
     return Episode(seed, st, states, trace, sat)
-
-
-def _acts(tree, s: Mapping[str, bool]) -> dict[str, bool]:
-    return {a.name: bool(a.poc(s)) for a in tree.actions}
 
 
 def fuzz(
@@ -291,18 +285,11 @@ def fuzz_random(
 
 def replay(mission: Mission, construction: Construction, states: list[dict[str, bool]]) -> Episode:
     """Tick a fresh tree (actions passive) on ``states``; the episode it gives."""
-    tree = compile_mission(mission, construction)
-    trace = []
-    st = Status.RUNNING
-    used = []
-    for s in states:
-        used.append(s)
-        trace.append({**s, **_acts(tree, s)})
-        st = tree.tick(s)
-        if st is not Status.RUNNING:
-            break
+    tree = compile_mission(mission, construction).record()
+    st = tree.run(states)
+    trace = tree.trace or []
     sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
-    return Episode(-1, st, used, trace, sat)
+    return Episode(-1, st, states[: len(trace)], trace, sat)
 
 
 def _violates(mission: Mission, construction: Construction, states: list[dict[str, bool]]) -> Episode | None:
@@ -341,10 +328,3 @@ def shrink(mission: Mission, construction: Construction, states: list[dict[str, 
             if changed:
                 break
     return best
-
-
-def iter_random_missions(seed: int, count: int, **kw) -> Iterator[Mission]:
-    """``count`` random missions from one seed."""
-    rng = random.Random(seed)
-    for _ in range(count):
-        yield random_mission(rng, **kw)

@@ -313,7 +313,9 @@ def variant_mission(m: Mission, name: str) -> Mission:
         _shift(exc, m.source, text, m.origin)
         raise
     locations = dict(m.locations)
-    pos = m.source.find(text) if text and "\n" not in text else -1
+    from .mission import _locate
+
+    pos = _locate(m.source, text)
     if pos >= 0:
         locations[""] = pos
     return replace(m, name=f"{m.name}.{name}", formula=formula, expr=expr, locations=locations, variants={})

@@ -119,10 +119,15 @@ def _from_formula_text(text: str, origin: str = "<formula>", syntax: str = "auto
     return Mission(name="mission", formula=doc.formula, expr=expr, definitions=doc.definitions, source=text, origin=origin)
 
 
+def _locate(file_text: str, value: str) -> int:
+    """Offset of a one-line TOML string's text in the file, or −1 (multi-line or escaped)."""
+    return file_text.find(value) if value and "\n" not in value else -1
+
+
 def _shift(exc: ParseError | MissionGrammarError, file_text: str, value: str, origin: str) -> None:
     """Point an error inside a TOML string at its place in the file."""
     exc.origin = origin
-    pos = file_text.find(value) if value and "\n" not in value else -1
+    pos = _locate(file_text, value)
     if exc.span is None or pos < 0:
         exc.source = value if exc.span else ""
         return
@@ -197,8 +202,8 @@ def _from_file(path: Path) -> Mission:
             raise
         defs[tname] = f
         names[f] = tname
-        if "\n" not in ftext and text.find(ftext) >= 0:
-            locations[tname] = text.find(ftext)
+        if (pos := _locate(text, ftext)) >= 0:
+            locations[tname] = pos
         if "t_task_max" in tdef:
             action_max[task.action] = _int(tdef, "t_task_max", torigin, 0, 1)
     try:
@@ -215,8 +220,8 @@ def _from_file(path: Path) -> Mission:
     vocab = data.get("vocabulary")
     if vocab is not None and (not isinstance(vocab, list) or not all(isinstance(v, str) for v in vocab)):
         raise MissionFileError("'vocabulary' must be a list of proposition names", origin=origin)
-    if "\n" not in formula_text and text.find(formula_text) >= 0:
-        locations[""] = text.find(formula_text)
+    if (pos := _locate(text, formula_text)) >= 0:
+        locations[""] = pos
     planners = data.get("planners")
     if planners is not None and (not isinstance(planners, dict) or not all(isinstance(v, str) for v in planners.values())):
         raise MissionFileError("'planners' must be a table of Action_X = \"planner name\"", origin=origin)

@@ -22,7 +22,7 @@ from .errors import TraceError
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until, atoms
 from ._deep import deep
 
-__all__ = ["Trace", "TraceLike", "evaluate", "holds", "truth_table"]
+__all__ = ["Trace", "TraceLike", "evaluate", "holds"]
 
 
 class Trace:
@@ -175,9 +175,3 @@ def holds(formula: Formula, trace: TraceLike, at: int = 0) -> bool:
     if not 0 <= at < len(vec):
         raise TraceError(f"position {at} is outside the trace of {len(vec)} steps")
     return bool(vec[at])
-
-
-def truth_table(formula: Formula, trace: TraceLike) -> list[tuple[Formula, list[bool]]]:
-    """Every distinct subformula with its verdict at each step, children first (for explain)."""
-    table = evaluate(formula, trace)
-    return [(f, [bool(x) for x in v]) for f, v in table.items()]

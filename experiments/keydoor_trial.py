@@ -92,14 +92,15 @@ class _Video:
             self.writer.release()
 
 
+_PANEL_KINDS = {"mission", "finally", "task", "selector", "action"}
+
+
 def _compact(tree) -> str:
-    """The tree's status lines, without the task internals (a video panel is small)."""
-    keep = {"mission", "finally", "task", "sequence", "selector", "parallel", "action"}
-    lines = []
-    for node, line in zip(tree.nodes, to_ascii(tree, statuses=True, unicode=False).splitlines()):
-        if node.kind in keep and (node.kind != "parallel" or node.name == "∧") and node.name not in ("U",) or node.kind == "mission":
-            lines.append(line)
-    return "\n".join(lines)
+    """The tree's status lines without the task internals (a video panel is small): no
+    sequences or conditions, and of the parallels only the mission's ∧."""
+    lines = to_ascii(tree, statuses=True, unicode=False).splitlines()
+    return "\n".join(line for node, line in zip(tree.nodes, lines)
+                     if node.kind in _PANEL_KINDS or (node.kind == "parallel" and node.name == "∧"))
 
 
 def run_trial(

@@ -9,16 +9,15 @@ reports an error (NoErr false), as the paper's NoErr proposition does.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from sim.keydoor.layout import BLOCKS, PASSIVE
 
-from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, down_pose, interpolate
+from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, down_pose
 
-__all__ = ["SKILLS", "Place", "SkillError", "plan_pick_place", "skill_targets"]
+__all__ = ["SKILLS", "Place", "Plan", "SkillError", "plan_pick_place", "skill_targets"]
 
 HOVER = 0.18  # gripper height above the table while carrying
 GRASP_DROP = 0.006  # below the object's centre: fingers close around its middle
@@ -107,9 +106,3 @@ SKILLS = {
     "Action_KeyDoorPassive": "MoveKeyDoorPassive",
     "Action_PrizePassive": "MovePrizePassive",
 }
-
-
-def steps(plan: Plan, kin: ArmKinematics) -> Iterator[tuple[int, np.ndarray, float]]:
-    """(index, arm target, gripper) per control step of a plan."""
-    for i, (arm, g) in enumerate(interpolate(kin.arm(), plan.waypoints)):
-        yield i, arm, g
