@@ -5,6 +5,14 @@ one liveliness token per action. A ``start`` for a new goal replaces the active 
 planner, one goal at a time); a ``start`` for the active goal is acknowledged again (the
 ticker re-sends after a restart or a silence); a ``cancel`` for the active goal ends it;
 anything malformed is answered ``accepted: false`` and counted.
+
+Dead-man rule: when the ticker's liveliness token (``<ns>/@alive/ticker``) goes away — the
+ticker exited, was killed, or was cut off for longer than the Zenoh lease — the active goal
+is dropped and the skill stopped: no robot keeps moving for a mission nobody supervises. A
+ticker that comes back re-sends its goal (services/remote.py) and the planner takes it up.
+
+The desk also owns the planner process's :class:`~services.health.Health` (goals in,
+feedback out; the planner counts the rest through ``desk.health``).
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ from collections.abc import Callable
 
 from bt_engine.planning import Goal
 
+from .health import Health
 from .keys import Keys, Rejects, encode
 
 __all__ = ["GoalDesk"]
@@ -32,11 +41,21 @@ class GoalDesk:
         self.tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
         self.active: str | None = None
         self.goal: Goal | None = None
+        self.health = Health(session, keys, "planner", instance, rejects)
+        self._ticker_gone = False  # set from a Zenoh thread, acted on in serve_pending
+        self._ticker_sub = session.liveliness().declare_subscriber(keys.alive("ticker"), self._on_ticker, history=True)
+
+    def _on_ticker(self, sample) -> None:
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._ticker_gone = True
 
     def feedback(self, action: str, goal_id: int, state: str, error: str = "", **extra) -> None:
         """Publish the state of a goal."""
         self.publishers[action].put(encode("feedback", goal_id=goal_id, state=state, planner=self.instance,
                                            error=error, **extra))
+        self.health.sent("feedback")
 
     def end(self) -> None:
         """Forget the active goal (after telling ``on_end``)."""
@@ -47,8 +66,14 @@ class GoalDesk:
     def serve_pending(self) -> bool:
         """Answer every query waiting; True when there was one."""
         busy = False
+        if self._ticker_gone:
+            self._ticker_gone = False
+            if self.active is not None and self.goal is not None:
+                self.log.warning("%s: the ticker is gone: goal %d dropped, skill stopped", self.active, self.goal.goal_id)
+                self.end()
         for action, q in self.queryables.items():
             while (query := q.try_recv()) is not None:
+                self.health.got("goal")
                 self._serve(action, query)
                 busy = True
         return busy
@@ -79,6 +104,8 @@ class GoalDesk:
             self.feedback(action, gid, "accepted")
 
     def close(self) -> None:
-        """Drop the liveliness tokens."""
+        """Stop the health beat, drop the liveliness tokens."""
+        self.health.close()
+        self._ticker_sub.undeclare()
         for t in self.tokens:
             t.undeclare()

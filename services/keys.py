@@ -90,6 +90,13 @@ class Keys:
     def bt_result(self) -> str:
         return f"{self.ns}/bt/result"
 
+    def health(self, service: str, instance: str) -> str:
+        return f"{self.ns}/health/{service}/{instance}"
+
+    @property
+    def health_all(self) -> str:
+        return f"{self.ns}/health/**"
+
     def alive(self, service: str, *names: str) -> str:
         return "/".join([f"{self.ns}/@alive/{service}", *names])
 
@@ -155,6 +162,12 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     "result": {
         "outcome": ((str,), _REQ), "trace_satisfies": ((bool, type(None)), _REQ), "ticks": ((int,), _REQ),
         "mission": ((str,), _REQ), "t": (_NUM, _OPT),
+    },
+    # every service -> observers, once a second: counters since start (services/health.py)
+    "health": {
+        "service": ((str,), _REQ), "instance": ((str,), _REQ), "pid": ((int,), _REQ), "t": (_NUM, _REQ),
+        "uptime": (_NUM, _REQ), "cpu": (_NUM, _REQ), "rss_max": ((int,), _REQ), "rx": ((dict,), _REQ),
+        "tx": ((dict,), _REQ), "rejected": ((dict,), _REQ),
     },
 }
 
@@ -296,10 +309,17 @@ def _check_trace(m: Mapping[str, Any]) -> None:
     _bool_map("trace", "step", m["step"])
 
 
+def _check_health(m: Mapping[str, Any]) -> None:
+    for name in ("rx", "tx", "rejected"):
+        for k, n in m[name].items():
+            if not isinstance(k, str) or isinstance(n, bool) or not isinstance(n, int):
+                raise BadMessage(f"health: {name!r} must map names to counts")
+
+
 _CHECKS = {
     "camera": _check_camera, "joints": _check_joints, "cmd": _check_cmd, "move": _check_move, "control": _check_control,
     "props": _check_props, "detections": _check_dets, "goal": _check_goal, "feedback": _check_feedback,
-    "status": _check_status, "trace": _check_trace,
+    "status": _check_status, "trace": _check_trace, "health": _check_health,
 }
 
 

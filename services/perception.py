@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .health import Health
 from .keys import Keys, Rejects, encode
 
 __all__ = ["main"]
@@ -33,6 +34,7 @@ def main(conf, ns: str) -> None:
         props_pub = session.declare_publisher(keys.props("perception"))
         dets_pub = session.declare_publisher(keys.detections)
         token = session.liveliness().declare_token(keys.alive("perception", "keydoor"))
+        health = Health(session, keys, "perception", "keydoor", rejects)
         log.info("perception up")
         try:
             while not stop:
@@ -40,6 +42,7 @@ def main(conf, ns: str) -> None:
                 if s is None:
                     stop.wait(0.005)
                     continue
+                health.got("camera")
                 msg = rejects.decode("camera", s.payload, str(s.key_expr))
                 if msg is None:
                     continue
@@ -53,12 +56,17 @@ def main(conf, ns: str) -> None:
                 except Exception as exc:  # noqa: BLE001 - a frame that fits the schema but breaks the maths
                     rejects.add(f"{s.key_expr} (unusable frame)", exc)
                     continue
+                if perception.valid_at is None:
+                    continue  # no frame without the arm in view yet (a restart mid-action): nothing known to say
                 seq += 1
                 props_pub.put(encode("props", seq=seq, t=time.time(), props=dict(props), valid_at=perception.valid_at))
                 dets = {n: {"x": d.x, "y": d.y, "top": d.top, "area": d.area, "pixel": list(d.pixel),
                             "confidence": d.confidence} for n, d in perception.detections.items()}
                 dets_pub.put(encode("detections", seq=seq, t=time.time(), dets=dets))
+                health.sent("props")
+                health.sent("detections")
         finally:
+            health.close()
             token.undeclare()
     log.info("perception stopped after %d frames (%d with the arm in view)", perception.frames, perception.skipped)
 

@@ -77,6 +77,8 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
             nonlocal seq
             a, goal = desk.active, desk.goal
             if a is not None and not started["yes"] and have_joints and have_dets:
+                r = goal.params.get("retries", 2)  # re-plans per goal (the baseline asks for 0)
+                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else 2
                 planners[a].start(goal, {})
                 started["yes"] = True
             if a is not None and started["yes"]:
@@ -86,6 +88,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 desk.feedback(a, goal.goal_id, "accepted", t=time.time())
             seq += 1
             props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors}))
+            desk.health.sent("props")
 
         next_props = time.monotonic()
         try:
@@ -93,6 +96,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 busy = desk.serve_pending()
                 d = dets_sub.try_recv()
                 if d is not None:
+                    desk.health.got("detections")
                     msg = rejects.decode("detections", d.payload, str(d.key_expr))
                     if msg is not None:
                         seen = {n: Detection(n, float(v["x"]), float(v["y"]), float(v["top"]), int(v.get("area", 0)),
@@ -101,6 +105,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                         have_dets = True
                 latest = None
                 while (s := joints_sub.try_recv()) is not None:
+                    desk.health.got("joints")
                     m = rejects.decode("joints", s.payload, str(s.key_expr))
                     if m is not None:
                         latest = m
@@ -120,6 +125,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                     if moving or started["yes"]:
                         cmd_pub.put(encode("cmd", arm=[float(x) for x in arm], gripper=float(g), source=instance,
                                            step=step))
+                        desk.health.sent("cmd")
                     if polled:
                         poll()
                         next_props = time.monotonic() + 0.5

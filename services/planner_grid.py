@@ -90,6 +90,7 @@ def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[floa
                 busy = desk.serve_pending()
                 latest = None
                 while (s := props_sub.try_recv()) is not None:
+                    desk.health.got("props")
                     m = rejects.decode("props", s.payload, str(s.key_expr))
                     if m is not None:
                         latest = m
@@ -104,6 +105,7 @@ def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[floa
                     if cell is not None and cell not in terminal[a]:
                         move_pub.put(encode("move", action=ACTIONS[policies[a][cell]], step=latest["seq"],
                                             source=instance))
+                        desk.health.sent("move")
                     desk.feedback(a, gid, "running", t=time.time())
                     next_fb = time.monotonic() + 0.5
                 elif a is not None and time.monotonic() >= next_fb:

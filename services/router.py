@@ -7,7 +7,8 @@ from __future__ import annotations
 import argparse
 
 from .common import Stop, add_config_arguments, make_config, setup_logging
-from .keys import DEFAULT_PORT, Keys
+from .health import Health
+from .keys import DEFAULT_PORT, Keys, Rejects
 
 __all__ = ["main"]
 
@@ -20,9 +21,11 @@ def main(conf, ns: str) -> None:
     stop = Stop()
     with zenoh.open(conf) as session:
         token = session.liveliness().declare_token(Keys(ns).alive("router"))
+        health = Health(session, Keys(ns), "router", str(session.zid()), Rejects(log))
         log.info("router %s up: %s", session.zid(), conf.get_json("listen/endpoints"))
         while not stop.wait(1.0):
             pass
+        health.close()
         token.undeclare()
     log.info("router stopped")
 
@@ -31,5 +34,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     add_config_arguments(ap)
     args = ap.parse_args()
-    listen = args.listen or [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+    # The loopback default only without --config: a config file's own listen endpoints stand.
+    listen = args.listen or (None if args.config else [f"tcp/127.0.0.1:{DEFAULT_PORT}"])
     main(make_config("router", args.connect, listen, args.config), args.ns)

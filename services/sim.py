@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .health import Health
 from .keys import Keys, Rejects, encode
 
 __all__ = ["main"]
@@ -49,6 +50,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
         joints_pub = session.declare_publisher(keys.sim_joints)
         state_pub = session.declare_publisher(keys.sim_state)
         token = session.liveliness().declare_token(keys.alive("sim", "keydoor"))
+        health = Health(session, keys, "sim", "keydoor", rejects)
         log.info("FetchKeyDoor-v1 seed %d, %.0f steps/s, a camera frame every %d steps", seed, rate, camera_every)
 
         def act() -> None:
@@ -63,6 +65,8 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
                 depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
                 intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
                 arm_in_view=bool(u.arm_in_view(f))))
+            health.sent("camera")
+            health.sent("state")
             frames += 1
             poses = u.block_poses()
             state_pub.put(encode("state", step=step, t=step / 20.0,
@@ -71,6 +75,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
 
         def serve(query) -> None:
             nonlocal step, arm, gripper
+            health.got("control")
             with query:
                 msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
                 if msg is None:
@@ -102,20 +107,20 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
             while not stop:
                 while (q := control.try_recv()) is not None:
                     serve(q)
-                latest = None
+                latest = None  # the last valid command (a malformed one never hides a good one)
                 while (s := cmd_sub.try_recv()) is not None:
-                    latest = s
+                    health.got("cmd")
+                    latest = rejects.decode("cmd", s.payload, str(s.key_expr)) or latest
                 if latest is not None:
-                    msg = rejects.decode("cmd", latest.payload, str(latest.key_expr))
-                    if msg is not None:
-                        arm = np.asarray(msg["arm"], dtype=float)
-                        gripper = float(np.clip(msg["gripper"], -1.0, 1.0))
+                    arm = np.asarray(latest["arm"], dtype=float)
+                    gripper = float(np.clip(latest["gripper"], -1.0, 1.0))
                 act()
                 step += 1
                 qpos = u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
                 root = u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
                 joints_pub.put(encode("joints", step=step, t=step / 20.0, names=names,
                                       qpos=[float(x) for x in qpos], root=[float(x) for x in root]))
+                health.sent("joints")
                 if step % camera_every == 0:
                     publish_frame()
                 next_t += period
@@ -125,6 +130,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
                 else:
                     next_t = time.monotonic()  # rendering took longer than a period: do not burst
         finally:
+            health.close()
             token.undeclare()
             env.close()
     log.info("sim stopped after %d steps, %d frames", step, frames)

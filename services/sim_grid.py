@@ -17,6 +17,7 @@ import random
 import time
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .health import Health
 from .keys import Keys, Rejects, encode
 
 __all__ = ["main"]
@@ -41,13 +42,16 @@ def main(conf, ns: str, seed: int = 1, rate: float = 4.0, p_in: float = 0.9, sta
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
         props_pub = session.declare_publisher(keys.props("sim"))
         token = session.liveliness().declare_token(keys.alive("sim", "gridworld"))
+        health = Health(session, keys, "sim", "gridworld", rejects)
         log.info("grid world p_in %.2f seed %d, %.1f steps/s, mouse on %s", p_in, seed, rate, CELLS[world.cell])
 
         def publish() -> None:
             props_pub.put(encode("props", seq=step, t=time.time(), props={k: bool(v) for k, v in world.state.items()}))
+            health.sent("props")
 
         def serve(query) -> None:
             nonlocal step
+            health.got("control")
             with query:
                 msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
                 if msg is None:
@@ -89,6 +93,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 4.0, p_in: float = 0.9, sta
                         break
                 action = None
                 while (s := move_sub.try_recv()) is not None:
+                    health.got("move")
                     m = rejects.decode("move", s.payload, str(s.key_expr))
                     if m is not None and m["step"] == step:
                         action = ACTIONS.index(m["action"])
@@ -101,6 +106,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 4.0, p_in: float = 0.9, sta
                 if time.monotonic() - next_t > period:
                     next_t = time.monotonic()
         finally:
+            health.close()
             token.undeclare()
     log.info("grid sim stopped after %d steps", step)
 

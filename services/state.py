@@ -4,7 +4,10 @@ Each source (``<ns>/props/<source>``) sends a map of propositions; the store kee
 map of each source and when it arrived (the receiver's monotonic clock, so clocks of other
 machines never matter). A source whose last message is older than its bound is *stale*.
 
-The rule for a stale source's propositions (docs/keys.md § Staleness says why):
+First the ticker **pauses**: for up to ``hold`` seconds of staleness it skips its ticks (no
+tick, no trace step, planners keep their goals), so a sensor restarting, or looking at the
+robot's own arm, delays the mission instead of failing it. A source stale for longer than
+that gets the conservative values below (docs/keys.md § Staleness says why):
 
 - an atom that occurs in the mission formula only positively (under an even number of ¬)
   evaluates to **false**;
@@ -62,6 +65,7 @@ class PropStore:
     formula: Formula
     bounds: Mapping[str, float] = field(default_factory=dict)
     default_bound: float = 3.0
+    hold: float = 30.0  # seconds a stale source pauses the ticker before its conservative values apply
     sources: dict[str, _Source] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -83,6 +87,8 @@ class PropStore:
     def state(self, now: float) -> tuple[dict[str, bool] | None, list[str]]:
         """(the state vector, the stale sources); the state is None when the tick must be skipped."""
         stale = set(self.stale(now))
+        if any(now - self.sources[s].received - self.bound(s) < self.hold for s in stale):
+            return None, sorted(stale)  # pause: a source just went quiet
         state: dict[str, bool] = {}
         skip = False
         for name, src in sorted(self.sources.items(), key=lambda kv: kv[0] in stale):

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .health import Health
 from .keys import Keys, Rejects, encode
 
 __all__ = ["main"]
@@ -25,7 +26,7 @@ __all__ = ["main"]
 def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = None,
          wait_for: tuple[str, ...] = ("perception", "planner"), bounds: dict[str, float] | None = None,
          wait_timeout: float = 300.0, video: str | None = None, max_ticks: int | None = None,
-         linger: float = 1.0, react: bool = False) -> int:
+         linger: float = 1.0, react: bool = False, hold: float = 30.0) -> int:
     import zenoh
 
     from bt_engine import PlannerRegistry, compile_mission, holds, load_mission
@@ -42,10 +43,10 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     outdir = Path(out) if out else None
     if outdir:
         outdir.mkdir(parents=True, exist_ok=True)
-    sink = (outdir / "trace.jsonl").open("w", encoding="utf-8") if outdir else None
+    sink = _open_trace(outdir / "trace.jsonl", log) if outdir else None
     tree.record(sink)
     rejects = Rejects(log)
-    store = PropStore(m.formula, bounds or {"perception": 3.0, "planner": 10.0})
+    store = PropStore(m.formula, bounds or {"perception": 3.0, "planner": 10.0}, hold=hold)
     limit = max_ticks or m.time_limit
     rc = 3
     with zenoh.open(conf) as session:
@@ -55,6 +56,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         # (the fixed-period ticks go on); the callback only sets an event.
         wake = threading.Event()
         wake_sub = session.declare_subscriber(keys.props_all, lambda _s: wake.set()) if react else None
+        health = Health(session, keys, "ticker", m.name, rejects)
         status_pub = session.declare_publisher(keys.bt_status)
         trace_pub = session.declare_publisher(keys.bt_trace)
         vid = _VideoTap(session, keys, outdir / "video.mp4" if video else None, tree) if video else None
@@ -69,6 +71,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                 s = props_sub.try_recv()
                 if s is None:
                     return
+                health.got("props")
                 key = str(s.key_expr)
                 msg = rejects.decode("props", s.payload, key)
                 if msg is not None:
@@ -96,11 +99,13 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                 else:
                     status = tree.tick(state)
                     trace_pub.put(encode("trace", tick=tree.ticks - 1, step=tree.trace[-1]))
+                    health.sent("trace")
                 running = sorted(a.name for a in tree.actions if a.status.value == "RUNNING")
                 status_pub.put(encode(
                     "status", tick=tree.ticks, t=time.time(), status=tree.status.value, statuses=tree.statuses(),
                     stale=stale, running=running, mission=m.name,
                     planners={n: r.describe() for n, r in remotes.items()}, rejected=dict(rejects.counts)))
+                health.sent("status")
                 if vid:
                     vid.add(tree, stale)
                 if tree.done:
@@ -130,6 +135,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                         break
                 rc = 0 if outcome == "SUCCESS" else 1
         finally:
+            health.close()
             for a in tree.actions:
                 a._stop()  # cancel goals still out there
             for r in remotes.values():
@@ -142,6 +148,20 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                 wake_sub.undeclare()
             token.undeclare()
     return rc
+
+
+def _open_trace(path: Path, log):
+    """``path`` opened for writing; an earlier run's trace there is kept as trace.N.jsonl.
+
+    A ticker restarted with the same ``--out`` must not truncate what its predecessor wrote.
+    """
+    if path.exists() and path.stat().st_size > 0:
+        n = 1
+        while (old := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
+            n += 1
+        path.rename(old)
+        log.warning("an earlier trace was in %s: kept as %s", path.parent, old.name)
+    return path.open("w", encoding="utf-8")
 
 
 def props_sub_pending(wake: threading.Event, until: float, stop) -> bool:
@@ -215,10 +235,13 @@ if __name__ == "__main__":
     ap.add_argument("--out", help="directory for trace.jsonl and summary.json")
     ap.add_argument("--wait-for", default="perception,planner", help="sources to hear from before the first tick")
     ap.add_argument("--stale", default="perception=3,planner=10", help="staleness bound per source, seconds")
+    ap.add_argument("--hold", type=float, default=30.0,
+                    help="seconds a stale source pauses the ticking before its conservative values apply (default 30)")
     ap.add_argument("--video", action="store_true", help="write OUT/video.mp4 (head camera + live tree)")
     ap.add_argument("--max-ticks", type=int)
     ap.add_argument("--react", action="store_true", help="also tick at once when propositions arrive")
     args = ap.parse_args()
     raise SystemExit(main(config_from_args(args), args.ns, args.mission, args.period, args.out,
                           tuple(filter(None, args.wait_for.split(","))), _bounds(args.stale),
-                          video=args.video and bool(args.out), max_ticks=args.max_ticks, react=args.react))
+                          video=args.video and bool(args.out), max_ticks=args.max_ticks, react=args.react,
+                          hold=args.hold))

@@ -15,14 +15,15 @@ import subprocess
 import sys
 import time
 
-import msgpack
 import pytest
 
 from bt_engine import holds, load_mission
 from bt_engine.traceio import read_trace
+from services.keys import Keys
 from services.launch import ROOT, Stack
 
 from .conftest import MISSIONS
+from .flood import ACTIONS_KD, HealthWatch, dropped_on, flood
 
 pytestmark = pytest.mark.sim
 
@@ -61,36 +62,33 @@ def test_plain_client_reads_props_and_disturbs(stack):
     assert "sim: tick" in p.stdout and "moved the prize" in p.stdout
 
 
-def _flood(st) -> None:
-    """Malformed payloads on every key some service subscribes to or serves."""
+def _flood(st) -> dict[str, dict[str, int]]:
+    """Malformed payloads on every key some service subscribes to or serves (tests/flood.py);
+    returns what each service says it dropped, per source, from its health beat."""
     from services.keys import Keys
 
-    k = Keys(st.ns)
-    junk = [b"", b"\x00\xff\x13 random bytes", msgpack.packb({"v": 1, "seq": 1})[:-1],
-            msgpack.packb({"v": 99, "seq": 1, "t": 0.0, "props": {"NoErr": True}}), msgpack.packb([1, 2, 3]),
-            msgpack.packb({"v": 1, "seq": "x", "t": 0.0, "props": {"NoErr": "yes"}})]
-    pub_keys = [k.sim_cmd, k.camera("head"), k.sim_joints, k.detections, k.props("perception"), k.props("planner"),
-                k.props("intruder")] + [k.feedback(a) for a in ("Action_KeyStacked", "Action_KeyDoorPassive",
-                                                              "Action_PrizePassive")]
-    query_keys = [k.sim_control] + [k.planner(a) for a in ("Action_KeyStacked", "Action_KeyDoorPassive",
-                                                            "Action_PrizePassive")]
+    keys = Keys(st.ns)
     with _session(st) as s:
-        for _ in range(3):
-            for key in pub_keys:
-                for j in junk:
-                    s.put(key, j)
-            for key in query_keys:
-                for j in junk[1:]:
-                    list(s.get(key, payload=j, timeout=3.0))
-        time.sleep(0.5)
+        watch = HealthWatch(s, keys)
+        flood(s, keys, "keydoor", per_key=30)
+        time.sleep(2.5)  # the next health beats carry the counts
+        drops = {svc: watch.rejected(svc) for svc in ("sim", "perception", "planner")}
+        watch.close()
+    return drops
 
 
 def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
     out = tmp_path / "run"
     stack.start("ticker", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
     assert stack.wait_log("planner", "goal", 90), stack.log("planner") + stack.log("ticker")
-    _flood(stack)
-    time.sleep(4)  # well inside the first pick-and-place
+    drops = _flood(stack)
+    keys = Keys(stack.ns)
+    for svc, key in (("sim", keys.sim_cmd), ("sim", keys.sim_control), ("perception", keys.camera("head")),
+                     ("planner", keys.sim_joints), ("planner", keys.detections)):
+        assert dropped_on(drops[svc], key) > 0, f"{svc} counted no drop on {key}: {drops[svc]}"
+    for a in ACTIONS_KD:
+        assert dropped_on(drops["planner"], keys.planner(a)) == 30 // 4, drops["planner"]  # every bad goal answered
+    time.sleep(2)  # well inside the first pick-and-place
     stack.kill("planner", signal.SIGKILL)
     stack.start("planner2", "planner", "--instance", "p2")
     assert stack.wait_log("planner2", "accepted", 90), stack.log("planner2") + stack.log("ticker")
@@ -104,7 +102,8 @@ def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
     assert summary["trace_satisfies"] is True
     steps = read_trace((out / "trace.jsonl").open(), "trace")
     assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
-    assert summary["rejected"], "the ticker counted no malformed messages"
+    for key in [keys.props("perception"), keys.props("planner"), keys.props("intruder")] + [keys.feedback(a) for a in ACTIONS_KD]:
+        assert dropped_on(summary["rejected"], key) > 0, f"the ticker counted no drop on {key}: {summary['rejected']}"
     for name in ("router", "sim", "perception", "planner2"):
         assert stack.alive(name), f"{name} died:\n{stack.log(name)[-2000:]}"
     for name in ("sim", "perception", "planner", "ticker"):  # planner: the one killed after the flood

@@ -79,7 +79,7 @@ def test_polarities():
 
 def test_stale_positive_atoms_read_false():
     m = load_mission(MISSIONS / "keydoor.toml")
-    s = PropStore(m.formula, {"perception": 1.0})
+    s = PropStore(m.formula, {"perception": 1.0}, hold=0.0)
     s.update("perception", {"KeyStacked": True, "Extra": True}, now=0.0)
     s.update("planner", {"NoErr": True}, now=0.0)
     state, stale = s.state(0.5)
@@ -90,15 +90,28 @@ def test_stale_positive_atoms_read_false():
 
 
 def test_stale_negative_atoms_read_true_and_mixed_skip():
-    s = PropStore(parse("∧ (U ¬Fire Cheese) (F ¬Wet)"), {"a": 1.0})
+    s = PropStore(parse("∧ (U ¬Fire Cheese) (F ¬Wet)"), {"a": 1.0}, hold=0.0)
     s.update("a", {"Wet": False, "Cheese": True}, now=0.0)
     state, _ = s.state(5.0)
     assert state == {"Wet": True, "Cheese": False}
     s.update("a", {"Fire": False}, now=0.0)
-    s2 = PropStore(parse("∨ (U ¬Fire Cheese) Fire"), {"a": 1.0})
+    s2 = PropStore(parse("∨ (U ¬Fire Cheese) Fire"), {"a": 1.0}, hold=0.0)
     s2.update("a", {"Fire": False}, now=0.0)
     assert s2.state(5.0)[0] is None
     assert s2.state(0.5)[0] == {"Fire": False}
+
+
+def test_a_stale_source_pauses_before_its_conservative_values():
+    m = load_mission(MISSIONS / "keydoor.toml")
+    s = PropStore(m.formula, {"perception": 1.0, "planner": 100.0}, hold=5.0)
+    s.update("perception", {"KeyStacked": True}, now=0.0)
+    s.update("planner", {"NoErr": True}, now=0.0)
+    assert s.state(0.5)[0] == {"KeyStacked": True, "NoErr": True}
+    assert s.state(3.0) == (None, ["perception"])  # stale for 2 s: no tick
+    state, stale = s.state(6.5)  # stale for 5.5 s > hold: the conservative value
+    assert stale == ["perception"] and state["KeyStacked"] is False
+    s.update("perception", {"KeyStacked": True}, now=6.6)  # back: ticks as usual
+    assert s.state(6.7)[0]["KeyStacked"] is True
 
 
 def test_arm_clear_copy_matches_the_env():
