@@ -127,6 +127,37 @@ def test_each_skill_on_seeded_scenes(env, seed):
         assert bool(u.evaluate()[pred][0]), f"{skill} did not make {pred} true"
 
 
+def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
+    """ArmDriver.retreat from down at the key: first straight up (gripper unchanged), then away."""
+    from perception.keydoor import detect
+    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.planner import ArmDriver
+    from planners.fetch.skills import HOVER, plan_pick_place, skill_targets
+    from sim.keydoor import env as kd
+
+    env.reset(seed=21)
+    u = env.unwrapped
+    kin = ArmKinematics(u)
+    settle(env)
+    f = u.capture_head()
+    pick, pz, drop, dz = skill_targets("StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
+    driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
+    driver.run("Action_KeyStacked", plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR))
+    down = driver.check_at - 30  # mid-descent, gripper still open
+    for _ in range(down):
+        arm, g = driver.next()
+        env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+    low = kin.ee_pose()
+    assert low.p[2] < HOVER - 0.05
+    driver.retreat()
+    lift = driver.lift(driver.target)
+    assert lift and all(w.gripper == driver.gripper for w in lift)
+    heights = [kin.ee_pose(w.arm).p for w in lift]
+    assert all(b[2] > a[2] for a, b in zip(heights, heights[1:])) and abs(heights[-1][2] - HOVER) < 0.02
+    assert all(np.hypot(*(p[:2] - low.p[:2])) < 0.03 for p in heights)  # straight up, not across the table
+    assert driver.lift(np.asarray(kd.ARM_CLEAR, dtype=float)) == []  # from the clear pose: nothing to lift
+
+
 def test_bt_trial_succeeds_and_its_trace_satisfies_the_mission(env, tmp_path):
     """An undisturbed trial with the compiled Ψ^KD tree: success, a satisfying trace, the files."""
     from experiments.keydoor_trial import run_trial

@@ -109,6 +109,14 @@ class ArmKinematics:
         """The current arm joint angles."""
         return self.qpos()[self.arm_idx]
 
+    def ee_pose(self, arm: np.ndarray | None = None) -> sapien.Pose:
+        """World pose of the gripper link for ``arm`` joints (default: the current arm)."""
+        q = self.qpos()
+        if arm is not None:
+            q[self.arm_idx] = arm
+        self.model.compute_forward_kinematics(q)
+        return self.art.get_root_pose() * self.model.get_link_pose(self.ee)
+
     def _fit(self, q: np.ndarray, near: np.ndarray) -> np.ndarray | None:
         """Wrap each angle to the copy nearest ``near`` (IK ignores 2π); None outside the limits."""
         q = near + (q - near + np.pi) % (2 * np.pi) - np.pi

@@ -15,11 +15,13 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+import sapien
 
 from bt_engine.planning import Feedback, Goal
+from sim.keydoor.layout import TABLE_Z
 
 from .motion import GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
-from .skills import SKILLS, Plan, SkillError, plan_pick_place, skill_targets
+from .skills import HOVER, SKILLS, Plan, SkillError, plan_pick_place, skill_targets
 
 __all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "planners_for", "retime"]
 
@@ -45,17 +47,32 @@ class ArmDriver:
     def __post_init__(self) -> None:
         self.target = np.array(self.clear, dtype=float)
 
+    def lift(self, start: np.ndarray) -> list[Waypoint]:
+        """Straight up to the carrying height, gripper unchanged, when the gripper is below it.
+
+        A plan or a retreat that begins mid-manipulation (a goal cancelled or re-sent, the
+        ticker gone) must not swing the arm across the table from down there.
+        """
+        pose = self.kin.ee_pose(start)
+        if pose.p[2] >= TABLE_Z + HOVER - 0.02:
+            return []
+        up = sapien.Pose(p=[float(pose.p[0]), float(pose.p[1]), TABLE_Z + HOVER], q=pose.q)
+        qs = self.kin.line(pose, up, start, 4)
+        return [Waypoint(q, self.gripper, 8) for q in qs] if qs else []
+
     def run(self, owner: str, plan: Plan) -> None:
-        """Start executing ``plan`` for ``owner``."""
-        self.queue = list(interpolate(self.kin.arm(), plan.waypoints))
+        """Start executing ``plan`` for ``owner`` (lifting first if the gripper is low)."""
+        start = self.kin.arm()
+        pre = self.lift(start)
+        self.queue = list(interpolate(start, pre + plan.waypoints))
         self.step_index = 0
         self.owner = owner
-        self.check_at = plan.grasp_check_after
+        self.check_at = plan.grasp_check_after + sum(w.steps for w in pre)
         self.grasp_failed = False
 
     def retreat(self) -> None:
-        """Abandon the current plan and go back to the clear pose with the gripper open."""
-        self.queue = list(interpolate(self.target, [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
+        """Abandon the current plan: up if low, then to the clear pose with the gripper open."""
+        self.queue = list(interpolate(self.target, self.lift(self.target) + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
         self.step_index = 0
         self.check_at = None
         self.owner = None
