@@ -2,6 +2,10 @@
 SIGTERM/SIGINT flag that lets the main loop leave its ``with zenoh.open(...)`` block (an
 unclosed session hangs interpreter exit).
 
+A config file comes from ``--config FILE`` or, for a process started by a supervisor or
+:class:`services.launch.Stack`, from ``$LTLFBT_ZENOH_CONFIG`` (one file per process: the
+secure profile gives every role its own, deploy/secure/ and docs/security.md).
+
 ``zenoh`` is imported inside the functions that need it, so importing this module is cheap.
 """
 
@@ -12,20 +16,31 @@ import json
 import logging
 import os
 import signal
+import sys
 import threading
 from pathlib import Path
 from typing import Any
 
 from .keys import DEFAULT_NS, DEFAULT_PORT
 
-__all__ = ["Stop", "add_config_arguments", "config_from_args", "make_config", "setup_logging"]
+__all__ = ["CONFIG_ENV", "ConfigError", "Stop", "add_config_arguments", "config_from_args", "make_config",
+           "setup_logging"]
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
+RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
+"""Clients' reconnection back-off (zenoh ``connect/retry``), also in deploy/zenoh/client.json5."""
+CONFIG_ENV = "LTLFBT_ZENOH_CONFIG"
+"""Environment variable naming a Zenoh config file for this process (when no ``--config``)."""
+
+
+class ConfigError(ValueError):
+    """A Zenoh config file that cannot be read or that zenoh refuses."""
 
 
 def add_config_arguments(ap: argparse.ArgumentParser) -> None:
     """--connect/--listen/--config/--ns, as in zenoh-python's examples."""
-    ap.add_argument("--config", "-c", metavar="FILE", help="a Zenoh JSON5 config file (the flags below override it)")
+    ap.add_argument("--config", "-c", metavar="FILE",
+                    help=f"a Zenoh JSON5 config file (default ${CONFIG_ENV}; the flags below override it)")
     ap.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
                     help=f"endpoint to connect to (default tcp/127.0.0.1:{DEFAULT_PORT}, or $LTLFBT_ZENOH_CONNECT)")
     ap.add_argument("--listen", "-l", action="append", metavar="ENDPOINT", help="endpoint to listen on")
@@ -35,10 +50,13 @@ def add_config_arguments(ap: argparse.ArgumentParser) -> None:
 
 def make_config(mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
                 file: str | None = None):
-    """A zenoh.Config: loopback, multicast scouting off, explicit endpoints."""
+    """A zenoh.Config: loopback, multicast scouting off, explicit endpoints; or ``file``
+    (else ``$LTLFBT_ZENOH_CONFIG``) as written, with only explicit ``connect``/``listen`` on top.
+    :class:`ConfigError` when the file cannot be used."""
     import zenoh
 
-    conf = zenoh.Config.from_file(file) if file else zenoh.Config()
+    file = file or os.environ.get(CONFIG_ENV) or None
+    conf = _load(file) if file else zenoh.Config()
     if not file:
         conf.insert_json5("mode", json.dumps(mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -47,6 +65,9 @@ def make_config(mode: str = "client", connect: list[str] | None = None, listen: 
             connect = env.split(",") if env else [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
         if mode == "client":
             conf.insert_json5("listen/endpoints", "[]")
+            # After a lost router, try again soon: the default back-off reaches 4 s between
+            # attempts, so a router that supervisord restarts in 1 s cost clients up to 8 s.
+            conf.insert_json5("connect/retry", RETRY)
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if listen:
@@ -54,8 +75,33 @@ def make_config(mode: str = "client", connect: list[str] | None = None, listen: 
     return conf
 
 
+def _load(file: str):
+    """``zenoh.Config.from_file`` with a clear error; warns when others may read the file
+    (a client config of the secure profile holds a password)."""
+    import zenoh
+
+    path = Path(file)
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        raise ConfigError(f"Zenoh config {file}: {exc.strerror or exc}") from None
+    try:
+        conf = zenoh.Config.from_file(str(path))
+    except Exception as exc:  # noqa: BLE001 - zenoh raises its ZError for every kind of bad file
+        raise ConfigError(f"Zenoh config {file}: {exc}") from None
+    if mode & 0o077 and conf.get_json("transport/auth/usrpwd/password") not in ("null", ""):
+        logging.getLogger("ltlfbt.config").warning("%s holds a password but others may read it (mode %o): chmod 600",
+                                                   file, mode & 0o777)
+    return conf
+
+
 def config_from_args(args: argparse.Namespace, mode: str = "client"):
-    return make_config(mode, args.connect, args.listen, args.config)
+    """The config from the command line; a bad config file exits with the reason (status 2)."""
+    try:
+        return make_config(mode, args.connect, args.listen, args.config)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def setup_logging(name: str) -> logging.Logger:

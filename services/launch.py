@@ -3,6 +3,10 @@
 Each process is ``python -m services.<name> …`` with ``LTLFBT_ZENOH_CONNECT`` pointing at
 the router's port, its output in ``<logdir>/<label>.log``; :meth:`Stack.close` ends every
 process it started (SIGTERM, then SIGKILL) — use it as a context manager.
+
+``Stack(endpoint=…)`` puts the router on another endpoint (a Unix socket:
+``unixsock-stream/PATH``); ``start(…, env={…})`` adds variables for one process, e.g.
+``LTLFBT_ZENOH_CONFIG`` with the role's config of the secure profile (docs/security.md).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 __all__ = ["Stack", "free_port"]
@@ -27,22 +32,24 @@ def free_port() -> int:
 
 
 class Stack:
-    def __init__(self, logdir: Path, port: int | None = None, ns: str | None = None) -> None:
+    def __init__(self, logdir: Path, port: int | None = None, ns: str | None = None,
+                 endpoint: str | None = None) -> None:
         self.logdir = Path(logdir)
         self.logdir.mkdir(parents=True, exist_ok=True)
         self.port = port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{self.port}"
         self.ns = ns or f"ltlfbt/test{self.port}"
         self.procs: dict[str, subprocess.Popen] = {}
         self.env = {**os.environ, "LTLFBT_ZENOH_CONNECT": self.endpoint, "LTLFBT_NS": self.ns,
                     "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT)}
 
-    def start(self, label: str, module: str, *args: str) -> subprocess.Popen:
+    def start(self, label: str, module: str, *args: str, env: Mapping[str, str] | None = None) -> subprocess.Popen:
+        """Start ``python -m services.<module> args…`` as ``label``; ``env`` adds to this process's environment."""
         log = (self.logdir / f"{label}.log").open("ab")
         cmd = [sys.executable, "-m", f"services.{module}", *args]
         if module == "router":
             cmd += ["--listen", self.endpoint]
-        p = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(cmd, cwd=ROOT, env={**self.env, **(env or {})}, stdout=log, stderr=subprocess.STDOUT)
         log.close()
         self.procs[label] = p
         return p
