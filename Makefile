@@ -4,6 +4,9 @@
 #   make test    run the test suite (PYTEST_ARGS='-k foo -x' passes through)
 #   make demo    run `ltlfbt demo`
 #   make bench   run the benchmarks (python -m bench)
+#   make chaos   the long fault, fuzz and network runs: pytest -m chaos (LTLFBT_CHAOS=1,
+#                10^5 fuzz inputs) and the fault matrix of experiments/chaos.py
+#                (each fault 3 times; the table for docs/reliability.md in runs/chaos/)
 #   make clean   remove .venv and caches
 #
 # `setup` is keyed on the contents of pyproject.toml, deploy/install-system.sh
@@ -24,7 +27,7 @@ SETUP_KEY   := $(shell { cat pyproject.toml $(SYSTEM_SH); echo '$(PEERS_NODEPS)'
 STAMP       := $(VENV)/.setup-$(SETUP_KEY)
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench chaos clean
 
 setup: $(STAMP)
 
@@ -65,6 +68,14 @@ demo: setup
 	@echo "    ticker: separate processes over Zenoh), with the door moved during the key task"
 	@if [ -t 1 ]; then live=--watch; else live=--wait; fi; \
 	  deploy/up missions/keydoor.toml --disturb move-door --after 30 $$live
+
+chaos: setup
+	@echo "==> long fault, fuzz and network tests (LTLFBT_CHAOS=1)"
+	@LTLFBT_CHAOS=1 $(VENV_PY) -m pytest tests -m chaos $(PYTEST_ARGS)
+	@echo "==> parser and mission-loader fuzzing, 25 000 inputs per test (10^5 in all)"
+	@LTLFBT_FUZZ_EXAMPLES=25000 $(VENV_PY) -m pytest tests/test_bad_input.py $(PYTEST_ARGS)
+	@echo "==> fault matrix on the stack under supervisord (runs/chaos/table.md)"
+	@$(VENV_PY) -m experiments.chaos --out runs/chaos --repeat 3
 
 bench: setup
 	@echo "==> running benchmarks"

@@ -36,3 +36,16 @@ def formulas(max_leaves: int = 12, names: list[str] | None = None) -> st.SearchS
 def traces(names: list[str], min_size: int = 1, max_size: int = 8) -> st.SearchStrategy[list[dict[str, bool]]]:
     """Random non-empty traces over ``names``."""
     return st.lists(st.fixed_dictionaries({n: st.booleans() for n in names}), min_size=min_size, max_size=max_size)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Tests marked ``chaos`` (the long fault, fuzz and network runs) are deselected unless
+    ``LTLFBT_CHAOS=1`` (``make chaos``), so ``make test`` stays short without skipping."""
+    import os
+
+    if os.environ.get("LTLFBT_CHAOS") == "1":
+        return
+    chaos = [i for i in items if i.get_closest_marker("chaos")]
+    if chaos:
+        config.hook.pytest_deselected(items=chaos)
+        items[:] = [i for i in items if not i.get_closest_marker("chaos")]
