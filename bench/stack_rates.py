@@ -38,6 +38,14 @@ def _sample(latest: dict[str, dict], window: float) -> dict[str, dict]:
     return out
 
 
+def _wait(cond, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise SystemExit("the stack did not settle")
+        time.sleep(0.5)
+
+
 def _rates(d: dict[str, float]) -> str:
     return ", ".join(f"{k} {v:.1f}" for k, v in d.items() if v > 0) or "—"
 
@@ -77,17 +85,21 @@ def main(argv: list[str] | None = None) -> int:
 
         with zenoh.open(make_config("client", [st.endpoint])) as s:
             sub = s.declare_subscriber(Keys(st.ns).health_all, on_health)
-            time.sleep(12.0)  # first frames rendered (shader compile), beats from everyone
+            # settled: the sim has rendered frames (the first compiles shaders) and perception saw them
+            _wait(lambda: latest.get("sim/keydoor", {}).get("tx", {}).get("camera", 0) >= 5
+                  and "perception/keydoor" in latest and "router" in {k.split("/")[0] for k in latest}, 180)
             phases["idle"] = _sample(latest, window)
             st.start("ticker", "ticker", str(ROOT / "missions" / "keydoor.toml"), "--out", str(tmp / "mission"))
             if not st.wait_log("planner", "accepted", 60):
                 raise SystemExit("the mission did not start:\n" + st.log("ticker")[-2000:])
+            _wait(lambda: "ticker/keydoor" in latest, 30)
             phases["mission"] = _sample(latest, window)
             sub.undeclare()
     print(f"window {window:.0f} s per phase; rates in messages/s; CPU in % of one core")
     print(f"{'phase':8s} {'process':24s} {'CPU %':>6s} {'RSS MiB':>8s}  in / out")
     for phase, rows in phases.items():
         for name, r in sorted(rows.items()):
+            name = name if not name.startswith("router/") else "router"  # its instance is the zid
             print(f"{phase:8s} {name:24s} {r['cpu_pct']:6.1f} {r['rss_mib']:8.0f}  in: {_rates(r['rx'])}; out: {_rates(r['tx'])}")
         total = sum(r["cpu_pct"] for r in rows.values())
         print(f"{phase:8s} {'all processes':24s} {total:6.1f}")

@@ -12,6 +12,10 @@
   silent resends in a row the planner counts as failed (the action node fails, the tree
   reacts: δF retries);
 - ``cancel`` (the node was halted, failed or succeeded) sends a cancel for the goal id.
+- with ``defer=True`` (the ticker) nothing goes on the wire inside a tick: ``flush()`` after
+  the tick sends what the tick decided. A goal started and halted in the same tick (a
+  parallel ticks the action before the condition beside it fails) then costs nothing: the
+  planner never sees a start it would have to cancel a millisecond later.
 
 All Zenoh callbacks only set fields under a lock; ``poll`` reads them.
 """
@@ -37,7 +41,7 @@ class RemotePlanner:
 
     def __init__(self, session, keys: Keys, action: str, rejects: Rejects | None = None,
                  reply_timeout: float = 2.0, feedback_timeout: float = 5.0, max_resends: int = 3,
-                 on_send=None) -> None:
+                 on_send=None, defer: bool = False) -> None:
         import zenoh
 
         self._zenoh = zenoh
@@ -62,6 +66,9 @@ class RemotePlanner:
         self.resends = 0
         self.sends = 0
         self.stale_feedback = 0
+        self.defer = defer
+        self._pending: list[tuple[str, Goal]] = []  # decided this tick, sent by flush()
+        self._on_wire: int | None = None  # the goal id a planner may know of (a start went out)
         # Goal ids on the wire: this ticker's run-unique base plus the tree's goal id, so that
         # a restarted ticker (whose tree counts from 1 again) never reuses a live goal's id.
         self.base = (int(time.time() * 1000) % (1 << 40)) << 16
@@ -126,6 +133,26 @@ class RemotePlanner:
     # ---- sending
 
     def _send(self, op: str, goal: Goal) -> None:
+        if self.defer:
+            self._pending.append((op, goal))
+        else:
+            self._put(op, goal)
+
+    def flush(self) -> None:
+        """Send what this tick decided; a start cancelled in the same tick is never sent."""
+        pending, self._pending = self._pending, []
+        for i, (op, goal) in enumerate(pending):
+            later = [o for o, g in pending[i + 1:] if g.goal_id == goal.goal_id]
+            if op == "start" and "cancel" in later:
+                continue
+            if op == "cancel" and self._on_wire != goal.goal_id:
+                continue  # no planner was ever told of it
+            self._put(op, goal)
+
+    def _put(self, op: str, goal: Goal) -> None:
+        if op == "start":
+            self._on_wire = goal.goal_id
+            self.sends += 1
         gid = self.base + goal.goal_id
         payload = encode("goal", op=op, goal_id=gid, action=goal.action, task=goal.task,
                          postcondition=goal.postcondition, params=dict(goal.params), sent=time.time())
@@ -178,7 +205,6 @@ class RemotePlanner:
             if send:
                 self.sent_at = now
                 self.sent_epoch = self.epoch
-                self.sends += 1
                 if self.state in ("idle", "waiting"):
                     self.state = "sent"
         if send:

@@ -61,7 +61,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         trace_pub = session.declare_publisher(keys.bt_trace)
         vid = _VideoTap(session, keys, outdir / "video.mp4" if video else None, tree) if video else None
         reg = PlannerRegistry()
-        remotes = {a.name: RemotePlanner(session, keys, a.name, rejects) for a in tree.actions}
+        remotes = {a.name: RemotePlanner(session, keys, a.name, rejects, defer=True) for a in tree.actions}
         for name, rp in remotes.items():
             reg.register(name, rp)
         tree.bind(reg)
@@ -98,6 +98,8 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                     skipped += 1
                 else:
                     status = tree.tick(state)
+                    for r in remotes.values():
+                        r.flush()
                     trace_pub.put(encode("trace", tick=tree.ticks - 1, step=tree.trace[-1]))
                     health.sent("trace")
                 running = sorted(a.name for a in tree.actions if a.status.value == "RUNNING")
@@ -138,6 +140,8 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
             health.close()
             for a in tree.actions:
                 a._stop()  # cancel goals still out there
+            for r in remotes.values():
+                r.flush()
             for r in remotes.values():
                 r.close()
             if vid:
