@@ -313,6 +313,18 @@ def write_table(rows: Sequence[TrialResult], path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def read_results(path: Path) -> list[TrialResult]:
+    """The rows of a results.csv written by :func:`main`."""
+    rows = []
+    with Path(path).open(newline="", encoding="utf-8") as f:
+        for d in csv.DictReader(f):
+            sat = {"True": True, "False": False}.get(d["trace_satisfies"])
+            rows.append(TrialResult(d["trial"], d["faults"], d["outcome"], sat, int(d["ticks"]), float(d["wall_s"]),
+                                    int(d["traces"]), d["trace_intact"] == "True", d["restarted"], d["observed"],
+                                    [n for n in d["notes"].split("; ") if n]))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True, help="directory for the trials, results.csv and table.md")
@@ -321,7 +333,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="trials per fault (default 1)")
     ap.add_argument("--seed", type=int, default=1, help="scene seed of the first trial (+1 per repeat)")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per trial before giving up (default 600)")
+    ap.add_argument("--table-from", nargs="+", type=Path, metavar="CSV",
+                    help="only write OUT/table.md from these results.csv files (several runs in one table)")
     args = ap.parse_args(argv)
+    if args.table_from:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_table([r for p in args.table_from for r in read_results(p)], args.out / "table.md")
+        print((args.out / "table.md").read_text(encoding="utf-8"))
+        return 0
     try:
         faults = [parse_fault(t) for t in args.faults.split(",") if t.strip()]
     except ValueError as exc:

@@ -60,3 +60,23 @@ def test_mission_survives_a_fault_of_every_service_kind(tmp_path):
     steps = read_trace((run / "trace.jsonl").open(), "trace")
     assert len(steps) == summary["ticks"] and holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
     assert read_trace((run / "trace.1.jsonl").open(), "trace")  # the first ticker's trace, readable
+
+
+def test_results_round_trip_into_one_table(tmp_path):
+    import csv
+    from dataclasses import asdict
+
+    from experiments.chaos import FIELDS, TrialResult, read_results, write_table
+
+    rows = [TrialResult("00", "sim:KILL", "SUCCESS", True, 120, 90.0, 1, True, "sim", "world reset"),
+            TrialResult("01", "sim:KILL", "FAILURE", False, 80, 95.0, 1, True, "sim", "world reset", ["slow start"])]
+    with (tmp_path / "results.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({**asdict(r), "notes": "; ".join(r.notes)})
+    back = read_results(tmp_path / "results.csv")
+    assert back == rows
+    write_table(back, tmp_path / "table.md")
+    line = (tmp_path / "table.md").read_text().splitlines()[2]
+    assert line.startswith("| `sim:KILL` | 2 | 1 | 2 | sim |") and "FAILURE (slow start)" in line
