@@ -8,8 +8,10 @@ anything malformed is answered ``accepted: false`` and counted.
 
 Dead-man rule: when the ticker's liveliness token (``<ns>/@alive/ticker``) goes away — the
 ticker exited, was killed, or was cut off for longer than the Zenoh lease — the active goal
-is dropped and the skill stopped: no robot keeps moving for a mission nobody supervises. A
-ticker that comes back re-sends its goal (services/remote.py) and the planner takes it up.
+is dropped and the robot stops where it is (``why="ticker-gone"``: a protective stop, grip
+kept, no retreat that could drop what it holds): no robot keeps moving for a mission nobody
+supervises. A ticker that comes back re-sends its goal (services/remote.py) and the planner
+takes it up, from where the arm stopped.
 
 The desk also owns the planner process's :class:`~services.health.Health` (goals in,
 feedback out; the planner counts the rest through ``desk.health``).
@@ -31,11 +33,11 @@ class GoalDesk:
     """Serves goals for ``actions``; ``active``/``goal`` say what the planner should do now."""
 
     def __init__(self, session, keys: Keys, actions: tuple[str, ...], instance: str, rejects: Rejects, log,
-                 on_end: Callable[[str, Goal], None] | None = None) -> None:
+                 on_end: Callable[[str, Goal, str], None] | None = None) -> None:
         import zenoh
 
         self.keys, self.instance, self.rejects, self.log = keys, instance, rejects, log
-        self.on_end = on_end  # called when the active goal is cancelled or replaced
+        self.on_end = on_end  # called with (action, goal, why) when the active goal ends: cancel, replaced, ticker-gone
         self.queryables = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in actions}
         self.publishers = {a: session.declare_publisher(keys.feedback(a)) for a in actions}
         self.tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
@@ -57,10 +59,10 @@ class GoalDesk:
                                            error=error, **extra))
         self.health.sent("feedback")
 
-    def end(self) -> None:
-        """Forget the active goal (after telling ``on_end``)."""
+    def end(self, why: str = "cancel") -> None:
+        """Forget the active goal (after telling ``on_end`` why)."""
         if self.active is not None and self.goal is not None and self.on_end is not None:
-            self.on_end(self.active, self.goal)
+            self.on_end(self.active, self.goal, why)
         self.active, self.goal = None, None
 
     def serve_pending(self) -> bool:
@@ -69,8 +71,9 @@ class GoalDesk:
         if self._ticker_gone:
             self._ticker_gone = False
             if self.active is not None and self.goal is not None:
-                self.log.warning("%s: the ticker is gone: goal %d dropped, skill stopped", self.active, self.goal.goal_id)
-                self.end()
+                self.log.warning("%s: the ticker is gone: goal %d dropped, arm held where it is", self.active,
+                                 self.goal.goal_id)
+                self.end("ticker-gone")
         for action, q in self.queryables.items():
             while (query := q.try_recv()) is not None:
                 self.health.got("goal")
@@ -95,7 +98,7 @@ class GoalDesk:
                 query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=self.instance))
                 return
             if not mine:
-                self.end()  # one planner, one goal: a new goal replaces the old one
+                self.end("replaced")  # one planner, one goal: a new goal replaces the old one
                 self.active = action
                 self.goal = Goal(action, msg.get("task", ""), msg.get("postcondition", ""), goal_id=gid,
                                  params=msg.get("params", {}))

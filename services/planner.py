@@ -65,9 +65,13 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
         cmd_pub = session.declare_publisher(keys.sim_cmd)
         props_pub = session.declare_publisher(keys.props("planner"))
 
-        def ended(action: str, _goal) -> None:  # cancelled or replaced: stop the skill
+        def ended(action: str, _goal, why: str) -> None:
+            """Cancelled or replaced: the skill retreats; the ticker gone: the arm stops where it is."""
             if started["yes"]:
-                planners[action].cancel()
+                if why == "ticker-gone":
+                    planners[action].hold()
+                else:
+                    planners[action].cancel()
             started["yes"] = False
 
         desk = GoalDesk(session, keys, actions, instance, rejects, log, on_end=ended)

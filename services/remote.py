@@ -66,6 +66,7 @@ class RemotePlanner:
         self.resends = 0
         self.sends = 0
         self.stale_feedback = 0
+        self.timeouts = 0  # goal queries no planner answered within reply_timeout
         self.defer = defer
         self._pending: list[tuple[str, Goal]] = []  # decided this tick, sent by flush()
         self._on_wire: int | None = None  # the goal id a planner may know of (a start went out)
@@ -112,7 +113,15 @@ class RemotePlanner:
         except Exception:  # noqa: BLE001 - an error reply
             ok = None
         if ok is None:
-            self.rejects.add(f"{self.keys.planner(self.action)} (error reply)", "error reply")
+            try:
+                text = reply.err.payload.to_string()
+            except Exception:  # noqa: BLE001
+                text = ""
+            if text == "Timeout":  # no planner answered in time (a cut link, a busy planner): not malformed
+                with self._lock:
+                    self.timeouts += 1
+            else:
+                self.rejects.add(f"{self.keys.planner(self.action)} (error reply)", text or "error reply")
             return
         msg = self.rejects.decode("goal_reply", ok.payload, f"reply on {ok.key_expr}")
         if msg is None:
@@ -222,7 +231,7 @@ class RemotePlanner:
     def describe(self) -> dict:
         with self._lock:
             return {"alive": len(self.alive), "state": self.state, "goal_id": self.base + self.goal.goal_id if self.goal else 0,
-                    "by": self.accepted_by or "", "sends": self.sends, "error": self.error}
+                    "by": self.accepted_by or "", "sends": self.sends, "timeouts": self.timeouts, "error": self.error}
 
     def close(self) -> None:
         for s in self._subs:

@@ -19,7 +19,12 @@ def main(conf, ns: str) -> None:
     log = setup_logging("router")
     zenoh.init_log_from_env_or("error")
     stop = Stop()
-    with zenoh.open(conf) as session:
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:  # an address that does not exist here, a port in use…
+        log.error("cannot start the router on %s: %s", conf.get_json("listen/endpoints"), exc)
+        raise SystemExit(2) from None
+    with session:
         token = session.liveliness().declare_token(Keys(ns).alive("router"))
         health = Health(session, Keys(ns), "router", str(session.zid()), Rejects(log))
         log.info("router %s up: %s", session.zid(), conf.get_json("listen/endpoints"))

@@ -70,6 +70,13 @@ class ArmDriver:
         self.check_at = plan.grasp_check_after + sum(w.steps for w in pre)
         self.grasp_failed = False
 
+    def hold(self) -> None:
+        """Abandon the current plan and stay at the last target, gripper as it is."""
+        self.queue = []
+        self.step_index = 0
+        self.check_at = None
+        self.owner = None
+
     def retreat(self) -> None:
         """Abandon the current plan: up if low, then to the clear pose with the gripper open."""
         self.queue = list(interpolate(self.target, self.lift(self.target) + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
@@ -167,6 +174,12 @@ class SkillPlanner:
         self.errors.pop(self.action, None)
         if self.driver.owner == self.action:
             self.driver.retreat()
+
+    def hold(self) -> None:
+        """Stop where the arm is, grip unchanged (a protective stop: nobody supervises the goal)."""
+        self.errors.pop(self.action, None)
+        if self.driver.owner == self.action:
+            self.driver.hold()
 
 
 def planners_for(driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str], **kw) -> dict[str, SkillPlanner]:
