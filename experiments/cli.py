@@ -15,7 +15,7 @@ from typing import IO
 
 from bt_engine.errors import LtlfbtError
 
-__all__ = ["add_commands", "cmd_mouse_cheese"]
+__all__ = ["add_commands", "cmd_keydoor", "cmd_mouse_cheese"]
 
 EXIT_OK, EXIT_FALSE = 0, 1
 
@@ -125,12 +125,110 @@ def _replot(outdir: Path, out: IO[str]) -> int:
     return EXIT_OK
 
 
+def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
+    """Run the key-door study (Table 3) on the distributed stack; write results.csv and table.md."""
+    from experiments import keydoor_study as ks
+
+    def bad(message: str) -> LtlfbtError:
+        return LtlfbtError(f"keydoor: error: {message}")
+
+    outdir = Path(args.out)
+    if args.table_only:
+        csv_path = outdir / "results.csv"
+        if not csv_path.is_file():
+            raise bad(f"--table-only: no {csv_path} (run the study with --out {outdir} first)")
+        try:
+            rows = ks.read_csv(csv_path)
+        except ValueError as exc:
+            raise bad(str(exc)) from None
+        mission = Path(args.mission) if args.mission else ks.KEYDOOR
+        rows = ks.reexplain(outdir, rows, mission)
+        ks.write_csv(rows, csv_path)
+        (outdir / "table.md").write_text(ks.render_report(rows), encoding="utf-8")
+        out.write(ks.render_table(rows, with_paper=True))
+        out.write(f"wrote {outdir / 'table.md'}\n")
+        return EXIT_OK
+    modes = tuple(dict.fromkeys(m.strip() for m in args.modes.split(",") if m.strip()))
+    unknown = [m for m in modes if m not in ks.MODES]
+    if not modes or unknown:
+        raise bad(f"--modes: give some of {', '.join(ks.MODES)}" + (f" (not {', '.join(unknown)})" if unknown else ""))
+    if args.trials is not None and args.trials < 1:
+        raise bad(f"--trials must be at least 1, got {args.trials}")
+    if args.delay < 0:
+        raise bad(f"--delay must be ≥ 0, got {args.delay}")
+    if not args.rate > 0 or not args.period > 0:
+        raise bad("--rate and --period must be positive")
+    if args.trial_timeout <= 0:
+        raise bad("--trial-timeout must be positive")
+    try:
+        kinds = ks.parse_kinds(args.kinds or "")
+    except ValueError as exc:
+        raise bad(str(exc)) from None
+    mission = Path(args.mission) if args.mission else ks.KEYDOOR
+    if not mission.is_file():
+        raise bad(f"no mission file {mission}")
+    cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
+    cfg = ks.Config(out=outdir, trials=args.trials or 25, modes=modes, seed=args.seed, delay=args.delay,
+                    rate=args.rate, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
+                    trial_timeout=args.trial_timeout, mission=mission.resolve())
+    steps = args.rate * args.period
+    if abs(steps - 10) > 1e-6:
+        out.write(f"note: --rate × --period = {steps:g} sim steps per tick, not the 10 of the one-process runner: "
+                  "T_TaskMax, the time limit and --delay (all in ticks) mean other sim times\n")
+    specs = ks.plan_trials(cfg.cells or ks.cell_counts(cfg.trials), cfg.seed, cfg.modes, cfg.kinds)
+    show = args.progress if args.progress is not None else sys.stderr.isatty()
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), desc="keydoor", unit="trial", file=sys.stderr, dynamic_ncols=True)
+
+    def progress(row) -> None:
+        line = (f"  {row.mode:8s} #{row.index:<3d} seed {row.seed:<4d} {row.stage:6s} {row.kind or '-':12s} "
+                f"{row.outcome:8s} {row.ticks:4d} ticks {row.wall_s:6.1f} s  {row.reason}")
+        if bar is not None:
+            bar.write(line, file=sys.stderr)
+            bar.update(1)
+            bar.set_postfix_str(f"{row.mode} {row.stage}{':' + row.kind if row.kind else ''} {row.outcome}")
+        else:
+            out.write(line + "\n")
+            out.flush()
+
+    out.write(f"keydoor: {len(specs)} trials ({', '.join(modes)}; per mode "
+              + ", ".join(f"{c} {n}" for c, n in (cfg.cells or ks.cell_counts(cfg.trials)).items())
+              + f") on the distributed stack, results in {outdir}\n")
+    out.flush()
+    if bar is not None:
+        bar.update(0)
+    try:
+        try:
+            res = ks.run(cfg, specs, progress=progress,
+                         log=(lambda s: bar.write(s, file=sys.stderr)) if bar else (lambda s: (out.write(s + "\n"), out.flush())))
+        except ValueError as exc:
+            raise bad(str(exc)) from None
+        except RuntimeError as exc:
+            out.write(f"keydoor: the stack failed: {exc}\n")
+            return EXIT_FALSE
+    finally:
+        if bar is not None:
+            bar.close()
+    out.write(ks.render_table(res.rows, with_paper=True))
+    out.write(f"wrote {outdir / 'results.csv'} ({len(res.rows)} rows), {outdir / 'table.md'}\n")
+    out.write(f"wall time {_wall(res.wall)} for {res.ran} trial(s) run now\n")
+    broken = [r for r in res.rows if r.mode == "bt" and r.outcome == "SUCCESS" and r.trace_satisfies is False]
+    if broken:
+        out.write(f"{len(broken)} successful BT trace(s) violate Ψ^KD — the construction is broken, please report\n")
+        return EXIT_FALSE
+    return EXIT_OK
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register ``experiment`` and its studies on a subparsers object."""
     fmt = argparse.RawDescriptionHelpFormatter
-    p = sub.add_parser("experiment", help="run the paper's studies (mouse and cheese)", formatter_class=fmt,
-                       description="The paper's experiments; each writes a CSV and figures to --out.",
-                       epilog="examples:\n  ltlfbt experiment mouse-cheese --quick --out runs/mc-quick")
+    p = sub.add_parser("experiment", help="run the paper's studies (mouse and cheese, key-door)", formatter_class=fmt,
+                       description="The paper's experiments; each writes a CSV and tables or figures to --out.",
+                       epilog="examples:\n  ltlfbt experiment mouse-cheese --quick --out runs/mc-quick\n"
+                              "  ltlfbt experiment keydoor --out runs/kd-study")
     esub = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
 
     q = esub.add_parser("mouse-cheese", help="policy-iteration sweep and BT-feedback learning on Ψ^C2H (§6)",
@@ -177,3 +275,45 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
     q.set_defaults(func=cmd_mouse_cheese)
+
+    k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7), on the distributed stack",
+                        formatter_class=fmt, description=(
+        "The paper's §7 study: per mode (baseline = the if-else chain, bt = the compiled Ψ^KD tree)\n"
+        "25 trials: 10 undisturbed and 5 with one disturbance in each task stage (key, door, prize),\n"
+        "θ = 1. Router, sim, perception and planner start once; per trial the sim is reset with the\n"
+        "trial's seed and a fresh ticker (or services.baseline) process runs the mission; the study\n"
+        "watches <ns>/bt/status and asks the sim for the disturbance DELAY ticks after the stage's\n"
+        "action first runs. Writes OUT/results.csv, OUT/table.md (the paper's layout, Wilson 95 %\n"
+        "intervals), OUT/videos/<mode>-<cell>.mp4 and OUT/trials/<trial>/ (trace, summary, status\n"
+        "log). Trials already in OUT/results.csv are not run again. About 1–2 minutes per trial."),
+        epilog=(
+        "disturbance kinds per stage (default; the blocks the stage's action handles):\n"
+        "  key:   move-key move-door remove-key remove-door\n"
+        "  door:  knock-key move-door move-key remove-key remove-door\n"
+        "  prize: move-prize remove-prize\n\n"
+        "examples:\n"
+        "  ltlfbt experiment keydoor --out runs/kd-study                  # the paper's 50 trials\n"
+        "  ltlfbt experiment keydoor --quick --out runs/kd-quick          # one trial per cell and mode\n"
+        "  ltlfbt experiment keydoor --trials 100 --modes bt --out runs/kd100\n"
+        "  ltlfbt experiment keydoor --kinds 'door=knock-key,move-door' --out runs/kd-door\n"
+        "  ltlfbt experiment keydoor --table-only --out runs/kd-study     # redo table.md from the CSV"))
+    k.add_argument("--out", default="runs/keydoor-study", metavar="DIR", help="output directory (default runs/keydoor-study)")
+    k.add_argument("--trials", type=int, metavar="N", help="trials per mode (default 25, split 10:5:5:5 in proportion)")
+    k.add_argument("--quick", action="store_true", help="one trial per cell and mode (4 per mode)")
+    k.add_argument("--modes", default="baseline,bt", metavar="M,…", help="modes to run (default baseline,bt)")
+    k.add_argument("--seed", type=int, default=1, metavar="S", help="scene seed of trial 0; trial i uses S + i (default 1)")
+    k.add_argument("--delay", type=int, default=2, metavar="TICKS",
+                   help="ticks after the stage's action first runs before the disturbance (default 2)")
+    k.add_argument("--kinds", metavar="SPEC", help="disturbance kinds per stage, e.g. 'key=move-key,move-door;door=knock-key'")
+    k.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="sim control steps per wall second (default 20)")
+    k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in seconds (default 0.5)")
+    k.add_argument("--trial-timeout", type=float, default=900.0, metavar="S",
+                   help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
+    k.add_argument("--mission", metavar="FILE", help="mission file (default missions/keydoor.toml)")
+    k.add_argument("--no-video", action="store_true", help="record no videos")
+    k.add_argument("--table-only", action="store_true",
+                   help="run nothing: explain the trials of OUT/results.csv again from their directories, "
+                        "rewrite the CSV's reasons and OUT/table.md")
+    k.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    k.set_defaults(func=cmd_keydoor)
