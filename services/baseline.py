@@ -174,7 +174,8 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
 
     from .health import Health
     from .remote import RemotePlanner
-    from .state import PropStore
+    from .state import PropFeed, PropStore
+    from .ticker import _open_trace
 
     log = setup_logging("baseline")
     zenoh.init_log_from_env_or("error")
@@ -193,7 +194,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     outdir = Path(out) if out else None
     if outdir:
         outdir.mkdir(parents=True, exist_ok=True)
-    sink = (outdir / "trace.jsonl").open("w", encoding="utf-8") if outdir else None
+    sink = _open_trace(outdir / "trace.jsonl", log) if outdir else None
     rejects = Rejects(log)
     store = PropStore(m.formula, bounds or {"perception": 3.0, "planner": 10.0})
     limit = max_ticks or m.time_limit
@@ -201,8 +202,8 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     rc = 3
     with zenoh.open(conf) as session:
         token = session.liveliness().declare_token(keys.alive("baseline"))
-        props_sub = session.declare_subscriber(keys.props_all, zenoh.handlers.RingChannel(64))
         health = Health(session, keys, "baseline", m.name, rejects)
+        feed = PropFeed(session, keys, store, rejects, health)
         status_pub = session.declare_publisher(keys.bt_status)
         trace_pub = session.declare_publisher(keys.bt_trace)
         vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
@@ -212,26 +213,13 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                               tasks={a: t.name for a, t in tasks.items()},
                               post_text={a: to_infix(t.postcondition) for a, t in tasks.items()})
 
-        def drain() -> None:
-            while (s := props_sub.try_recv()) is not None:
-                health.got("props")
-                key = str(s.key_expr)
-                msg = rejects.decode("props", s.payload, key)
-                if msg is not None:
-                    store.update(keys.source_of(key), msg["props"], time.monotonic(), msg["seq"])
-
         log.info("if-else baseline for %s; waiting for %s", m.name, ", ".join(wait_for) or "nothing")
-        t0 = time.monotonic()
-        while not stop and not store.heard(wait_for) and time.monotonic() - t0 < wait_timeout:
-            drain()
-            stop.wait(0.05)
-        if not store.heard(wait_for):
-            log.error("never heard from %s", ", ".join(s for s in wait_for if s not in store.sources))
+        feed.wait_heard(wait_for, wait_timeout, stop, log)
         skipped = 0
         next_t = time.monotonic()
         try:
             while not stop and store.heard(wait_for) and not runner.done:
-                drain()
+                feed.drain()
                 state, stale = store.state(time.monotonic())
                 if state is None:
                     skipped += 1
@@ -304,27 +292,7 @@ class _BaselineVideo:
         self.tap = _VideoTap(session, keys, path, _tree)
 
     def draw(self, runner: IfElseRunner, tick: int, stale: list[str]) -> None:
-        tap = self.tap
-        # _VideoTap.add reads the camera and detections and draws the tree; here the reading
-        # is the same and the panel is text (see the report: a split of _VideoTap.add).
-        import numpy as np
-
-        s = tap.cam.try_recv()
-        if s is not None:
-            msg = tap.rejects.decode("camera", s.payload, "camera")
-            if msg:
-                tap.rgb = np.frombuffer(msg["rgb"], np.uint8).reshape(msg["height"], msg["width"], 3)
-                tap.in_view = msg["arm_in_view"]
-        d = tap.dets_sub.try_recv()
-        if d is not None:
-            msg = tap.rejects.decode("detections", d.payload, "detections")
-            if msg:
-                from perception.keydoor import Detection
-
-                tap.dets = {n: Detection(n, v["x"], v["y"], v["top"], int(v.get("area", 0)),
-                                         tuple(v.get("pixel", (0.0, 0.0))), float(v.get("confidence", 1.0)))
-                            for n, v in msg["dets"].items()}
-        if tap.rgb is None:
+        if not self.tap.read():
             return
         lines = ["if-else baseline (no retry)", ""]
         for r in runner.runs:
@@ -332,7 +300,7 @@ class _BaselineVideo:
             if r.ended is not None and r.how != "postcondition":
                 lines.append(f"   {r.how} {r.error[:60]}")
         caption = f"baseline tick {tick}  {runner.status}" + (f"  stale: {','.join(stale)}" if stale else "")
-        tap.video.add(tap.rgb, tap.dets, getattr(tap, "in_view", False), "\n".join(lines), caption)
+        self.tap.frame("\n".join(lines), caption)
 
     def close(self) -> None:
         self.tap.close()

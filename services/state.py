@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from bt_engine.formula import Atom, Binary, Const, Formula, Not, Unary
 
-__all__ = ["PropStore", "polarities"]
+__all__ = ["PropFeed", "PropStore", "polarities"]
 
 
 def polarities(f: Formula) -> dict[str, set[bool]]:
@@ -107,3 +107,39 @@ class PropStore:
                         continue
                 state[prop] = bool(value)
         return (None if skip else state), sorted(stale)
+
+
+class PropFeed:
+    """``<ns>/props/**`` into a :class:`PropStore`: the ticker's and the baseline's input.
+
+    ``drain()`` takes every message waiting in the subscription (a ring of the newest 64:
+    never blocks a tick); ``wait_heard`` blocks until every source in ``sources`` has spoken.
+    """
+
+    def __init__(self, session, keys, store: PropStore, rejects, health) -> None:
+        import time
+
+        import zenoh
+
+        self._now = time.monotonic
+        self.keys, self.store, self.rejects, self.health = keys, store, rejects, health
+        self.sub = session.declare_subscriber(keys.props_all, zenoh.handlers.RingChannel(64))
+
+    def drain(self) -> None:
+        while (s := self.sub.try_recv()) is not None:
+            self.health.got("props")
+            key = str(s.key_expr)
+            msg = self.rejects.decode("props", s.payload, key)
+            if msg is not None:
+                self.store.update(self.keys.source_of(key), msg["props"], self._now(), msg["seq"])
+
+    def wait_heard(self, sources: tuple[str, ...], timeout: float, stop, log) -> bool:
+        """Drain until every source was heard (or ``timeout`` s, or ``stop``); logs who was not."""
+        end = self._now() + timeout
+        while not stop and not self.store.heard(sources) and self._now() < end:
+            self.drain()
+            stop.wait(0.05)
+        if not self.store.heard(sources):
+            log.error("never heard from %s", ", ".join(s for s in sources if s not in self.store.sources))
+            return False
+        return True

@@ -32,7 +32,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     from bt_engine import PlannerRegistry, compile_mission, holds, load_mission
 
     from .remote import RemotePlanner
-    from .state import PropStore
+    from .state import PropFeed, PropStore
 
     log = setup_logging("ticker")
     zenoh.init_log_from_env_or("error")
@@ -51,12 +51,12 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     rc = 3
     with zenoh.open(conf) as session:
         token = session.liveliness().declare_token(keys.alive("ticker"))
-        props_sub = session.declare_subscriber(keys.props_all, zenoh.handlers.RingChannel(64))
         # --react: a proposition message also wakes the loop for an extra tick at once
         # (the fixed-period ticks go on); the callback only sets an event.
         wake = threading.Event()
         wake_sub = session.declare_subscriber(keys.props_all, lambda _s: wake.set()) if react else None
         health = Health(session, keys, "ticker", m.name, rejects)
+        feed = PropFeed(session, keys, store, rejects, health)
         status_pub = session.declare_publisher(keys.bt_status)
         trace_pub = session.declare_publisher(keys.bt_trace)
         vid = _VideoTap(session, keys, outdir / "video.mp4" if video else None, tree) if video else None
@@ -66,32 +66,16 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
             reg.register(name, rp)
         tree.bind(reg)
 
-        def drain() -> None:
-            while True:
-                s = props_sub.try_recv()
-                if s is None:
-                    return
-                health.got("props")
-                key = str(s.key_expr)
-                msg = rejects.decode("props", s.payload, key)
-                if msg is not None:
-                    store.update(keys.source_of(key), msg["props"], time.monotonic(), msg["seq"])
-
         log.info("mission %s: %d nodes, %d actions; waiting for %s", m.name, len(tree), len(tree.actions),
                  ", ".join(wait_for) or "nothing")
-        t0 = time.monotonic()
-        while not stop and not store.heard(wait_for) and time.monotonic() - t0 < wait_timeout:
-            drain()
-            stop.wait(0.05)
-        if not store.heard(wait_for):
-            log.error("never heard from %s", ", ".join(s for s in wait_for if s not in store.sources))
+        feed.wait_heard(wait_for, wait_timeout, stop, log)
         skipped = 0
         next_t = time.monotonic()
         status = tree.status
         try:
             while not stop and store.heard(wait_for) and tree.ticks < limit:
                 wake.clear()
-                drain()
+                feed.drain()
                 now = time.monotonic()
                 state, stale = store.state(now)
                 if state is None:
@@ -195,9 +179,16 @@ class _VideoTap:
         self.rejects = Rejects()
 
     def add(self, tree, stale: list[str]) -> None:
-        import numpy as np
-
+        """One video frame: the camera beside the tree's statuses."""
         from experiments.keydoor_trial import _compact
+
+        caption = f"BT tick {tree.ticks}  {tree.status.value}" + (f"  stale: {','.join(stale)}" if stale else "")
+        if self.read():
+            self.frame(_compact(tree), caption)
+
+    def read(self) -> bool:
+        """Take the newest camera frame and detections; True once there is a frame to draw."""
+        import numpy as np
 
         s = self.cam.try_recv()
         if s is not None:
@@ -214,10 +205,11 @@ class _VideoTap:
                 self.dets = {n: Detection(n, v["x"], v["y"], v["top"], int(v.get("area", 0)),
                                           tuple(v.get("pixel", (0.0, 0.0))), float(v.get("confidence", 1.0)))
                              for n, v in msg["dets"].items()}
-        if self.rgb is None:
-            return
-        caption = f"BT tick {tree.ticks}  {tree.status.value}" + (f"  stale: {','.join(stale)}" if stale else "")
-        self.video.add(self.rgb, self.dets, getattr(self, "in_view", False), _compact(tree), caption)
+        return self.rgb is not None
+
+    def frame(self, panel: str, caption: str) -> None:
+        """Write the last frame read, with ``panel`` (text) beside it."""
+        self.video.add(self.rgb, self.dets, getattr(self, "in_view", False), panel, caption)
 
     def close(self) -> None:
         self.video.close()
