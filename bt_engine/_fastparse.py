@@ -1,23 +1,62 @@
-"""A fast path for the parser: a regex tokenizer and hand-written recursive descent that
-accept exactly the language of ``prefix.lark`` / ``infix.lark`` and build the same AST.
+"""A fast path for the parser: a one-regex tokenizer and a hand-written parser that
+accept exactly the language of ``prefix.lark`` / ``infix.lark`` and build the same AST,
+with the same spans.
 
 lark stays the reference: whenever this path finds anything wrong (or anything it is not
 sure of) it returns None and :func:`bt_engine.parser.parse_document` re-parses with lark,
 which produces the error message. The tests check that both paths agree on random
-formulas. About ten times faster than lark on large mission texts.
+formulas, spans included.
+
+Where the speed comes from: the tokenizer is one ``re.findall`` (token texts only) and a
+dict lookup per token. Prefix notation is parsed by an explicit stack, one loop iteration
+per token, so a 1000-deep mission needs no deep Python recursion. Nodes are built
+without ``__init__`` (see :class:`bt_engine.formula._Slots`), with their structural hash
+computed on the way up, and with a lazy span: the node points at the text's
+:class:`Positions` and the token indices it spans, and offsets, lines and columns are
+worked out only when a span is first read (error messages, lint), by scanning the text
+once more. A 1000-task mission (120 KiB) parses in about 50 ms.
 """
 
 from __future__ import annotations
 
+import bisect
 import re
 import sys
+from collections.abc import Iterator
 
 from .errors import Span
-from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
+from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, SpanSource, Until, _Slots
 
-__all__ = ["fast_parse", "token_kinds"]
+__all__ = ["Tokens", "detect", "fast_parse", "fast_parse_tokens", "token_kinds", "tokenize"]
 
-# Same terminals, same priorities as tokens.lark (keywords before NAME).
+# Token kinds. Binary operators < 3, unary operators < 7; None is NAME.
+OR, AND, UNTIL, NOT, NEXT, FINALLY, GLOBALLY, TRUE, FALSE, LPAR, RPAR, DEFINE, SEMI, END = range(14)
+NAME = None
+KIND_NAMES = {
+    OR: "OR", AND: "AND", UNTIL: "UNTIL", NOT: "NOT", NEXT: "NEXT", FINALLY: "FINALLY", GLOBALLY: "GLOBALLY",
+    TRUE: "TRUE", FALSE: "FALSE", LPAR: "LPAR", RPAR: "RPAR", DEFINE: "DEFINE", SEMI: "SEMI", END: "$END",
+    NAME: "NAME",
+}
+
+# The fast scanner: white space and comments (possessive: never backtracked into), then one
+# token text: a name or keyword, a two-character operator, any other single character
+# (checked afterwards: it must be one of the operator characters), or the end of the text.
+# It matches at every position it is tried, so findall covers the text without gaps.
+_SCAN = re.compile(r"(?:[ \t\f\r\n]|\#[^\n]*)*+([A-Za-z_][A-Za-z0-9_]*|:=|\|\||&&|\\/|/\\|.|\Z)", re.S)
+_KIND: dict[str, int] = {
+    "∨": OR, "||": OR, "|": OR, "\\/": OR, "or": OR,
+    "∧": AND, "&&": AND, "&": AND, "/\\": AND, "and": AND,
+    "¬": NOT, "!": NOT, "~": NOT, "not": NOT,
+    "U": UNTIL, "X": NEXT, "F": FINALLY, "G": GLOBALLY,
+    "true": TRUE, "True": TRUE, "TRUE": TRUE,
+    "false": FALSE, "False": FALSE, "FALSE": FALSE,
+    ":=": DEFINE, ";": SEMI, "(": LPAR, ")": RPAR, "": END,
+}
+_NAME_START = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz_")
+
+# The exact scanner, the same terminals and priorities as tokens.lark (keywords before
+# NAME). Used for texts with ⊤ or ⊥, whose keyword needs a look-ahead the fast scanner
+# does not do.
 _TOKEN = re.compile(
     r"""
     (?:[ \t\f\r\n]+|\#[^\n]*)*    # white space and comments before the token
@@ -41,203 +80,448 @@ _TOKEN = re.compile(
     """,
     re.VERBOSE,
 )
-_UNARY = {"NOT": Not, "NEXT": Next, "FINALLY": Finally, "GLOBALLY": Globally}
-_BINARY = {"OR": Or, "AND": And, "UNTIL": Until}
-_PREC = {"OR": 1, "AND": 2, "UNTIL": 3}
+_GROUP_KIND = {name: code for code, name in KIND_NAMES.items() if code is not None and code != END}
+_GROUP_KIND["NAME"] = NAME  # type: ignore[assignment]
 
 
 class _Fail(Exception):
     pass
 
 
-class _OffsetSpan:
-    """A Span whose line and column are worked out only when an error message asks."""
+class Positions(SpanSource):
+    """Offsets of a text's tokens, worked out on first use (then kept); the span source
+    of every node the fast path builds (``at`` = first token << 32 | last token)."""
 
-    __slots__ = ("start", "end", "_lines")
+    __slots__ = ("text", "_starts", "_ends", "_it", "_lines")
 
-    def __init__(self, start: int, end: int, lines: list[int]) -> None:
-        self.start, self.end, self._lines = start, end, lines
+    def __init__(self, text: str, starts: list[int] | None = None, ends: list[int] | None = None) -> None:
+        self.text = text
+        self._starts: list[int] = starts if starts is not None else []
+        self._ends: list[int] = ends if ends is not None else []
+        self._it: Iterator[re.Match[str]] | None = None if starts is not None else _SCAN.finditer(text)
+        self._lines: list[int] | None = None
+
+    def span_at(self, at: int) -> _TokSpan:  # type: ignore[override]
+        """The span from token ``at >> 32`` to token ``at & 0xFFFFFFFF``."""
+        return _TokSpan(at >> 32, at & 0xFFFFFFFF, self)
+
+    def _fill(self, i: int) -> None:
+        starts, ends, it = self._starts, self._ends, self._it
+        if it is None:
+            return
+        for m in it:
+            starts.append(m.start(1))
+            ends.append(m.end(1))
+            if len(starts) > i:
+                return
+        self._it = None
+
+    def start(self, i: int) -> int:
+        """Offset of token ``i``'s first character."""
+        if i >= len(self._starts):
+            self._fill(i)
+        return self._starts[i]
+
+    def end(self, i: int) -> int:
+        """Offset just after token ``i``."""
+        if i >= len(self._ends):
+            self._fill(i)
+        return self._ends[i]
+
+    def _line_starts(self) -> list[int]:
+        if self._lines is None:
+            self._lines = [0] + [m.end() for m in re.finditer("\n", self.text)]
+        return self._lines
+
+    def line(self, offset: int) -> int:
+        """1-based line of ``offset``."""
+        return bisect.bisect_right(self._line_starts(), offset)
+
+    def column(self, offset: int) -> int:
+        """1-based column of ``offset``."""
+        return offset - self._line_starts()[self.line(offset) - 1] + 1
+
+
+class _TokSpan:
+    """A :class:`Span` from token ``i`` to token ``j`` (inclusive), resolved on first use."""
+
+    __slots__ = ("_i", "_j", "_pos")
+
+    def __init__(self, i: int, j: int, pos: Positions) -> None:
+        self._i, self._j, self._pos = i, j, pos
+
+    @property
+    def start(self) -> int:
+        return self._pos.start(self._i)
+
+    @property
+    def end(self) -> int:
+        return self._pos.end(self._j)
 
     @property
     def line(self) -> int:
-        import bisect
-
-        return bisect.bisect_right(self._lines, self.start)
+        return self._pos.line(self.start)
 
     @property
     def column(self) -> int:
-        return self.start - self._lines[self.line - 1] + 1
+        return self._pos.column(self.start)
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, (Span, _OffsetSpan)) and (self.start, self.end) == (other.start, other.end)
+        if isinstance(other, (Span, _TokSpan)):
+            return (self.start, self.end) == (other.start, other.end)
+        return NotImplemented
 
     __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
         return f"Span(line={self.line}, column={self.column}, start={self.start}, end={self.end})"
 
+    def __reduce__(self) -> tuple:
+        return Span, (self.line, self.column, self.start, self.end)
 
-_cache: tuple[str, list[tuple[str, str, int]] | None] = ("", [])
+
+class Tokens:
+    """A tokenized text: token texts, their kinds (the last is END) and their positions."""
+
+    __slots__ = ("vals", "kinds", "pos")
+
+    def __init__(self, vals: list[str], kinds: list[int | None], pos: Positions) -> None:
+        self.vals, self.kinds, self.pos = vals, kinds, pos
 
 
-def _tokens(text: str) -> list[tuple[str, str, int]] | None:
-    """(kind, text, offset) per token; None at a character no token matches."""
-    global _cache
-    if _cache[0] is text:
-        return _cache[1]
-    out = []
+def _exact_tokens(text: str) -> Tokens | None:
+    """The tokens by the exact scanner; None at a character no token matches."""
+    vals: list[str] = []
+    kinds: list[int | None] = []
+    starts: list[int] = []
+    ends: list[int] = []
     pos = 0
     n = len(text)
     match = _TOKEN.match
     while True:
         m = match(text, pos)
         if m is None:
-            out = None
-            break
+            return None
         kind = m.lastgroup
         if kind == "END":
             break
-        start = m.start(kind)
-        out.append((kind, m.group(kind), start))
+        vals.append(m.group(kind))
+        kinds.append(_GROUP_KIND[kind])  # type: ignore[index]
+        starts.append(m.start(kind))
+        ends.append(m.end(kind))
         pos = m.end()
         if pos >= n:
             break
-    _cache = (text, out)
-    return out
+    vals.append("")
+    kinds.append(END)
+    starts.append(n)
+    ends.append(n)
+    return Tokens(vals, kinds, Positions(text, starts, ends))
+
+
+def tokenize(text: str) -> Tokens | None:
+    """The text's tokens, or None when it has a character no token matches."""
+    if "⊤" in text or "⊥" in text:
+        return _exact_tokens(text)
+    vals = _SCAN.findall(text)
+    # The end of the text matches once, or twice after trailing white space: keep one.
+    while vals and vals[-1] == "":
+        vals.pop()
+    for v in set(vals).difference(_KIND):
+        if v[0] not in _NAME_START:
+            return None
+    vals.append("")
+    kinds = list(map(_KIND.get, vals))
+    return Tokens(vals, kinds, Positions(text))  # type: ignore[arg-type]
+
+
+_UNARY_CLS = {NOT: Not, NEXT: Next, FINALLY: Finally, GLOBALLY: Globally}
+_BINARY_CLS = {OR: Or, AND: And, UNTIL: Until}
+_PREC = {OR: 1, AND: 2, UNTIL: 3}
+
+# Nodes are built here without __init__: object.__new__ and the slot setters (what
+# __init__ does), with the span left to the Positions (token indices in ``_at``) and the
+# hash computed at once from the children's — the same value Formula.__hash__ computes.
+_new = object.__new__
+_S = _Slots
+_ATOM_H, _CONST_H = "Atom", "Const"
+
+
+def _atom(name: str, i: int, pos: Positions) -> Atom:
+    o = _new(Atom)
+    _S.set_name(o, name)
+    _S.set_span(o, pos)
+    _S.set_hash(o, hash((_ATOM_H, hash(name))))
+    _S.set_at(o, i << 32 | i)
+    return o
+
+
+def _const(value: bool, i: int, pos: Positions) -> Const:
+    o = _new(Const)
+    _S.set_value(o, value)
+    _S.set_span(o, pos)
+    _S.set_hash(o, hash((_CONST_H, hash(value))))
+    _S.set_at(o, i << 32 | i)
+    return o
+
+
+def _unary(cls: type, arg: Formula, i: int, j: int, pos: Positions) -> Formula:
+    o = _new(cls)
+    _S.set_arg(o, arg)
+    _S.set_span(o, pos)
+    _S.set_hash(o, hash((cls.__name__, hash(arg))))
+    _S.set_at(o, i << 32 | j)
+    return o
+
+
+def _binary(cls: type, left: Formula, right: Formula, i: int, j: int, pos: Positions) -> Formula:
+    o = _new(cls)
+    _S.set_left(o, left)
+    _S.set_right(o, right)
+    _S.set_span(o, pos)
+    _S.set_hash(o, hash((cls.__name__, hash(left), hash(right))))
+    _S.set_at(o, i << 32 | j)
+    return o
 
 
 class _Parser:
-    def __init__(self, text: str, toks: list[tuple[str, str, int]], syntax: str) -> None:
-        self.text = text
-        self.toks = toks
+    def __init__(self, toks: Tokens, syntax: str) -> None:
+        self.vals = toks.vals
+        self.kinds = toks.kinds
+        self.pos = toks.pos
         self.i = 0
         self.defs: dict[str, Formula] = {}
         self.syntax = syntax
-        # line starts, for line/column of a position
-        self.lines = [0] + [m.end() for m in re.finditer("\n", text)]
-
-    def span(self, start: int, end: int) -> Span:
-        return _OffsetSpan(start, end, self.lines)  # type: ignore[return-value]
-
-    def peek(self, k: int = 0) -> str:
-        j = self.i + k
-        return self.toks[j][0] if j < len(self.toks) else "$END"
-
-    def end_of_last(self) -> int:
-        kind, val, pos = self.toks[self.i - 1]
-        return pos + len(val)
 
     def document(self) -> tuple[dict[str, Formula], Formula | None]:
-        while self.peek() == "NAME" and self.peek(1) == "DEFINE":
-            name = self.toks[self.i][1]
-            if name in self.defs:
+        kinds, vals, defs = self.kinds, self.vals, self.defs
+        formula = self.prefix if self.syntax == "prefix" else self.infix_formula
+        i = 0
+        while kinds[i] is NAME and kinds[i + 1] == DEFINE:
+            name = vals[i]
+            if name in defs:
                 raise _Fail  # lark reports duplicates with positions
-            self.i += 2
-            f = self.formula()
-            if self.peek() == "SEMI":
-                self.i += 1
-            self.defs[name] = f
-        if self.peek() == "$END":
-            if not self.defs:
+            f, i = formula(i + 2)
+            if kinds[i] == SEMI:
+                i += 1
+            defs[name] = f
+        if kinds[i] == END:
+            if not defs:
                 raise _Fail  # an empty text: lark's path says so
-            return self.defs, None
-        f = self.formula()
-        if self.peek() != "$END":
+            return defs, None
+        f, i = formula(i)
+        if kinds[i] != END:
             raise _Fail
-        return self.defs, f
+        return defs, f
 
-    def formula(self) -> Formula:
-        return self.prefix() if self.syntax == "prefix" else self.infix(1)
+    # ---- prefix: every operator before its operands, by an explicit stack
 
-    # ---- prefix: every operator before its operands
+    def prefix(self, i: int) -> tuple[Formula, int]:
+        """The formula starting at token ``i`` and the index of the token after it."""
+        kinds, vals, defs, pos = self.kinds, self.vals, self.defs, self.pos
+        binary, unary = _BINARY_CLS, _UNARY_CLS
+        new = _new
+        set_name, set_value, set_arg = _S.set_name, _S.set_value, _S.set_arg
+        set_left, set_right = _S.set_left, _S.set_right
+        set_span, set_hash, set_at = _S.set_span, _S.set_hash, _S.set_at
+        get_hash = _S.get_hash
+        # A frame is None for '(', (class, name, start) for a unary operator, and
+        # [class, name, start, left operand or None, its hash] for a binary one.
+        frames: list = []
+        push, pop = frames.append, frames.pop
+        while True:
+            k = kinds[i]
+            if k == LPAR:  # the most common token in the paper's fully parenthesised style
+                push(None)
+                i += 1
+                continue
+            if k is NAME:
+                v = vals[i]
+                f = defs.get(v)
+                if f is None:
+                    f = new(Atom)
+                    set_name(f, v)
+                    set_span(f, pos)
+                    h = hash((_ATOM_H, hash(v)))
+                    set_hash(f, h)
+                    set_at(f, i << 32 | i)
+                else:
+                    h = get_hash(f)
+            elif k < 3:
+                c = binary[k]
+                push([c, c.__name__, i, None, 0])
+                i += 1
+                continue
+            elif k < 7:
+                c = unary[k]
+                push((c, c.__name__, i))
+                i += 1
+                continue
+            elif k == TRUE or k == FALSE:
+                f = new(Const)
+                set_value(f, k == TRUE)
+                set_span(f, pos)
+                h = hash((_CONST_H, hash(k == TRUE)))
+                set_hash(f, h)
+                set_at(f, i << 32 | i)
+            else:
+                raise _Fail
+            # An operand (f, hash h) ends at token i: complete every operator it finishes.
+            while True:
+                if not frames:
+                    return f, i + 1
+                top = frames[-1]
+                if top is None:
+                    if kinds[i + 1] != RPAR:
+                        raise _Fail
+                    i += 1
+                    pop()
+                elif type(top) is tuple:
+                    pop()
+                    g = new(top[0])
+                    set_arg(g, f)
+                    set_span(g, pos)
+                    h = hash((top[1], h))
+                    set_hash(g, h)
+                    set_at(g, top[2] << 32 | i)
+                    f = g
+                elif top[3] is None:
+                    top[3] = f
+                    top[4] = h
+                    break
+                else:
+                    pop()
+                    g = new(top[0])
+                    set_left(g, top[3])
+                    set_right(g, f)
+                    set_span(g, pos)
+                    h = hash((top[1], top[4], h))
+                    set_hash(g, h)
+                    set_at(g, top[2] << 32 | i)
+                    f = g
+            i += 1
 
-    def prefix(self) -> Formula:
-        kind = self.peek()
-        if kind == "$END":
-            raise _Fail
-        _, val, start = self.toks[self.i]
-        if kind in _BINARY:
-            self.i += 1
-            a = self.prefix()
-            b = self.prefix()
-            return _BINARY[kind](a, b, span=self.span(start, self.end_of_last()))
-        if kind in _UNARY:
-            self.i += 1
-            a = self.prefix()
-            return _UNARY[kind](a, span=self.span(start, self.end_of_last()))
-        return self.primary(self.prefix)
+    # ---- infix: precedence climbing, every binary operator left-associative
 
-    def primary(self, inner) -> Formula:
-        kind = self.peek()
-        if kind == "$END":
-            raise _Fail
-        _, val, start = self.toks[self.i]
-        if kind == "NAME":
+    def infix_formula(self, i: int) -> tuple[Formula, int]:
+        self.i = i
+        f = self.infix(1)
+        return f, self.i
+
+    def infix(self, min_prec: int) -> Formula:
+        start = self.i
+        left = self.unary()
+        kinds = self.kinds
+        while True:
+            kind = kinds[self.i]
+            prec = _PREC.get(kind)  # type: ignore[arg-type]
+            if prec is None or prec < min_prec:
+                return left
             self.i += 1
-            if val in self.defs:
-                return self.defs[val]
-            return Atom(val, span=self.span(start, start + len(val)))
-        if kind == "TRUE" or kind == "FALSE":
+            right = self.infix(prec + 1)
+            left = _binary(_BINARY_CLS[kind], left, right, start, self.i - 1, self.pos)  # type: ignore[index]
+
+    def unary(self) -> Formula:
+        kind = self.kinds[self.i]
+        if kind is not NAME and 3 <= kind < 7:
+            start = self.i
             self.i += 1
-            return Const(kind == "TRUE", span=self.span(start, start + len(val)))
-        if kind == "LPAR":
+            a = self.unary()
+            return _unary(_UNARY_CLS[kind], a, start, self.i - 1, self.pos)
+        return self.primary()
+
+    def primary(self) -> Formula:
+        i = self.i
+        kind = self.kinds[i]
+        if kind is NAME:
             self.i += 1
-            f = inner()
-            if self.peek() != "RPAR":
+            val = self.vals[i]
+            f = self.defs.get(val)
+            return f if f is not None else _atom(val, i, self.pos)
+        if kind == TRUE or kind == FALSE:
+            self.i += 1
+            return _const(kind == TRUE, i, self.pos)
+        if kind == LPAR:
+            self.i += 1
+            f = self.infix(1)
+            if self.kinds[self.i] != RPAR:
                 raise _Fail
             self.i += 1
             return f
         raise _Fail
 
-    # ---- infix: precedence climbing, every binary operator left-associative
 
-    def infix(self, min_prec: int) -> Formula:
-        start = self.toks[self.i][2] if self.i < len(self.toks) else len(self.text)
-        left = self.unary()
-        while True:
-            kind = self.peek()
-            prec = _PREC.get(kind)
-            if prec is None or prec < min_prec:
-                return left
-            self.i += 1
-            right = self.infix(prec + 1)
-            left = _BINARY[kind](left, right, span=self.span(start, self.end_of_last()))
+_BINARY_KINDS = (OR, AND, UNTIL)
+_OPERAND_KINDS = (NAME, TRUE, FALSE)
 
-    def unary(self) -> Formula:
-        kind = self.peek()
-        if kind in _UNARY:
-            _, _, start = self.toks[self.i]
-            self.i += 1
-            a = self.unary()
-            return _UNARY[kind](a, span=self.span(start, self.end_of_last()))
-        return self.primary(lambda: self.infix(1))
+
+def detect(toks: Tokens | None) -> str:
+    """``prefix`` when the first binary operator precedes the first operand, else ``infix``.
+
+    See :func:`bt_engine.parser.detect_syntax`; reads only as far as it needs to.
+    """
+    if toks is None:
+        return "prefix"
+    kinds, pos = toks.kinds, toks.pos
+    n = len(kinds) - 1  # without END
+    i = 0
+    seen_operand = False
+    after_definition = False
+    line = 0
+    while i < n:
+        kind = kinds[i]
+        if after_definition:
+            tline = pos.line(pos.start(i))
+            if tline != line:
+                seen_operand = False
+            line = tline
+        if kind is NAME and i + 1 < n and kinds[i + 1] == DEFINE:
+            if not after_definition:
+                line = pos.line(pos.start(i))
+            i += 2
+            seen_operand = False
+            after_definition = True
+            continue
+        if kind == SEMI:
+            seen_operand = False
+        elif kind in _BINARY_KINDS:
+            return "infix" if seen_operand else "prefix"
+        elif kind in _OPERAND_KINDS:
+            seen_operand = True
+        i += 1
+    return "prefix"
 
 
 def token_kinds(text: str) -> list[tuple[str, int]] | None:
     """(kind, line) of every token, or None when the text has a character no token matches."""
-    toks = _tokens(text)
+    toks = tokenize(text)
     if toks is None:
         return None
-    out = []
-    line, last = 1, 0
-    for kind, _val, pos in toks:
-        line += text.count("\n", last, pos)
-        last = pos
-        out.append((kind, line))
-    return out
+    pos = toks.pos
+    return [(KIND_NAMES[k], pos.line(pos.start(i))) for i, k in enumerate(toks.kinds[:-1])]
 
 
-def fast_parse(text: str, syntax: str) -> tuple[dict[str, Formula], Formula | None] | None:
-    """(definitions, final formula) — or None whenever lark should decide (and report)."""
-    toks = _tokens(text)
-    if toks is None:
-        return None
-    p = _Parser(text, toks, syntax)
+def fast_parse_tokens(toks: Tokens, syntax: str) -> tuple[dict[str, Formula], Formula | None] | None:
+    """(definitions, final formula) of a tokenized text — or None whenever lark should decide."""
+    p = _Parser(toks, syntax)
+    if syntax == "prefix":  # iterative: no recursion to guard
+        try:
+            return p.document()
+        except _Fail:
+            return None
     old = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(old, 20 * len(toks) + 1000))
+    sys.setrecursionlimit(max(old, 20 * len(toks.kinds) + 1000))
     try:
         return p.document()
     except (_Fail, RecursionError):
         return None
     finally:
         sys.setrecursionlimit(old)
+
+
+def fast_parse(text: str, syntax: str) -> tuple[dict[str, Formula], Formula | None] | None:
+    """(definitions, final formula) — or None whenever lark should decide (and report)."""
+    toks = tokenize(text)
+    if toks is None:
+        return None
+    return fast_parse_tokens(toks, syntax)

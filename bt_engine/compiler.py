@@ -18,7 +18,7 @@ Two constructions:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Literal
+from typing import Any, Literal
 
 from .errors import CompileError, MissionGrammarError
 from .formula import And, Atom, Const, Formula, Not, Or
@@ -67,8 +67,97 @@ def compile_condition(f: Formula) -> Callable[[Mapping[str, bool]], bool]:
     return eval(f"lambda s: {condition_source(f)}", {"__builtins__": {}})  # noqa: S307 - source built from the AST
 
 
-def _never(s: Mapping[str, bool]) -> bool:  # placeholder until the batch compile below
-    raise RuntimeError("condition used before the tree was finished")
+# ---------------------------------------------------------------- predicates as closures
+#
+# The tree's conditions are built from closures rather than generated source: compiling
+# source costs ~50 µs per predicate, a 1000-task mission has thousands of them. Each
+# combinator below returns a lambda whose body is exactly the expression
+# condition_source() would generate for that node — ``s.get(name, False)``, ``not``,
+# ``and``, ``or`` — with the names and constants in closure cells instead of literals, so
+# it evaluates the same way at the same speed. An operand that is itself an ∧ or ∨ (or
+# the ¬ of one) is a call of its own closure.
+
+_PART = {"A": "s.get({}, False)", "N": "(not s.get({}, False))", "V": "{}", "C": "{}(s)"}
+
+
+def _combinators() -> dict[str, Callable]:
+    src = ["def A(a):\n    return lambda s: s.get(a, False)\n",
+           "def N(a):\n    return lambda s: (not s.get(a, False))\n",
+           "def V(a):\n    return lambda s: a\n",
+           "def notC(a):\n    return lambda s: (not a(s))\n"]
+    for op in ("and", "or"):
+        for k1 in _PART:
+            for k2 in _PART:
+                src.append(f"def {op}{k1}{k2}(a, b):\n    return lambda s: ({_PART[k1].format('a')} {op} {_PART[k2].format('b')})\n")
+    ns: dict[str, Callable] = {}
+    exec("".join(src), {"__builtins__": {}}, ns)  # noqa: S102 - fixed source, no input in it
+    return ns
+
+
+_C = _combinators()
+_ATOM, _NEG, _NOT_CALL = _C["A"], _C["N"], _C["notC"]
+_TRUE_FN, _FALSE_FN = _C["V"](True), _C["V"](False)
+_AND = {k1: {k2: _C[f"and{k1}{k2}"] for k2 in _PART} for k1 in _PART}
+_OR = {k1: {k2: _C[f"or{k1}{k2}"] for k2 in _PART} for k1 in _PART}
+
+
+class _Predicates:
+    """The predicates of one tree: ``self(f)`` is a function of the state that returns what
+    :func:`compile_condition` ``(f)`` returns; atoms and repeated formulas share one."""
+
+    def __init__(self) -> None:
+        self.atoms: dict[str, Callable] = {}
+        self.negs: dict[str, Callable] = {}
+        # id(formula) → its function; the formulas outlive this object (the mission holds them).
+        self.memo: dict[int, Callable] = {}
+        self.depth = 0
+        """The deepest nesting of closure calls so far (0: every predicate is one call)."""
+
+    def __call__(self, f: Formula) -> Callable[[Mapping[str, bool]], bool]:
+        t = type(f)
+        if t is Atom:
+            fn = self.atoms.get(f.name)  # type: ignore[attr-defined]
+            if fn is None:
+                fn = self.atoms[f.name] = _ATOM(f.name)  # type: ignore[attr-defined]
+            return fn
+        if t is Const:
+            return _TRUE_FN if f.value else _FALSE_FN  # type: ignore[attr-defined]
+        if t is Not and type(f.arg) is Atom:  # type: ignore[attr-defined]
+            name = f.arg.name  # type: ignore[attr-defined]
+            fn = self.negs.get(name)
+            if fn is None:
+                fn = self.negs[name] = _NEG(name)
+            return fn
+        fn = self.memo.get(id(f))
+        if fn is None:
+            kind, v, depth = self.part(f)
+            fn = self.memo[id(f)] = v if kind == "C" else _C[kind](v)
+            if depth > self.depth:
+                self.depth = depth
+        return fn
+
+    def part(self, f: Formula) -> tuple[str, Any, int]:
+        """How ``f`` appears as an operand — A atom name, N negated atom name, V constant,
+        C function — and the nesting of closure calls below it."""
+        t = type(f)
+        if t is Atom:
+            return "A", f.name, 0  # type: ignore[attr-defined]
+        if t is Const:
+            return "V", f.value, 0  # type: ignore[attr-defined]
+        if t is Not:
+            a = f.arg  # type: ignore[attr-defined]
+            ta = type(a)
+            if ta is Atom:
+                return "N", a.name, 0
+            if ta is Const:
+                return "V", not a.value, 0
+            k, v, d = self.part(a)
+            return "C", _NOT_CALL(v if k == "C" else _C[k](v)), d + 1
+        if t is And or t is Or:
+            k1, v1, d1 = self.part(f.left)  # type: ignore[attr-defined]
+            k2, v2, d2 = self.part(f.right)  # type: ignore[attr-defined]
+            return "C", (_AND if t is And else _OR)[k1][k2](v1, v2), (d1 if d1 > d2 else d2) + 1
+        return "C", compile_condition(f), 1  # anything else: the reference (or its error)
 
 
 class _Builder:
@@ -76,67 +165,38 @@ class _Builder:
         self.m = mission
         self.sound = construction == "sound"
         self.ctx = Context()
-        # Conditions are compiled in one batch at the end: one eval for the whole tree is far
-        # cheaper than one per condition (a 1000-task mission has 7000 of them).
-        self.pending: dict[str, list[Callable[[Callable], None]]] = {}
+        self.pred = _Predicates()
         self.built_tasks: list[TaskDecorator] = []  # in build order, so a subtree's tasks are a slice
 
-    def fn(self, f: Formula, assign: Callable[[Callable], None]) -> None:
-        """Ask for the predicate of ``f``; ``assign`` receives it after :meth:`finish`."""
-        self.pending.setdefault(condition_source(f), []).append(assign)
-
-    def finish(self) -> None:
-        """Compile every requested predicate at once and hand each to whoever asked."""
-        sources = list(self.pending)
-        if not sources:
-            return
-        fns = eval("(" + ",".join(f"lambda s: {src}" for src in sources) + ",)", {"__builtins__": {}})  # noqa: S307
-        for src, fn in zip(sources, fns):
-            for assign in self.pending[src]:
-                assign(fn)
-
     def cond(self, f: Formula, role: str) -> Condition:
-        text = to_infix(f)
-        node = Condition(f"{role}: {text}", _never, text, self.ctx)
-        self.fn(f, lambda fn, node=node: setattr(node, "fn", fn))
-        return node
+        return Condition.of(role, f, self.pred(f), self.ctx)
 
     def task(self, t: Task) -> Node:
-        ctx, sound = self.ctx, self.sound
+        ctx, sound, pred, cond = self.ctx, self.sound, self.pred, self.cond
         g_parts = ([t.global_post, t.global_action] if t.g_global else []) + ([t.holding] if t.g_holding else [])
-        # The task decorator is created first so that the late guard can point at it.
-        post_children: list[Node] = [self.cond(t.global_post, "GC"), self.cond(t.postcondition, "PoC")]
         guard = None
         if sound:
-            guard = LateGuard("HC if late", self.cond(t.holding, "HC"), ctx)
-            post_children.append(guard)
-        post = Parallel("postcondition", post_children, ctx)
+            guard = LateGuard("HC if late", cond(t.holding, "HC"), ctx)
+            post = Parallel("postcondition", (cond(t.global_post, "GC"), cond(t.postcondition, "PoC"), guard), ctx)
+        else:
+            post = Parallel("postcondition", (cond(t.global_post, "GC"), cond(t.postcondition, "PoC")), ctx)
         action = Action(
             t.action,
-            _never,
+            pred(t.postcondition),
             self.m.t_task_max_for(t.action),
             ctx,
             task_name=t.name,
-            post_text=to_infix(t.postcondition),
+            post_formula=t.postcondition,
         )
-        self.fn(t.postcondition, lambda fn, a=action: setattr(a, "poc", fn))
         pre = Parallel(
             "GC ∧ F PrC",
-            [self.cond(t.global_action, "GC"), PreconditionMemory("F PrC", self.cond(t.precondition, "PrC"), ctx)],
+            (cond(t.global_action, "GC"), PreconditionMemory("F PrC", cond(t.precondition, "PrC"), ctx)),
             ctx,
         )
-        until = Sequence("U", [self.cond(t.task_constraint, "TC"), Parallel("Action ∧ HC", [action, self.cond(t.holding, "HC")], ctx)], ctx)
-        body = Selector("PPA", [post, Parallel("action branch", [pre, until], ctx)], ctx)
-        deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound)
-        if sound and g_parts:
-            slots: list = [None] * len(g_parts)
-            for i, part in enumerate(g_parts):
-                def put(fn, i=i, deco=deco, slots=slots):
-                    slots[i] = fn
-                    if all(x is not None for x in slots):
-                        deco.obligations = tuple(slots)
-                self.fn(part, put)
-            deco.obligations = (_never,) * len(g_parts)  # non-empty now: F decorators collect this task
+        until = Sequence("U", (cond(t.task_constraint, "TC"), Parallel("Action ∧ HC", (action, cond(t.holding, "HC")), ctx)), ctx)
+        body = Selector("PPA", (post, Parallel("action branch", (pre, until), ctx)), ctx)
+        deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound,
+                             obligations=[pred(part) for part in g_parts] if sound else ())
         if guard is not None:
             guard.task = deco
         self.built_tasks.append(deco)
@@ -152,15 +212,15 @@ class _Builder:
             return FinallyDecorator("F", child, ctx, self.m.theta, sound=sound,
                                     tasks=self.built_tasks[first:] if sound else [])
         if isinstance(e, MOr):
-            kids = [self.mission(e.left), self.mission(e.right)]
+            kids = (self.mission(e.left), self.mission(e.right))
             flo = (True, floating(e.right)) if sound else None
             return Selector("∨", kids, ctx, sticky=sound, floating=flo)
         if isinstance(e, MAnd):
-            return Parallel("∧", [self.mission(e.left), self.mission(e.right)], ctx, sticky=sound)
+            return Parallel("∧", (self.mission(e.left), self.mission(e.right)), ctx, sticky=sound)
         if isinstance(e, MUntil):
             if sound and not floating(e.right):
                 raise _unanchored_until(self.m, e)
-            return Sequence("U", [self.mission(e.left), self.mission(e.right)], ctx, sticky=sound)
+            return Sequence("U", (self.mission(e.left), self.mission(e.right)), ctx, sticky=sound)
         raise CompileError(f"unknown mission node {e!r}")  # pragma: no cover
 
 
@@ -200,5 +260,6 @@ def compile_mission(mission: Mission | str, construction: Construction = "sound"
         actions[t.action] = t
     b = _Builder(m, construction)
     root = MissionDecorator("mission", b.mission(m.expr), b.ctx, m.time_limit)
-    b.finish()
-    return BehaviorTree(root, b.ctx, mission=m, construction=construction)
+    tree = BehaviorTree(root, b.ctx, mission=m, construction=construction)
+    tree.stack_depth += b.pred.depth  # a condition nested n deep is n nested calls below its node
+    return tree

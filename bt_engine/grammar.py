@@ -232,17 +232,30 @@ class _Recogniser:
     source: str
     origin: str
     names: dict[Formula, str] = field(default_factory=dict)
+    # id(f) → its Task or the _NoTask it raised: each ∨ is matched against the task shape
+    # once, though the productions ask for some twice (M2 tries it, M8 uses it). The
+    # formulas outlive the recogniser (the mission formula holds them), so ids are unique.
+    tried: dict[int, Task | _NoTask] = field(default_factory=dict)
 
     def error(self, f: Formula, rule: str, message: str, hint: str | None = None) -> MissionGrammarError:
         return MissionGrammarError(
             message, rule=rule, subformula=to_prefix(f), source=self.source, span=f.span, origin=self.origin, hint=hint
         )
 
+    def match(self, f: Formula) -> Task | _NoTask:
+        """The task ``f`` is, or why it is none."""
+        r = self.tried.get(id(f))
+        if r is None:
+            try:
+                r = match_task(f, self.names.get(f, ""))
+            except _NoTask as e:
+                r = e.with_traceback(None)
+            self.tried[id(f)] = r
+        return r
+
     def task(self, f: Formula) -> Task | None:
-        try:
-            return match_task(f, self.names.get(f, ""))
-        except _NoTask:
-            return None
+        r = self.match(f)
+        return r if isinstance(r, Task) else None
 
     def mission(self, f: Formula) -> MissionExpr:
         if isinstance(f, Or) and self.task(f) is None:
@@ -293,14 +306,14 @@ class _Recogniser:
         if isinstance(f, Finally):
             return MFinally(f, self.mission(f.arg))
         if isinstance(f, Or):
-            try:
-                return MTask(f, match_task(f, self.names.get(f, "")))
-            except _NoTask as e:
-                raise MissionGrammarError(
-                    e.why, rule="PPATask", subformula=to_prefix(f), source=self.source,
-                    span=e.at.span or f.span, origin=self.origin,
-                    hint="a task reads ∨ (∧ GC PoC) (∧ (∧ GC PrC) (U TC (∧ Action HC)))",
-                ) from None
+            r = self.match(f)
+            if isinstance(r, Task):
+                return MTask(f, r)
+            raise MissionGrammarError(
+                r.why, rule="PPATask", subformula=to_prefix(f), source=self.source,
+                span=r.at.span or f.span, origin=self.origin,
+                hint="a task reads ∨ (∧ GC PoC) (∧ (∧ GC PrC) (U TC (∧ Action HC)))",
+            ) from None
         if isinstance(f, (Atom, Const, Not)) or (isinstance(f, (And,)) and is_propositional(f)):
             raise self.error(
                 f, "M8", f"a bare proposition {_head(f)} where a task is required",

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import MissionFileError, MissionGrammarError, ParseError, Span
-from .formula import Formula, atoms
+from .formula import Atom, Const, Formula, atoms
 from .grammar import MissionExpr, Task, iter_tasks, recognise_mission, recognise_task
 from .parser import parse_document, substitute
 from ._deep import deep
@@ -98,6 +98,8 @@ def _check_actions(expr: MissionExpr, source: str, origin: str) -> None:
         for role, f in (("global constraint", t.global_post), ("global constraint", t.global_action),
                         ("postcondition", t.postcondition), ("precondition", t.precondition),
                         ("task constraint", t.task_constraint), ("holding constraint", t.holding)):
+            if type(f) is Const or (type(f) is Atom and f.name not in acts):  # type: ignore[attr-defined]
+                continue  # the common cases, without building a set
             used = atoms(f) & acts
             if used:
                 name = sorted(used)[0]

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .planning import Feedback, Goal, Planner
+from .printer import to_infix
 from .status import Status
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
 ]
 
 SUCCESS, FAILURE, RUNNING, IDLE = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.IDLE
+_ALL_FLOATING = {n: (True,) * n for n in range(1, 9)}  # shared: most selectors have 2 children
 State = Mapping[str, bool]
 
 
@@ -100,7 +102,7 @@ class _Composite(Node):
     __slots__ = ("sticky",)
 
     def __init__(self, name: str, children: Sequence[Node], ctx: Context, sticky: bool = False) -> None:
-        super().__init__(name, children, ctx)
+        Node.__init__(self, name, children, ctx)
         self.sticky = sticky
 
 
@@ -143,8 +145,9 @@ class Selector(_Composite):
         sticky: bool = False,
         floating: Sequence[bool] | None = None,
     ) -> None:
-        super().__init__(name, children, ctx, sticky)
-        self.floating = tuple(floating) if floating is not None else (True,) * len(self.children)
+        _Composite.__init__(self, name, children, ctx, sticky)
+        self.floating = tuple(floating) if floating is not None else _ALL_FLOATING.get(len(self.children)) or (
+            (True,) * len(self.children))
         self.start = 0
 
     def tick(self, s: State) -> Status:
@@ -196,7 +199,7 @@ class MissionDecorator(Node):
     kind = "mission"
 
     def __init__(self, name: str, child: Node, ctx: Context, time_limit: int) -> None:
-        super().__init__(name, (child,), ctx)
+        Node.__init__(self, name, (child,), ctx)
         self.time_limit = time_limit
 
     def tick(self, s: State) -> Status:
@@ -226,7 +229,7 @@ class TaskDecorator(Node):
         sound: bool = False,
         obligations: Sequence[Callable[[State], bool]] = (),
     ) -> None:
-        super().__init__(name, (child,), ctx)
+        Node.__init__(self, name, (child,), ctx)
         self.task = task
         self.sound = sound
         self.obligations = tuple(obligations)
@@ -272,7 +275,7 @@ class FinallyDecorator(Node):
 
     def __init__(self, name: str, child: Node, ctx: Context, theta: int, sound: bool = False,
                  tasks: Sequence[TaskDecorator] | None = None) -> None:
-        super().__init__(name, (child,), ctx)
+        Node.__init__(self, name, (child,), ctx)
         self.theta = theta
         self.resets = 0
         self.done = False
@@ -317,7 +320,7 @@ class PreconditionMemory(Node):
     kind = "precondition"
 
     def __init__(self, name: str, child: Node, ctx: Context) -> None:
-        super().__init__(name, (child,), ctx)
+        Node.__init__(self, name, (child,), ctx)
         self.latched = False
 
     def _clear(self) -> None:
@@ -343,7 +346,7 @@ class LateGuard(Node):
     kind = "late_guard"
 
     def __init__(self, name: str, child: Node, ctx: Context, task: TaskDecorator | None = None) -> None:
-        super().__init__(name, (child,), ctx)
+        Node.__init__(self, name, (child,), ctx)
         self.task = task
 
     def tick(self, s: State) -> Status:
@@ -359,16 +362,72 @@ class LateGuard(Node):
 # ---------------------------------------------------------------- leaves
 
 
-class Condition(Node):
-    """κ: SUCCESS when its propositional formula holds in the current state."""
+_node_name = Node.name  # the slot, under the properties of Condition
+_new = object.__new__
 
-    __slots__ = ("fn", "text")
+
+class Condition(Node):
+    """κ: SUCCESS when its propositional formula holds in the current state.
+
+    ``text`` is the formula in infix notation and ``name`` ``"role: text"``. The compiler
+    builds conditions with :meth:`of` (formula and role, no text): the text is printed on
+    first read, as only exporters and displays read it — a 1000-task tree has 7000
+    conditions.
+    """
+
+    __slots__ = ("fn", "_text", "formula", "role")
     kind = "condition"
 
     def __init__(self, name: str, fn: Callable[[State], bool], text: str, ctx: Context) -> None:
-        super().__init__(name, (), ctx)
+        Node.__init__(self, name, (), ctx)
         self.fn = fn
-        self.text = text
+        self._text: str | None = text
+        self.formula: Any = None
+        self.role = ""
+
+    @classmethod
+    def of(cls, role: str, formula: Any, fn: Callable[[State], bool], ctx: Context) -> Condition:
+        """The condition ``role: formula`` (name and text worked out when first read).
+
+        Sets every slot ``__init__`` would (and the formula and role) without calling it:
+        this runs once per condition of a compiled tree.
+        """
+        c = _new(cls)
+        c.id = ""
+        _node_name.__set__(c, None)
+        c.children = ()
+        c.status = IDLE
+        c.ctx = ctx
+        c.fn = fn
+        c._text = None
+        c.formula = formula
+        c.role = role
+        return c
+
+    @property
+    def text(self) -> str:
+        """The condition's formula in infix notation."""
+        t = self._text
+        if t is None and self.formula is not None:
+            t = self._text = to_infix(self.formula)
+        return t  # type: ignore[return-value]
+
+    @text.setter
+    def text(self, value: str) -> None:
+        self._text = value
+
+    @property  # type: ignore[override]
+    def name(self) -> str:
+        """``role: text`` for a compiled condition."""
+        n = _node_name.__get__(self)
+        if n is None and self.formula is not None:
+            n = f"{self.role}: {self.text}"
+            _node_name.__set__(self, n)
+        return n
+
+    @name.setter
+    def name(self, value: str) -> None:
+        _node_name.__set__(self, value)
 
     def tick(self, s: State) -> Status:
         st = SUCCESS if self.fn(s) else FAILURE
@@ -382,7 +441,7 @@ class Action(Node):
     started with the attempt, polled while running and cancelled when it ends; unbound,
     the node is passive and only watches the postcondition."""
 
-    __slots__ = ("poc", "t_max", "task_name", "post_text", "planner", "start", "active", "goal")
+    __slots__ = ("poc", "t_max", "task_name", "_post_text", "post_formula", "planner", "start", "active", "goal")
     kind = "action"
 
     def __init__(
@@ -393,16 +452,31 @@ class Action(Node):
         ctx: Context,
         task_name: str = "",
         post_text: str = "",
+        post_formula: Any = None,
     ) -> None:
-        super().__init__(name, (), ctx)
+        Node.__init__(self, name, (), ctx)
         self.poc = poc
         self.t_max = t_max
         self.task_name = task_name
-        self.post_text = post_text
+        # With ``post_formula`` and no ``post_text``, the text is printed on first read.
+        self._post_text: str | None = post_text if post_text or post_formula is None else None
+        self.post_formula = post_formula
         self.planner: Planner | None = None
         self.start = 0
         self.active = False
         self.goal: Goal | None = None
+
+    @property
+    def post_text(self) -> str:
+        """The postcondition in infix notation (what a planner's goal says)."""
+        t = self._post_text
+        if t is None and self.post_formula is not None:
+            t = self._post_text = to_infix(self.post_formula)
+        return t  # type: ignore[return-value]
+
+    @post_text.setter
+    def post_text(self, value: str) -> None:
+        self._post_text = value
 
     def _clear(self) -> None:
         self._stop()

@@ -17,7 +17,7 @@ from typing import Literal
 from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
-from ._fastparse import fast_parse, token_kinds
+from ._fastparse import detect, fast_parse_tokens, tokenize
 from .errors import ParseError, Span
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
 from ._deep import deep
@@ -159,33 +159,21 @@ def detect_syntax(text: str) -> Literal["prefix", "infix"]:
 
     Definitions (``name :=``) start a fresh segment, and so does a line that follows a
     definition (``k := F a⏎U k d`` is prefix). Texts without a binary operator read the
-    same in both syntaxes; they are reported as prefix.
+    same in both syntaxes; they are reported as prefix. A text with a character no token
+    matches is judged by what comes before that character (its error is reported in the
+    syntax the author was writing).
     """
-    tokens = token_kinds(text)
-    if tokens is None:
-        return "prefix"
-    i = 0
-    seen_operand = False
-    after_definition = False
-    line = 0
-    while i < len(tokens):
-        kind, tline = tokens[i]
-        if after_definition and tline != line:
-            seen_operand = False
-        line = tline
-        if kind == "NAME" and i + 1 < len(tokens) and tokens[i + 1][0] == "DEFINE":
-            i += 2
-            seen_operand = False
-            after_definition = True
-            continue
-        if kind == "SEMI":
-            seen_operand = False
-        elif kind in _BINARY:
-            return "infix" if seen_operand else "prefix"
-        elif kind in _OPERAND:
-            seen_operand = True
-        i += 1
-    return "prefix"
+    toks = tokenize(text)
+    if toks is None:  # the error path only: the longest prefix that tokenizes
+        lo, hi = 0, len(text)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if tokenize(text[:mid]) is None:
+                hi = mid
+            else:
+                lo = mid
+        toks = tokenize(text[:lo])
+    return detect(toks)  # type: ignore[return-value]
 
 
 def _arity_problem(tokens: list[Token], stop: int) -> tuple[Token, int, int] | None:
@@ -238,6 +226,25 @@ def _expected(exc: UnexpectedInput) -> str:
     return "expected " + ", ".join(names[:-1]) + (" or " if len(names) > 1 else "") + names[-1]
 
 
+def _lex_prefix(text: str) -> list[Token]:
+    """The prefix lexer's tokens of ``text`` up to the first character it cannot lex."""
+    tokens: list[Token] = []
+    try:
+        for t in _PARSERS["prefix"].lex(text):
+            tokens.append(t)
+    except UnexpectedInput:
+        pass
+    return tokens
+
+
+def _end_span(text: str) -> Span:
+    """Just after the last non-blank character: where something missing was expected."""
+    end = len(text.rstrip())
+    line = text[:end].count("\n") + 1
+    col = end - (text.rfind("\n", 0, end) + 1) + 1
+    return Span(line, col, end, end + 1)
+
+
 def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> ParseError:
     """Turn lark's exception into a ParseError that says what went wrong and where."""
     if isinstance(exc, UnexpectedCharacters):
@@ -253,17 +260,14 @@ def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> Parse
     tok: Token | None = getattr(exc, "token", None)
     at_end = isinstance(exc, UnexpectedEOF) or (tok is not None and tok.type == "$END")
     if tok is None or at_end:
-        end = len(text.rstrip())
-        line = text[:end].count("\n") + 1
-        col = end - (text.rfind("\n", 0, end) + 1) + 1
-        span = Span(line, col, end, end + 1)
+        span = _end_span(text)
         found = "end of text"
     else:
         span = _tok_span(tok)
         found = repr(str(tok))
     hint = None
     if syntax == "prefix":
-        tokens = list(_PARSERS["prefix"].lex(text))
+        tokens = _lex_prefix(text)
         stop = len(tokens) if at_end or tok is None else next(
             (i for i, t in enumerate(tokens) if t.start_pos == tok.start_pos), len(tokens)
         )
@@ -281,7 +285,7 @@ def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> Parse
             )
         if any(t.type in _BINARY for t in tokens):
             hint = "read as prefix notation (an operator comes before any operand); pass --infix to read it as infix"
-    elif any(t.type in _BINARY for t in _PARSERS["prefix"].lex(text)):
+    elif any(t.type in _BINARY for t in _lex_prefix(text)):
         hint = "read as infix notation (an operand comes before the first binary operator); pass --prefix for the paper's notation"
     expected = _expected(exc)
     msg = (f"unexpected {found}" if tok is not None and not at_end else "unexpected end of text") + (f"; {expected}" if expected else "")
@@ -291,10 +295,11 @@ def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> Parse
 @deep
 def parse_document(text: str, syntax: Syntax = "auto", origin: str = "<formula>") -> Document:
     """Parse definitions and an optional final formula; defined names are expanded."""
-    chosen = detect_syntax(text) if syntax == "auto" else syntax
+    toks = tokenize(text)  # once, for both the syntax detection and the fast path
+    chosen = (detect(toks) if toks is not None else detect_syntax(text)) if syntax == "auto" else syntax
     if chosen not in _PARSERS:
         raise ValueError(f"unknown syntax {syntax!r}")
-    fast = fast_parse(text, chosen)
+    fast = fast_parse_tokens(toks, chosen) if toks is not None else None
     if fast is not None:
         return Document(fast[0], fast[1], chosen)  # type: ignore[arg-type]
     build = _Build(text, origin)
@@ -349,7 +354,7 @@ def parse(text: str, syntax: Syntax = "auto", origin: str = "<formula>") -> Form
     doc = parse_document(text, syntax, origin)
     if doc.formula is None:
         raise ParseError("the text defines names but has no formula to check", source=text, origin=origin,
-                         hint="end the text with the mission formula, e.g. 'U F psi_a F psi_b'")
+                         span=_end_span(text), hint="end the text with the mission formula, e.g. 'U F psi_a F psi_b'")
     return doc.formula
 
 

@@ -3,6 +3,7 @@ node ids, the action nodes to bind planners to, per-tick trace recording."""
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from collections.abc import Iterable, Mapping
@@ -27,12 +28,13 @@ class BehaviorTree:
         self.ctx = ctx
         self.mission = mission
         self.construction = construction
-        self._assign_ids(root)
-        self.nodes: list[Node] = root.walk()
-        self.by_id: dict[str, Node] = {n.id: n for n in self.nodes}
+        self.nodes: list[Node]
+        self.depth: int
+        self.nodes, self.depth = self._index(root)
+        self.stack_depth = self.depth
+        """Nested Python calls a tick may need (the compiler adds its conditions' nesting)."""
         self.actions: list[Action] = [n for n in self.nodes if isinstance(n, Action)]
         self.tasks: list[TaskDecorator] = [n for n in self.nodes if isinstance(n, TaskDecorator)]
-        self.depth = self._depth(root)
         self.ticks = 0
         self.status = Status.IDLE
         self.trace: list[dict[str, bool]] | None = None
@@ -40,23 +42,36 @@ class BehaviorTree:
         self._keys: tuple[str, ...] = ()
 
     @staticmethod
-    def _assign_ids(root: Node) -> None:
-        root.id = "0"
-        stack = [root]
-        while stack:
-            n = stack.pop()
-            for i, c in enumerate(n.children):
-                c.id = f"{n.id}.{i}"
-                stack.append(c)
+    def _index(root: Node) -> tuple[list[Node], int]:
+        """Give every node its id; the nodes in pre-order (as ``root.walk()``) and the depth.
 
-    @staticmethod
-    def _depth(root: Node) -> int:
-        best, stack = 0, [(root, 1)]
+        One iterative pass: a 1000-task tree has ~20 000 nodes and is ~1000 deep.
+        """
+        root.id = "0"
+        nodes: list[Node] = []
+        add = nodes.append
+        stack: list[tuple[Node, int]] = [(root, 1)]
+        pop, push = stack.pop, stack.append
+        depth = 0
         while stack:
-            n, d = stack.pop()
-            best = max(best, d)
-            stack.extend((c, d + 1) for c in n.children)
-        return best
+            n, d = pop()
+            add(n)
+            kids = n.children
+            if kids:
+                nid = n.id
+                d += 1
+                for i in range(len(kids) - 1, -1, -1):
+                    c = kids[i]
+                    c.id = f"{nid}.{i}"
+                    push((c, d))
+            elif d > depth:
+                depth = d
+        return nodes, depth
+
+    @functools.cached_property
+    def by_id(self) -> dict[str, Node]:
+        """Node id → node (built on first use: hashing ~20 000 ids of a deep tree is not free)."""
+        return {n.id: n for n in self.nodes}
 
     @property
     def blackboard(self) -> dict[str, Any]:
@@ -99,17 +114,21 @@ class BehaviorTree:
         if self.done:
             return self.status
         self.ctx.t = self.ticks
-        if self.depth > 400:  # a very deep mission: the recursive tick needs a deeper stack
+        step = None
+        if self.stack_depth > 400:  # a very deep mission: the recursive tick needs a deeper stack
             old = sys.getrecursionlimit()
-            sys.setrecursionlimit(max(old, 4 * self.depth + 1000))
+            sys.setrecursionlimit(max(old, 4 * self.stack_depth + 1000))
             try:
                 st = self.root.tick(state)
+                if self.trace is not None:
+                    step = self.trace_step(state)
             finally:
                 sys.setrecursionlimit(old)
         else:
             st = self.root.tick(state)
         if self.trace is not None:
-            step = self.trace_step(state)
+            if step is None:
+                step = self.trace_step(state)
             self.trace.append(step)
             if self._sink is not None:
                 line = {"@t": self.ticks, "@status": st.value, **step}

@@ -6,11 +6,15 @@ import io
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import bt_engine as bt
+from bt_engine.formula import And, Atom, Const, Finally, Globally, Next, Not, Or, Until, subformulas
+from bt_engine.printer import to_infix, to_prefix
 from bt_engine.traceio import read_trace
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, formulas
 
 
 def kinds(node) -> list:
@@ -173,3 +177,55 @@ def test_a_thousand_task_chain_compiles_ticks_and_checks():
     assert not bt.holds(tree.mission.formula, [{}] * 5)
     text = bt.to_prefix(tree.mission.formula)
     assert bt.to_prefix(bt.parse(text)) == text
+
+
+_STATE_VALUES = st.sampled_from([True, False, 0, 1, 2, None, ""])
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(names=["a", "b", "c"]).filter(lambda f: not any(
+    isinstance(g, (Next, Finally, Globally, Until)) for g in subformulas(f))),
+    st.lists(st.fixed_dictionaries({}, optional={n: _STATE_VALUES for n in "abc"}), min_size=1, max_size=6))
+def test_tree_predicates_equal_compile_condition(f, states):
+    """The closures the compiler builds for conditions return exactly what the generated
+    reference (compile_condition's eval'd source) returns — the value, not only its truth —
+    on states with missing names and non-bool values."""
+    from bt_engine.compiler import _Predicates
+
+    fast, ref = _Predicates()(f), bt.compile_condition(f)
+    for s in states:
+        assert fast(s) is ref(s) or fast(s) == ref(s) and type(fast(s)) is type(ref(s))
+
+
+def test_compiled_tree_uses_the_conditions_it_shows():
+    """Each condition node's function agrees with its printed formula, and the labels
+    (printed on first read) are the infix text of the task's condition."""
+    m = bt.load_mission(MISSIONS / "keydoor.toml")
+    tree = bt.compile_mission(m)
+    conds = [n for n in tree.nodes if n.kind == "condition"]
+    props = m.propositions
+    for n in conds:
+        ref = bt.compile_condition(bt.parse(n.text))
+        for bits in range(1 << min(len(props), 6)):
+            s = {p: bool(bits >> i & 1) for i, p in enumerate(props[:6])}
+            assert bool(n.fn(s)) == bool(ref(s))
+        assert n.name == f"{n.role}: {n.text}"
+    task = m.tasks[0]
+    assert [n.name for n in tree.tasks[0].walk() if n.kind == "condition"][:2] == [
+        f"GC: {to_infix(task.global_post)}", f"PoC: {to_infix(task.postcondition)}"]
+    assert tree.actions[0].post_text == to_infix(task.postcondition)
+
+
+def test_deep_condition_compiles():
+    """A condition nested thousands deep still compiles to a closure (no eval, no recursion error)."""
+    f = Atom("a")
+    for i in range(3000):
+        f = And(f, Not(Atom(f"b{i % 3}"))) if i % 2 else Or(Atom("c"), f)
+    task = Or(And(Const(True), f), And(And(Const(True), Const(True)), Until(Const(True), And(Atom("Action_X"), Const(True)))))
+    tree = bt.compile_mission(bt.load_mission(to_prefix(Finally(task))))
+    poc = tree.tasks[0].walk()[4]  # δPPATask, PPA, postcondition, GC, PoC
+    assert poc.kind == "condition" and to_prefix(poc.formula) == to_prefix(f)
+    for s in ({}, {"a": True}, {"c": True}, {"a": True, "b1": True}, {"a": True, "b0": True, "b2": True}):
+        tree.reset()
+        tree.tick(s)  # the postcondition branch is ticked first
+        assert (poc.status is bt.Status.SUCCESS) == bt.holds(f, [s])

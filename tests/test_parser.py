@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import bt_engine as bt
 from bt_engine.formula import And, Atom, Const, Finally, Globally, Next, Not, Or, Until
@@ -233,3 +234,113 @@ def test_deep_missions_parse():
     """A 3000-deep chain parses (no RecursionError)."""
     text = "a" + " & a" * 3000
     assert isinstance(bt.parse(text), And)
+
+
+def _nodes(f):
+    """Every node of ``f``, pre-order (iterative)."""
+    out, stack = [], [f]
+    while stack:
+        g = stack.pop()
+        out.append(g)
+        if isinstance(g, (And, Or, Until)):
+            stack += [g.right, g.left]
+        elif isinstance(g, (Not, Next, Finally, Globally)):
+            stack.append(g.arg)
+    return out
+
+
+def _where(f):
+    return [(g.span.start, g.span.end, g.span.line, g.span.column) for g in _nodes(f)]
+
+
+_LAYOUT = st.lists(st.sampled_from(["", " ", "\n", "  # note\n", "\t"]), min_size=1, max_size=30)
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(), _LAYOUT)
+def test_fast_path_spans_and_hashes_agree_with_lark(f, layout):
+    """The fast path's lazy spans resolve to lark's spans (line, column, offsets) for every
+    node, in both syntaxes and with comments and line breaks between tokens; its eagerly
+    computed hashes equal the ones computed on demand for lark's nodes."""
+    from bt_engine._fastparse import fast_parse
+    from bt_engine.parser import _PARSERS, _Build
+
+    for text, syntax in ((to_prefix(f), "prefix"), (to_infix(f, ascii_only=True), "infix")):
+        spaced = "".join(ch + (layout[i % len(layout)] if ch in " ()" else "") for i, ch in enumerate(text))
+        text = "d := " + spaced + "\n;d"
+        fast = fast_parse(text, syntax)
+        ref = _Build(text, "<t>").transform(_PARSERS[syntax].parse(text))
+        assert fast is not None and fast[1] == ref
+        assert _where(fast[1]) == _where(ref)
+        assert [hash(g) for g in _nodes(fast[1])] == [hash(g) for g in _nodes(ref)]
+
+
+_PIECES = ["∨", "||", "|", "\\/", "or", "∧", "&&", "&", "/\\", "and", "¬", "!", "~", "not", "U", "X", "F", "G",
+           "true", "TRUE", "⊤", "false", "⊥", ":=", ";", "(", ")", "a", "Fire", "F1", "Xa", "orx", "_u", " ", "\n",
+           "#c\n", "# c", "1", "é", "@", "=", ":", "/", "\\", "⊤a", "\u00a0", "\v"]
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.sampled_from(_PIECES), max_size=14))
+def test_fast_tokenizer_equals_the_exact_one(pieces):
+    """The one-findall tokenizer yields the same tokens, kinds and offsets as the exact
+    per-token scanner (the terminals of tokens.lark), and rejects the same texts."""
+    from bt_engine._fastparse import _exact_tokens, tokenize
+
+    text = "".join(pieces)
+    fast, exact = tokenize(text.replace("⊤", "T").replace("⊥", "B")), _exact_tokens(text.replace("⊤", "T").replace("⊥", "B"))
+    assert (fast is None) == (exact is None)
+    if fast is not None:
+        n = len(fast.vals) - 1
+        assert fast.vals == exact.vals and fast.kinds == exact.kinds
+        assert [(fast.pos.start(i), fast.pos.end(i)) for i in range(n)] == [(exact.pos.start(i), exact.pos.end(i)) for i in range(n)]
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.sampled_from(_PIECES), max_size=14))
+def test_fast_path_never_accepts_what_lark_rejects(pieces):
+    """On arbitrary token soup the fast path either declines (lark then reports the error)
+    or returns exactly what lark builds, definitions included."""
+    from lark.exceptions import UnexpectedInput
+
+    from bt_engine._fastparse import fast_parse
+    from bt_engine.parser import _PARSERS, _Build, _definitions_only
+
+    text = "".join(pieces)
+    for syntax in ("prefix", "infix"):
+        fast = fast_parse(text, syntax)
+        if fast is None:
+            continue
+        build = _Build(text, "<t>")
+        try:
+            ref = build.transform(_PARSERS[syntax].parse(text))
+        except UnexpectedInput:
+            only = _definitions_only(text, syntax, "<t>")
+            assert fast[1] is None and only is not None and only.definitions == fast[0]
+            continue
+        assert fast[1] == ref and fast[0] == build.defs
+
+
+def test_lazy_spans_pickle_and_copy_as_plain_spans():
+    """A formula from the fast path pickles and deep-copies with concrete spans."""
+    import copy
+    import pickle
+
+    from bt_engine.errors import Span
+
+    f = bt.parse("x := F (a)\n∧ x (¬b)")
+    for g in (pickle.loads(pickle.dumps(f)), copy.deepcopy(f)):
+        assert g == f and hash(g) == hash(f)
+        assert g.right.span == Span(2, 6, 16, 18) == f.right.span  # ¬b on line 2
+
+
+def test_a_character_no_lexer_knows_is_reported_where_it_is():
+    """Found by the fuzzer: infix text with a stray character was read as prefix (and once
+    escaped as lark's UnexpectedCharacters); definitions without a formula had no position."""
+    for text, col in (("a & 0", 5), ("a | b @", 7), ("A|0", 3)):
+        with pytest.raises(bt.ParseError, match="unexpected character") as e:
+            bt.parse(text)
+        assert e.value.span.column == col, text
+    with pytest.raises(bt.ParseError, match="no formula to check") as e:
+        bt.parse("A:=H")
+    assert (e.value.span.line, e.value.span.column) == (1, 5)
