@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import threading
 import time
 from pathlib import Path
@@ -138,17 +139,22 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     return rc
 
 
-def _open_trace(path: Path, log):
-    """``path`` opened for writing; an earlier run's trace there is kept as trace.N.jsonl.
+def _keep_earlier(path: Path, log, what: str) -> None:
+    """Move an earlier run's non-empty ``path`` aside as NAME.N.EXT (the first free N).
 
-    A ticker restarted with the same ``--out`` must not truncate what its predecessor wrote.
+    A ticker restarted with the same ``--out`` must not overwrite what its predecessor wrote.
     """
     if path.exists() and path.stat().st_size > 0:
         n = 1
         while (old := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
             n += 1
         path.rename(old)
-        log.warning("an earlier trace was in %s: kept as %s", path.parent, old.name)
+        log.warning("an earlier %s was in %s: kept as %s", what, path.parent, old.name)
+
+
+def _open_trace(path: Path, log):
+    """``path`` opened for writing, an earlier trace there kept as trace.N.jsonl."""
+    _keep_earlier(path, log, "trace")
     return path.open("w", encoding="utf-8")
 
 
@@ -171,6 +177,7 @@ class _VideoTap:
 
         from experiments.keydoor_trial import _Video
 
+        _keep_earlier(path, logging.getLogger("ltlfbt.ticker"), "video")
         self.video = _Video(path)
         self.cam = session.declare_subscriber(keys.camera("head"), zenoh.handlers.RingChannel(1))
         self.dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
