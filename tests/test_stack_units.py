@@ -208,3 +208,26 @@ def test_a_restarted_ticker_keeps_what_its_predecessor_wrote(tmp_path):
     _keep_earlier(tmp_path / "video.mp4", logging.getLogger("t"), "video")
     assert (tmp_path / "trace.2.jsonl").read_text() == '{"@t":0}\n' and "new" in (tmp_path / "trace.jsonl").read_text()
     assert (tmp_path / "video.1.mp4").read_bytes() == b"old" and not (tmp_path / "video.mp4").exists()
+
+
+def test_a_plan_started_mid_carry_puts_down_before_it_grasps_again():
+    """ArmDriver.run with the gripper closed: grip kept down to the grasp point, opened there, grasped again."""
+    import numpy as np
+
+    from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint
+    from planners.fetch.planner import ArmDriver
+    from planners.fetch.skills import Plan
+    from services.planner import ARM_CLEAR
+
+    kin = ArmKinematics.from_urdf()
+    a, b, c = (np.asarray(ARM_CLEAR, dtype=float) + d for d in (0.1, 0.2, 0.3))
+    plan = Plan([Waypoint(a, GRIPPER_OPEN, 10), Waypoint(b, GRIPPER_OPEN, 5), Waypoint(b, GRIPPER_CLOSED, 25),
+                 Waypoint(c, GRIPPER_CLOSED, 8)], grasp_check_after=40)
+    d = ArmDriver(kin, np.asarray(ARM_CLEAR, dtype=float))
+    d.run("x", plan)
+    assert [g for _, g in d.queue] == [GRIPPER_OPEN] * 15 + [GRIPPER_CLOSED] * 33 and d.check_at == 40
+    d.gripper = GRIPPER_CLOSED  # holding something when the goal comes back
+    d.run("x", plan)
+    grips = [g for _, g in d.queue]
+    assert grips == [GRIPPER_CLOSED] * 15 + [GRIPPER_OPEN] * 20 + [GRIPPER_CLOSED] * 33 and d.check_at == 60
+    assert np.allclose(d.queue[34][0], b)  # put down at the grasp point

@@ -20,7 +20,7 @@ import sapien
 from bt_engine.planning import Feedback, Goal
 from sim.keydoor.layout import TABLE_Z
 
-from .motion import GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
+from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
 from .skills import HOVER, SKILLS, Plan, SkillError, plan_pick_place, skill_targets
 
 __all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "planners_for", "retime"]
@@ -61,13 +61,24 @@ class ArmDriver:
         return [Waypoint(q, self.gripper, 8) for q in qs] if qs else []
 
     def run(self, owner: str, plan: Plan) -> None:
-        """Start executing ``plan`` for ``owner`` (lifting first if the gripper is low)."""
+        """Start executing ``plan`` for ``owner`` (lifting first if the gripper is low).
+
+        A plan that starts with the gripper closed (a goal taken up again after a stop
+        mid-carry) keeps the grip down to the grasp point, puts what it holds down there
+        and grasps again — opening on the way would drop it anywhere.
+        """
         start = self.kin.arm()
         pre = self.lift(start)
-        self.queue = list(interpolate(start, pre + plan.waypoints))
+        wps, check = list(plan.waypoints), plan.grasp_check_after
+        grasp = next((i for i, w in enumerate(wps) if w.gripper == GRIPPER_CLOSED), None)
+        if self.gripper == GRIPPER_CLOSED and grasp is not None:
+            put_down = Waypoint(wps[grasp].arm, GRIPPER_OPEN, 20)
+            wps = [Waypoint(w.arm, GRIPPER_CLOSED, w.steps) for w in wps[:grasp]] + [put_down] + wps[grasp:]
+            check += put_down.steps
+        self.queue = list(interpolate(start, pre + wps))
         self.step_index = 0
         self.owner = owner
-        self.check_at = plan.grasp_check_after + sum(w.steps for w in pre)
+        self.check_at = check + sum(w.steps for w in pre)
         self.grasp_failed = False
 
     def hold(self) -> None:
