@@ -39,6 +39,17 @@ class Detection:
     pixel: tuple[float, float]
     confidence: float
 
+    def to_wire(self) -> dict:
+        """The map of ``<ns>/perception/detections`` (docs/keys.md)."""
+        return {"x": self.x, "y": self.y, "top": self.top, "area": self.area, "pixel": list(self.pixel),
+                "confidence": self.confidence}
+
+    @classmethod
+    def from_wire(cls, name: str, d: dict) -> Detection:
+        """The inverse of :meth:`to_wire`, for a validated ``detections`` message."""
+        return cls(name, float(d["x"]), float(d["y"]), float(d["top"]), int(d.get("area", 0)),
+                   tuple(d.get("pixel", (0.0, 0.0))), float(d.get("confidence", 1.0)))
+
 
 def _masks(rgb: np.ndarray) -> dict[str, np.ndarray]:
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)

@@ -44,6 +44,17 @@ class Health:
         """Count ``n`` messages of ``kind`` sent out."""
         self.tx[kind] = self.tx.get(kind, 0) + n
 
+    def latest(self, sub, kind: str) -> dict | None:
+        """Every message waiting in ``sub`` counted and decoded; the newest valid one (None if none).
+
+        A malformed message is dropped and counted by ``rejects``; it never hides a good one.
+        """
+        last = None
+        while (s := sub.try_recv()) is not None:
+            self.got(kind)
+            last = self.rejects.decode(kind, s.payload, str(s.key_expr)) or last
+        return last
+
     def snapshot(self) -> dict:
         """The fields of one ``health`` message."""
         cpu = os.times()

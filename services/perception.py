@@ -60,8 +60,7 @@ def main(conf, ns: str) -> None:
                     continue  # no frame without the arm in view yet (a restart mid-action): nothing known to say
                 seq += 1
                 props_pub.put(encode("props", seq=seq, t=time.time(), props=dict(props), valid_at=perception.valid_at))
-                dets = {n: {"x": d.x, "y": d.y, "top": d.top, "area": d.area, "pixel": list(d.pixel),
-                            "confidence": d.confidence} for n, d in perception.detections.items()}
+                dets = {n: d.to_wire() for n, d in perception.detections.items()}
                 dets_pub.put(encode("detections", seq=seq, t=time.time(), dets=dets))
                 health.sent("props")
                 health.sent("detections")

@@ -98,21 +98,11 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
         try:
             while not stop:
                 busy = desk.serve_pending()
-                d = dets_sub.try_recv()
-                if d is not None:
-                    desk.health.got("detections")
-                    msg = rejects.decode("detections", d.payload, str(d.key_expr))
-                    if msg is not None:
-                        seen = {n: Detection(n, float(v["x"]), float(v["y"]), float(v["top"]), int(v.get("area", 0)),
-                                             tuple(v.get("pixel", (0.0, 0.0))), float(v.get("confidence", 1.0)))
-                                for n, v in msg["dets"].items()}
-                        have_dets = True
-                latest = None
-                while (s := joints_sub.try_recv()) is not None:
-                    desk.health.got("joints")
-                    m = rejects.decode("joints", s.payload, str(s.key_expr))
-                    if m is not None:
-                        latest = m
+                msg = desk.health.latest(dets_sub, "detections")
+                if msg is not None:
+                    seen = {n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}
+                    have_dets = True
+                latest = desk.health.latest(joints_sub, "joints")
                 if latest is not None:
                     busy = True
                     kin.set_state(latest["names"], latest["qpos"], latest["root"])

@@ -88,12 +88,7 @@ def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[floa
         try:
             while not stop:
                 busy = desk.serve_pending()
-                latest = None
-                while (s := props_sub.try_recv()) is not None:
-                    desk.health.got("props")
-                    m = rejects.decode("props", s.payload, str(s.key_expr))
-                    if m is not None:
-                        latest = m
+                latest = desk.health.latest(props_sub, "props")
                 a, gid = desk.active, (desk.goal.goal_id if desk.goal else None)
                 if latest is not None and a is not None:
                     busy = True

@@ -107,10 +107,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
             while not stop:
                 while (q := control.try_recv()) is not None:
                     serve(q)
-                latest = None  # the last valid command (a malformed one never hides a good one)
-                while (s := cmd_sub.try_recv()) is not None:
-                    health.got("cmd")
-                    latest = rejects.decode("cmd", s.payload, str(s.key_expr)) or latest
+                latest = health.latest(cmd_sub, "cmd")  # the planners' newest valid command
                 if latest is not None:
                     arm = np.asarray(latest["arm"], dtype=float)
                     gripper = float(np.clip(latest["gripper"], -1.0, 1.0))

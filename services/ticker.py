@@ -209,9 +209,7 @@ class _VideoTap:
             if msg:
                 from perception.keydoor import Detection
 
-                self.dets = {n: Detection(n, v["x"], v["y"], v["top"], int(v.get("area", 0)),
-                                          tuple(v.get("pixel", (0.0, 0.0))), float(v.get("confidence", 1.0)))
-                             for n, v in msg["dets"].items()}
+                self.dets = {n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}
         return self.rgb is not None
 
     def frame(self, panel: str, caption: str) -> None:
