@@ -27,13 +27,14 @@ import csv
 import json
 import os
 import signal
-import socket
 import subprocess
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+
+from services.launch import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 SERVICES = ("router", "sim", "perception", "planner", "ticker")
@@ -107,12 +108,6 @@ def check_trace(path: Path) -> tuple[bool, int, str]:
     except (OSError, json.JSONDecodeError) as exc:
         return False, n, f"{path.name}: {exc}"
     return True, n, ""
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Supervisor:
@@ -235,7 +230,7 @@ def run_trial(out: Path, faults: Sequence[Fault], mission: str = "missions/keydo
     """Start the stack in ``out``, inject ``faults`` once an action runs, wait for the end."""
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
+    port = free_port()
     ns = f"ltlfbt/chaos{port}"
     env = {**os.environ, "LTLFBT_RUN": str(out), "LTLFBT_PORT": str(port), "LTLFBT_NS": ns, "LTLFBT_NO_LATEST": "1",
            "LTLFBT_ROOT": str(ROOT), "LTLFBT_PY": str(ROOT / ".venv" / "bin" / "python"), "LTLFBT_SEED": str(seed),
