@@ -72,7 +72,6 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         feed.wait_heard(wait_for, wait_timeout, stop, log)
         skipped = 0
         next_t = time.monotonic()
-        status = tree.status
         try:
             while not stop and store.heard(wait_for) and tree.ticks < limit:
                 wake.clear()
@@ -82,7 +81,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                 if state is None:
                     skipped += 1
                 else:
-                    status = tree.tick(state)
+                    tree.tick(state)
                     for r in remotes.values():
                         r.flush()
                     trace_pub.put(encode("trace", tick=tree.ticks - 1, step=tree.trace[-1]))
