@@ -17,6 +17,18 @@ Missions (prefix operators; ∨ weakest, then ∧, then U, then F)::
 
 One extension: the right operand of U may itself be a U, as in the paper's own
 Ψ^KD = U (F ψKey) (U F ψDoor F ψPrize), which M6 read literally would refuse.
+
+The authors' notation (their LTLf2BT code) is read too, each time with a
+:class:`NotationNote`, never silently:
+
+* *action-is-postcondition*: the atom after ``U TC`` is the task's postcondition atom
+  itself (``(G(d) & b) | ((G(d) & a) & (c U (b & G(d))))``); it is read as
+  ``Action_b``. In every trace ``Action_b`` ⇔ ``b`` (the tree records an action atom as
+  its postcondition), so the formula means the same.
+* *global-constraint-outside*: ``G(GC)`` (or GC) stands outside the disjunction,
+  ``G(c) & (a | (b & (d U (a & G(c)))))``; it is distributed into both branches
+  (A ∧ (B ∨ C) ≡ (A ∧ B) ∨ (A ∧ C)). No mission ∧ has a G or a proposition as its left
+  operand, so the shape is never ambiguous.
 """
 
 from __future__ import annotations
@@ -24,9 +36,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from .errors import MissionGrammarError
-from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until, is_propositional
+from .errors import MissionGrammarError, Span
+from .formula import And, Atom, Binary, Const, Finally, Formula, Globally, Next, Not, Or, Unary, Until, is_propositional
 from .printer import to_prefix
+from ._deep import deep
 
 __all__ = [
     "MAnd",
@@ -35,11 +48,13 @@ __all__ = [
     "MTask",
     "MUntil",
     "MissionExpr",
+    "NotationNote",
     "Task",
     "floating",
     "iter_tasks",
     "match_task",
     "recognise_mission",
+    "recognise_mission_notes",
     "recognise_task",
 ]
 
@@ -60,11 +75,24 @@ class Task:
     g_global: bool = False
     f_precondition: bool = False
     g_holding: bool = False
+    notes: tuple[NotationNote, ...] = ()
+    """How the written formula was read (the authors' notation); empty for the paper's."""
+    written: Formula | None = None
+    """The formula as written, when ``formula`` is its normal form (``notes`` say why)."""
 
     @property
     def general_form(self) -> bool:
         """True when any of G GC, F PrC, G HC is written out."""
         return self.g_global or self.f_precondition or self.g_holding
+
+
+@dataclass(frozen=True, slots=True)
+class NotationNote:
+    """One reading of the authors' notation: which rule, what it says, where it was written."""
+
+    rule: str  # "action-is-postcondition" or "global-constraint-outside"
+    message: str
+    span: Span | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,8 +190,34 @@ def _unwrap(f: Formula, wrapper: type, role: str) -> tuple[Formula, bool]:
     return _prop(f, role), False
 
 
+def factored(f: Formula) -> bool:
+    """True when ``f`` looks like the authors' ``G(GC) ∧ (PoC ∨ (PrC ∧ (TC U …)))`` (cheap test)."""
+    if type(f) is not And:
+        return False
+    r = f.right  # type: ignore[attr-defined]
+    return type(r) is Or and type(r.right) is And and type(r.right.right) is Until  # type: ignore[attr-defined]
+
+
+def _distribute(f: Formula) -> Formula:
+    """``∧ GC (∨ PoC (∧ PrC U…))`` → ``∨ (∧ GC PoC) (∧ (∧ GC PrC) U…)``, spans kept."""
+    gc, inner = f.left, f.right  # type: ignore[attr-defined]
+    act = inner.right
+    return Or(And(gc, inner.left, span=inner.left.span), And(And(gc, act.left, span=act.left.span), act.right, span=act.span),
+              span=f.span)
+
+
 def match_task(f: Formula, name: str = "") -> Task:
-    """The task when ``f`` has the PPATask shape; raises ``_NoTask`` with the first mismatch."""
+    """The task when ``f`` has the PPATask shape (or the authors' notation of it, normalised:
+    see the module docstring); raises ``_NoTask`` with the first mismatch."""
+    notes: list[NotationNote] = []
+    written = None
+    if factored(f):
+        written, f = f, _distribute(f)
+        gc = written.left  # type: ignore[attr-defined]
+        notes.append(NotationNote(
+            "global-constraint-outside",
+            f"{to_prefix(gc)} stands outside the task's ∨ (the authors' notation): distributed into both branches",
+            written.span))
     if not isinstance(f, Or):
         raise _NoTask(f"a task starts with ∨ (postcondition branch) (action branch), found {_head(f)}", f)
     post, act = f.left, f.right
@@ -187,10 +241,24 @@ def match_task(f: Formula, name: str = "") -> Task:
     hc, gh = _unwrap(body.right, Globally, "holding constraint")
     if g1 != g2:
         raise _NoTask("use G on the global constraint in both branches or in neither", act.left.left)
+    action = body.left.name
+    if type(poc) is Atom and poc.name == action and not action.startswith("Action_"):
+        action = f"Action_{action}"
+        if written is None:
+            written = f
+        new_body = And(Atom(action, span=body.left.span), body.right, span=body.span)
+        f = Or(post, And(act.left, Until(until.left, new_body, span=until.span), span=act.span), span=f.span)
+        notes.append(NotationNote(
+            "action-is-postcondition",
+            f"the action atom {body.left.name} is the task's postcondition (the authors' notation): read as {action}, "
+            f"which every trace records as {body.left.name}",
+            body.left.span))
+    tname = name or action.removeprefix("Action_")
+    notes = [NotationNote(n.rule, f"task {tname}: {n.message}", n.span) for n in notes]
     return Task(
-        name=name or body.left.name.removeprefix("Action_"),
+        name=tname,
         formula=f,
-        action=body.left.name,
+        action=action,
         postcondition=poc,
         precondition=prc,
         global_post=gc_post,
@@ -200,6 +268,8 @@ def match_task(f: Formula, name: str = "") -> Task:
         g_global=g1,
         f_precondition=fpre,
         g_holding=gh,
+        notes=tuple(notes),
+        written=written,
     )
 
 
@@ -236,6 +306,9 @@ class _Recogniser:
     # once, though the productions ask for some twice (M2 tries it, M8 uses it). The
     # formulas outlive the recogniser (the mission formula holds them), so ids are unique.
     tried: dict[int, Task | _NoTask] = field(default_factory=dict)
+    # id(written task formula) → its normal form, for the tasks written in the authors' notation.
+    rewrites: dict[int, Formula] = field(default_factory=dict)
+    notes: list[NotationNote] = field(default_factory=list)
 
     def error(self, f: Formula, rule: str, message: str, hint: str | None = None) -> MissionGrammarError:
         return MissionGrammarError(
@@ -270,8 +343,16 @@ class _Recogniser:
             return MOr(f, self.mission(f.left), self.l1(f.right))
         return self.l1(f)
 
+    def authors_task(self, f: Formula) -> bool:
+        """``∧ GC (∨ …)`` with a propositional or G-wrapped GC: a task in the authors' notation,
+        never a mission ∧ (whose left operand is no proposition and no G)."""
+        if not factored(f):
+            return False
+        g = f.left  # type: ignore[attr-defined]
+        return is_propositional(g.arg if type(g) is Globally else g)  # type: ignore[attr-defined]
+
     def l1(self, f: Formula) -> MissionExpr:
-        if isinstance(f, And):
+        if isinstance(f, And) and not self.authors_task(f):
             if isinstance(f.left, Or) and self.task(f.left) is None:
                 raise self.error(
                     f.left, "M4", "the left operand of a mission ∧ must be an L1; a ∨ binds weaker than ∧",
@@ -305,9 +386,12 @@ class _Recogniser:
     def l3(self, f: Formula) -> MissionExpr:
         if isinstance(f, Finally):
             return MFinally(f, self.mission(f.arg))
-        if isinstance(f, Or):
+        if isinstance(f, Or) or self.authors_task(f):
             r = self.match(f)
             if isinstance(r, Task):
+                if r.written is not None and id(f) not in self.rewrites:
+                    self.rewrites[id(f)] = r.formula
+                    self.notes.extend(r.notes)
                 return MTask(f, r)
             raise MissionGrammarError(
                 r.why, rule="PPATask", subformula=to_prefix(f), source=self.source,
@@ -333,11 +417,60 @@ class _Recogniser:
         raise self.error(f, "M8", f"expected F (mission) or a task, found {_head(f)}")
 
 
+def _replace(f: Formula, by_id: dict[int, Formula]) -> Formula:
+    """``f`` with the subformulas whose ids are in ``by_id`` replaced (spans kept)."""
+    memo: dict[int, Formula] = {}
+
+    def go(g: Formula) -> Formula:
+        got = by_id.get(id(g))
+        if got is not None:
+            return got
+        done = memo.get(id(g))
+        if done is not None:
+            return done
+        if isinstance(g, Binary):
+            left, right = go(g.left), go(g.right)
+            out = g if (left is g.left and right is g.right) else type(g)(left, right, span=g.span)
+        elif isinstance(g, Unary):
+            arg = go(g.arg)
+            out = g if arg is g.arg else type(g)(arg, span=g.span)
+        else:
+            out = g
+        memo[id(g)] = out
+        return out
+
+    return go(f)
+
+
+@deep
+def recognise_mission_notes(
+    f: Formula, names: dict[Formula, str] | None = None, source: str = "", origin: str = "<formula>"
+) -> tuple[MissionExpr, list[NotationNote]]:
+    """The mission's expression tree and how its authors' notation was read.
+
+    When a task is written in the authors' notation the tree is that of the normalised
+    formula (``expr.formula``), in which every task is in the paper's form.
+    """
+    r = _Recogniser(source, origin, dict(names or {}))
+    expr = r.mission(f)
+    if not r.rewrites:
+        return expr, []
+    g = _replace(f, r.rewrites)
+    names2 = dict(names or {})
+    for written_id, normal in r.rewrites.items():
+        task = r.tried.get(written_id)
+        if isinstance(task, Task) and task.written is not None and task.written in names2:
+            names2[normal] = names2[task.written]
+    return _Recogniser(source, origin, names2).mission(g), r.notes
+
+
 def recognise_mission(
     f: Formula, names: dict[Formula, str] | None = None, source: str = "", origin: str = "<formula>"
 ) -> MissionExpr:
     """The mission's expression tree, or a MissionGrammarError naming the rule broken.
 
-    ``names`` maps task formulas to the names they were defined under.
+    ``names`` maps task formulas to the names they were defined under. A task in the
+    authors' notation is normalised (``expr.formula`` is then the normalised mission);
+    :func:`recognise_mission_notes` also says how.
     """
-    return _Recogniser(source, origin, dict(names or {})).mission(f)
+    return recognise_mission_notes(f, names, source, origin)[0]

@@ -318,6 +318,6 @@ def variant_mission(m: Mission, name: str) -> Mission:
     pos = _locate(m.source, text)
     if pos >= 0:
         locations[""] = pos
-    return replace(m, name=f"{m.name}.{name}", formula=formula, expr=expr, locations=locations, variants={})
+    return replace(m, name=f"{m.name}.{name}", formula=expr.formula, expr=expr, locations=locations, variants={})
 
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from .errors import MissionFileError, MissionGrammarError, ParseError, Span
 from .formula import Atom, Const, Formula, atoms
-from .grammar import MissionExpr, Task, iter_tasks, recognise_mission, recognise_task
+from .grammar import MissionExpr, NotationNote, Task, iter_tasks, recognise_mission_notes, recognise_task
 from .parser import parse_document, substitute
 from ._deep import deep
 
@@ -62,6 +62,10 @@ class Mission:
     """Offset in ``source`` of each formula text: ``""`` the mission's, else the task's name."""
     planners: dict[str, str] | None = None
     """``[planners]``: action → the planner service meant to serve it (for lint)."""
+    notation: list[NotationNote] = field(default_factory=list)
+    """How tasks written in the authors' notation were read (``formula`` is the normal form)."""
+    written: Formula | None = None
+    """The mission formula as written, when it differs from ``formula`` (see ``notation``)."""
 
     def position(self, name: str, offset: int = 0) -> tuple[int, int]:
         """1-based (line, column) in ``source`` of ``offset`` within formula text ``name``."""
@@ -116,9 +120,10 @@ def _from_formula_text(text: str, origin: str = "<formula>", syntax: str = "auto
     if doc.formula is None:
         raise ParseError("the text defines names but has no mission formula", source=text, origin=origin)
     names = {f: n for n, f in doc.definitions.items()}
-    expr = recognise_mission(doc.formula, names, text, origin)
+    expr, notes = recognise_mission_notes(doc.formula, names, text, origin)
     _check_actions(expr, text, origin)
-    return Mission(name="mission", formula=doc.formula, expr=expr, definitions=doc.definitions, source=text, origin=origin)
+    return Mission(name="mission", formula=expr.formula, expr=expr, definitions=doc.definitions, source=text, origin=origin,
+                   notation=notes, written=doc.formula if notes else None)
 
 
 def _locate(file_text: str, value: str) -> int:
@@ -138,6 +143,18 @@ def _shift(exc: ParseError | MissionGrammarError, file_text: str, value: str, or
     s = exc.span
     exc.span = Span(line0 + s.line - 1, col0 + s.column - 1 if s.line == 1 else s.column, pos + s.start, pos + s.end)
     exc.source = file_text
+
+
+def _shift_note(note: NotationNote, file_text: str, value: str) -> NotationNote:
+    """A note about a TOML string's formula, its span moved to the string's place in the file."""
+    pos = _locate(file_text, value)
+    s = note.span
+    if s is None or pos < 0:
+        return NotationNote(note.rule, note.message, None)
+    line0 = file_text.count("\n", 0, pos) + 1
+    col0 = pos - (file_text.rfind("\n", 0, pos) + 1) + 1
+    return NotationNote(note.rule, note.message,
+                        Span(line0 + s.line - 1, col0 + s.column - 1 if s.line == 1 else s.column, pos + s.start, pos + s.end))
 
 
 def _int(table: dict[str, Any], key: str, origin: str, default: int, minimum: int = 0) -> int:
@@ -182,6 +199,7 @@ def _from_file(path: Path) -> Mission:
     if not isinstance(tasks_tbl, dict):
         raise MissionFileError("'tasks' must be a table of [tasks.NAME] sections", origin=origin)
     defs: dict[str, Formula] = {}
+    notes: list[NotationNote] = []
     names: dict[Formula, str] = {}
     locations: dict[str, int] = {}
     action_max: dict[str, int] = {}
@@ -197,11 +215,12 @@ def _from_file(path: Path) -> Mission:
             doc = parse_document(ftext, syntax, origin)
             if doc.formula is None:
                 raise ParseError("task formula is empty", origin=origin)
-            f = substitute(doc.formula, defs)
-            task = recognise_task(f, tname, ftext, origin)
+            task = recognise_task(substitute(doc.formula, defs), tname, ftext, origin)
         except (ParseError, MissionGrammarError) as exc:
             _shift(exc, text, ftext, origin)
             raise
+        f = task.formula  # the normal form when the task is in the authors' notation
+        notes += [_shift_note(n, text, ftext) for n in task.notes]
         defs[tname] = f
         names[f] = tname
         if (pos := _locate(text, ftext)) >= 0:
@@ -213,8 +232,10 @@ def _from_file(path: Path) -> Mission:
         if doc.formula is None:
             raise ParseError("the mission formula is empty", origin=origin)
         names.update({f: n for n, f in doc.definitions.items()})
-        formula = substitute(doc.formula, defs)
-        expr = recognise_mission(formula, names, formula_text, origin)
+        written = substitute(doc.formula, defs)
+        expr, mnotes = recognise_mission_notes(written, names, formula_text, origin)
+        formula = expr.formula
+        notes += [_shift_note(n, text, formula_text) for n in mnotes]
         _check_actions(expr, formula_text, origin)
     except (ParseError, MissionGrammarError) as exc:
         _shift(exc, text, formula_text, origin)
@@ -248,6 +269,8 @@ def _from_file(path: Path) -> Mission:
         variants=dict(variants),
         locations=locations,
         planners=dict(planners) if planners is not None else None,
+        notation=notes,
+        written=written if formula is not written else None,
     )
 
 
