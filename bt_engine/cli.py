@@ -218,7 +218,7 @@ def cmd_lint(args: argparse.Namespace, out: IO[str]) -> int:
         targets += [variant_mission(m, v) for v in m.variants]
     findings = []
     for t in targets:
-        fs = lint(t)
+        fs = lint(t, args.construction)
         if args.exact:
             _confirm_exactly(t, fs)
         findings += fs

@@ -11,8 +11,9 @@ Two constructions:
     for the whole mission grammar: mission-level failures stick until a reset; a
     selector starts a non-floating alternative only on its own first tick; a task's
     postcondition branch needs the holding constraint when reached mid-action; the G
-    constraints of a finished task stay guarded; and a non-floating right operand of U is
-    refused (no tree can keep the formula's promise there).
+    constraints of a finished task stay guarded; and a non-floating right operand of U,
+    which no arrangement of nodes can keep, is kept at run time instead: the tree gets a
+    δMonitor under its root (:mod:`bt_engine.guard`; ``monitor="never"`` refuses it).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any, Literal
 from .errors import CompileError, MissionGrammarError
 from .formula import And, Atom, Const, Formula, Not, Or
 from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, Task, floating, iter_tasks
+from .guard import MonitorMode, Refusals, guard
 from .mission import Mission
 from .nodes import (
     Action,
@@ -161,7 +163,8 @@ class _Predicates:
 
 
 class _Builder:
-    def __init__(self, mission: Mission, construction: Construction) -> None:
+    def __init__(self, mission: Mission, construction: Construction, refusals: Refusals | None = None) -> None:
+        self.refusals = refusals if refusals is not None else Refusals("never")
         self.m = mission
         self.sound = construction == "sound"
         self.ctx = Context()
@@ -219,7 +222,7 @@ class _Builder:
             return Parallel("∧", (self.mission(e.left), self.mission(e.right)), ctx, sticky=sound)
         if isinstance(e, MUntil):
             if sound and not floating(e.right):
-                raise _unanchored_until(self.m, e)
+                self.refusals.refuse(e.formula, _unanchored_until(self.m, e))
             return Sequence("U", (self.mission(e.left), self.mission(e.right)), ctx, sticky=sound)
         raise CompileError(f"unknown mission node {e!r}")  # pragma: no cover
 
@@ -242,8 +245,13 @@ def _unanchored_until(m: Mission, e: MUntil) -> MissionGrammarError:
 
 
 @deep
-def compile_mission(mission: Mission | str, construction: Construction = "sound") -> BehaviorTree:
-    """The behavior tree for a mission (or mission text / file path)."""
+def compile_mission(mission: Mission | str, construction: Construction = "sound", monitor: MonitorMode = "auto") -> BehaviorTree:
+    """The behavior tree for a mission (or mission text / file path).
+
+    ``monitor``: ``auto`` puts a δMonitor under the root when the construction cannot keep
+    some subformula by the tree's shape, ``always`` on any tree, ``never`` refuses such a
+    mission with the construction's MissionGrammarError.
+    """
     from .mission import load_mission
 
     m = load_mission(mission) if not isinstance(mission, Mission) else mission
@@ -258,8 +266,8 @@ def compile_mission(mission: Mission | str, construction: Construction = "sound"
                 f"({to_infix(prev.postcondition)} vs {to_infix(t.postcondition)}); Action_X stands for X's postcondition"
             )
         actions[t.action] = t
-    b = _Builder(m, construction)
-    root = MissionDecorator("mission", b.mission(m.expr), b.ctx, m.time_limit)
+    b = _Builder(m, construction, Refusals(monitor))
+    root = MissionDecorator("mission", guard(b.mission(m.expr), m.formula, b.ctx, b.refusals), b.ctx, m.time_limit)
     tree = BehaviorTree(root, b.ctx, mission=m, construction=construction)
     tree.stack_depth += b.pred.depth  # a condition nested n deep is n nested calls below its node
     return tree

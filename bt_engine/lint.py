@@ -38,6 +38,9 @@ LINT_RULES: dict[str, str] = {
     "unknown-planner-action": "[planners] names an action the mission does not have",
     "unused-definition": "a task or definition the mission formula never uses",
     "parallel-dependency": "∧ starts a task whose precondition is another parallel task's postcondition",
+    "runtime-monitor": "a subformula no arrangement of the paper's nodes keeps: the tree checks Ψ at run time (δMonitor)",
+    "authors-notation": "a task written in the authors' notation, read in the paper's (Action_<PoC>, G(GC) distributed)",
+    "normalised-mission": "the mission as compiled, when it was written in the authors' notation",
 }
 
 _MAX_EXACT_ATOMS = 16
@@ -241,6 +244,41 @@ class _Linter:
                 self.add("unused-definition", "warning", f"{name} is defined but the mission formula never uses it",
                          self.m.position(name, 0))
 
+    def notation(self) -> None:
+        """authors-notation and normalised-mission: how the authors' notation was read."""
+        m = self.m
+        for note in m.notation:
+            off = note.span.start if note.span is not None else 0
+            line, col = (note.span.line, note.span.column) if note.span is not None and m.path is not None \
+                else m.position("", off)
+            self.add("authors-notation", "info", note.message, (line, col))
+        if m.notation:
+            details = ([f"written:  {to_prefix(m.written)}"] if m.written is not None else []) + [
+                f"compiled: {to_prefix(m.formula)}",
+                "the two are equivalent on every trace the tree records (Action_X is recorded as X's postcondition)"]
+            self.add("normalised-mission", "info", "the mission is compiled in the paper's notation as",
+                     self.at("", m.formula), details)
+
+    def monitored(self, construction: str) -> None:
+        """runtime-monitor: the subformulas the construction keeps only by checking Ψ at run time."""
+        from .compiler import compile_mission
+        from .errors import LtlfbtError
+        from .guard import MonitorDecorator
+
+        try:
+            tree = compile_mission(self.m, construction)  # type: ignore[arg-type]
+        except LtlfbtError:
+            return  # compile reports it
+        node = next((n for n in tree.root.children if isinstance(n, MonitorDecorator)), None)
+        for u in node.unkept if node is not None else ():
+            self.add("runtime-monitor", "info",
+                     f"{named(u.formula, self.names)} needs the runtime monitor [{u.rule}]: {u.why}",
+                     self.at("", u.formula),
+                     ["the tree gets a δMonitor under δMission: it lets SUCCESS through only when the trace so far "
+                      "satisfies the mission formula, keeps the mission running while it still can be satisfied, "
+                      "and fails it when it no longer can",
+                      "to keep the order by the tree's shape instead, put the right operand under F: U … F (…)"])
+
     def parallel(self, e: MissionExpr) -> None:
         if isinstance(e, MAnd):
             left, right = list(iter_tasks(e.left)), list(iter_tasks(e.right))
@@ -279,9 +317,11 @@ def _same(m: Mission, text: str, f: Formula) -> bool:
 
 
 @deep
-def lint(m: Mission) -> list[Finding]:
-    """Every finding for ``m``, mission-level first."""
+def lint(m: Mission, construction: str = "sound") -> list[Finding]:
+    """Every finding for ``m``, mission-level first (``construction``: the tree it is compiled to)."""
     L = _Linter(m)
+    L.notation()
+    L.monitored(construction)
     L.weaker()
     L.parallel(m.expr)
     for t in dict.fromkeys(L.tasks):

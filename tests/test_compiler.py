@@ -103,14 +103,28 @@ def test_trace_recording_in_memory_and_jsonl():
     assert bt.holds(tree.mission.formula, back)
 
 
-def test_sound_refuses_until_with_a_bare_right_task():
-    """U L (task) is refused by the sound construction and built by the paper one."""
+def test_sound_refuses_until_with_a_bare_right_task_without_the_monitor():
+    """U L (task): with monitor="never" the sound construction refuses it (the paper one builds it)."""
     t = "(∨ (∧ true g{i}) (∧ (∧ true p) (U true (∧ Action_{i} true))))"
     text = f"U {t.format(i=0)} {t.format(i=1)}"
     with pytest.raises(bt.MissionGrammarError) as info:
-        bt.compile_mission(text)
+        bt.compile_mission(text, monitor="never")
     assert info.value.rule == "M6/sound" and "F (" in info.value.hint
     assert len(bt.compile_mission(text, "paper")) > 0
+
+
+def test_sound_keeps_until_with_a_bare_right_task_by_a_monitor():
+    """By default U L (task) compiles, with a δMonitor under the root naming the U it keeps."""
+    from bt_engine.guard import MonitorDecorator
+
+    t = "(∨ (∧ true g{i}) (∧ (∧ true p) (U true (∧ Action_{i} true))))"
+    text = f"U {t.format(i=0)} {t.format(i=1)}"
+    tree = bt.compile_mission(text)
+    mon = tree.root.children[0]
+    assert isinstance(mon, MonitorDecorator) and [u.rule for u in mon.unkept] == ["M6/sound"]
+    assert mon.unkept[0].formula == tree.mission.formula
+    assert not any(isinstance(n, MonitorDecorator) for n in bt.compile_mission(text, "paper").nodes)
+    assert not any(isinstance(n, MonitorDecorator) for n in bt.compile_mission("F " + t.format(i=0)).nodes)
 
 
 def test_duplicate_action_with_different_postconditions():

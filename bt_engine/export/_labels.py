@@ -20,6 +20,7 @@ _SYMBOLS = {
     "task": "◇",
     "precondition": "◇",
     "late_guard": "◇",
+    "monitor": "◇",
     "action": "▭",
     "condition": "○",
 }
@@ -71,6 +72,10 @@ def _parts(node: Node) -> tuple[str, str, str]:
         return "δF PrC", "", "  "
     if kind == "late_guard":
         return "δLateGuard", node.name, "  "
+    if kind == "monitor":
+        n = len(getattr(node, "unkept", ()))
+        why = f" for {n} subformula{'s' if n != 1 else ''} the tree cannot keep" if n else ""
+        return "δMonitor", f"Ψ checked at run time{why}", "  "
     if kind == "action":
         return node.name, f"T_TaskMax = {node.t_max}", "  "  # type: ignore[attr-defined]
     if kind == "condition":

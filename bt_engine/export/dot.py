@@ -27,6 +27,7 @@ _SHAPES = {
     "task": "diamond",
     "precondition": "diamond",
     "late_guard": "diamond",
+    "monitor": "diamond",
     "action": "box",
     "condition": "ellipse",
 }
@@ -70,6 +71,8 @@ def _node_line(node: Node, statuses: bool) -> str:
         attrs.append('style="filled,rounded"')
     elif node.kind == "action":
         attrs.append("penwidth=1.6")
+    elif node.kind == "monitor":  # runtime verification: drawn apart from the paper's nodes
+        attrs += ['style="filled,bold"', 'color="#6a3d9a"', "penwidth=2.2"]
     if shape == "diamond":
         attrs.append("margin=0.02")
     return f"{node_name(node)} [{', '.join(attrs)}];"

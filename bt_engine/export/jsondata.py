@@ -31,6 +31,14 @@ def _fields(node: Node) -> dict[str, Any]:
         return {"t_task_max": node.t_max, "postcondition": getattr(node, "post_text", ""), "task": getattr(node, "task_name", "")}  # type: ignore[attr-defined]
     if kind == "condition":
         return {"text": getattr(node, "text", node.name)}
+    if kind == "monitor":
+        v = getattr(node, "verdict", None)
+        return {
+            "formula": to_prefix(node.formula),  # type: ignore[attr-defined]
+            "unkept": [{"subformula": to_prefix(u.formula), "rule": u.rule, "why": u.why}
+                       for u in getattr(node, "unkept", ())],
+            "verdict": None if v is None else {"satisfied": v.satisfied, "final": v.final, "steps": v.steps},
+        }
     return {}
 
 
