@@ -29,20 +29,39 @@ from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or
 
 __all__ = ["Tokens", "detect", "fast_parse", "fast_parse_tokens", "token_kinds", "tokenize"]
 
-# Token kinds. Binary operators < 3, unary operators < 7; None is NAME.
+# Token kinds. Binary operators < 3, unary operators < 7 (the prefix parser's test); then
+# the infix-only ones: -> and <-> (their own characters), and R, WX, last, end, which the
+# tokenizer gives as NAME and only the infix parser reads as keywords. None is NAME.
 OR, AND, UNTIL, NOT, NEXT, FINALLY, GLOBALLY, TRUE, FALSE, LPAR, RPAR, DEFINE, SEMI, END = range(14)
+IMPLIES, EQUIV, RELEASE, WEAKNEXT, LAST, ENDKW = range(14, 20)
 NAME = None
 KIND_NAMES = {
     OR: "OR", AND: "AND", UNTIL: "UNTIL", NOT: "NOT", NEXT: "NEXT", FINALLY: "FINALLY", GLOBALLY: "GLOBALLY",
     TRUE: "TRUE", FALSE: "FALSE", LPAR: "LPAR", RPAR: "RPAR", DEFINE: "DEFINE", SEMI: "SEMI", END: "$END",
+    IMPLIES: "IMPLIES", EQUIV: "EQUIV", RELEASE: "RELEASE", WEAKNEXT: "WEAKNEXT", LAST: "LAST", ENDKW: "ENDKW",
     NAME: "NAME",
 }
+
+
+def _cases(word: str) -> list[str]:
+    """Every upper/lower-case spelling of ``word``."""
+    out = [""]
+    for ch in word:
+        out = [o + c for o in out for c in {ch.lower(), ch.upper()}]
+    return out
+
+
+# true and false in any case, as flloat reads them (both syntaxes).
+_CONSTS: dict[str, int] = {**{v: TRUE for v in _cases("true")}, **{v: FALSE for v in _cases("false")}}
+# flloat's keywords that are names in prefix notation: R and WX as written, last and end in any case.
+INFIX_WORDS: dict[str, int] = {"R": RELEASE, "WX": WEAKNEXT, **{v: LAST for v in _cases("last")},
+                               **{v: ENDKW for v in _cases("end")}}
 
 # The fast scanner: white space and comments (possessive: never backtracked into), then one
 # token text: a name or keyword, a two-character operator, any other single character
 # (checked afterwards: it must be one of the operator characters), or the end of the text.
 # It matches at every position it is tried, so findall covers the text without gaps.
-_SCAN = re.compile(r"(?:[ \t\f\r\n]|\#[^\n]*)*+([A-Za-z_][A-Za-z0-9_]*|:=|\|\||&&|\\/|/\\|.|\Z)", re.S)
+_SCAN = re.compile(r"(?:[ \t\f\r\n]|\#[^\n]*)*+([A-Za-z_][A-Za-z0-9_]*|:=|\|\||&&|\\/|/\\|<->|->|.|\Z)", re.S)
 _KIND: dict[str, int] = {
     "∨": OR, "||": OR, "|": OR, "\\/": OR, "or": OR,
     "∧": AND, "&&": AND, "&": AND, "/\\": AND, "and": AND,
@@ -50,6 +69,7 @@ _KIND: dict[str, int] = {
     "U": UNTIL, "X": NEXT, "F": FINALLY, "G": GLOBALLY,
     "true": TRUE, "True": TRUE, "TRUE": TRUE,
     "false": FALSE, "False": FALSE, "FALSE": FALSE,
+    "->": IMPLIES, "→": IMPLIES, "<->": EQUIV, "↔": EQUIV,
     ":=": DEFINE, ";": SEMI, "(": LPAR, ")": RPAR, "": END,
 }
 _NAME_START = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz_")
@@ -68,8 +88,10 @@ _TOKEN = re.compile(
   | (?P<NEXT>X\b)
   | (?P<FINALLY>F\b)
   | (?P<GLOBALLY>G\b)
-  | (?P<TRUE>(?:true|True|TRUE|⊤)(?![A-Za-z0-9_]))
-  | (?P<FALSE>(?:false|False|FALSE|⊥)(?![A-Za-z0-9_]))
+  | (?P<TRUE>(?:(?i:true)|⊤)(?![A-Za-z0-9_]))
+  | (?P<FALSE>(?:(?i:false)|⊥)(?![A-Za-z0-9_]))
+  | (?P<EQUIV><->|↔)
+  | (?P<IMPLIES>->|→)
   | (?P<DEFINE>:=)
   | (?P<NAME>[A-Za-z_][A-Za-z0-9_]*)
   | (?P<SEMI>;)
@@ -181,12 +203,21 @@ class _TokSpan:
 
 
 class Tokens:
-    """A tokenized text: token texts, their kinds (the last is END) and their positions."""
+    """A tokenized text: token texts, their kinds (the last is END) and their positions;
+    ``words``: the names in it that infix notation reads as keywords (R, WX, last, end)."""
 
-    __slots__ = ("vals", "kinds", "pos")
+    __slots__ = ("vals", "kinds", "pos", "words")
 
-    def __init__(self, vals: list[str], kinds: list[int | None], pos: Positions) -> None:
+    def __init__(self, vals: list[str], kinds: list[int | None], pos: Positions, words: set[str] | None = None) -> None:
         self.vals, self.kinds, self.pos = vals, kinds, pos
+        self.words: set[str] = words if words is not None else set(INFIX_WORDS).intersection(vals)
+
+    def infix_kinds(self) -> list[int | None]:
+        """The kinds as infix notation reads them: R, WX, last and end as keywords."""
+        if not self.words:
+            return self.kinds
+        words = INFIX_WORDS
+        return [words.get(v, k) if k is None else k for v, k in zip(self.vals, self.kinds)]
 
 
 def _exact_tokens(text: str) -> Tokens | None:
@@ -206,7 +237,7 @@ def _exact_tokens(text: str) -> Tokens | None:
         if kind == "END":
             break
         vals.append(m.group(kind))
-        kinds.append(_GROUP_KIND[kind])  # type: ignore[index]
+        kinds.append(_GROUP_KIND[kind] if kind != "NAME" else _CONSTS.get(m.group(kind)))  # type: ignore[index]
         starts.append(m.start(kind))
         ends.append(m.end(kind))
         pos = m.end()
@@ -227,17 +258,22 @@ def tokenize(text: str) -> Tokens | None:
     # The end of the text matches once, or twice after trailing white space: keep one.
     while vals and vals[-1] == "":
         vals.pop()
-    for v in set(vals).difference(_KIND):
+    unknown = set(vals).difference(_KIND)
+    for v in unknown:
         if v[0] not in _NAME_START:
             return None
     vals.append("")
-    kinds = list(map(_KIND.get, vals))
-    return Tokens(vals, kinds, Positions(text))  # type: ignore[arg-type]
+    kind = _KIND
+    consts = unknown.intersection(_CONSTS)
+    if consts:  # tRuE, FALSe …
+        kind = {**_KIND, **{v: _CONSTS[v] for v in consts}}
+    kinds = list(map(kind.get, vals))
+    return Tokens(vals, kinds, Positions(text), unknown.intersection(INFIX_WORDS))  # type: ignore[arg-type]
 
 
 _UNARY_CLS = {NOT: Not, NEXT: Next, FINALLY: Finally, GLOBALLY: Globally}
 _BINARY_CLS = {OR: Or, AND: And, UNTIL: Until}
-_PREC = {OR: 1, AND: 2, UNTIL: 3}
+_PREC = {EQUIV: 1, IMPLIES: 2, OR: 3, AND: 4, UNTIL: 5, RELEASE: 6}
 
 # Nodes are built here without __init__: object.__new__ and the slot setters (what
 # __init__ does), with the span left to the Positions (token indices in ``_at``) and the
@@ -284,10 +320,46 @@ def _binary(cls: type, left: Formula, right: Formula, i: int, j: int, pos: Posit
     return o
 
 
+# flloat's derived operators in the paper's AST (the printers write them back in these terms).
+
+
+def _neg(a: Formula, span: object) -> Formula:
+    """¬a, or a's operand when a is itself a negation (no ¬¬ in the desugared formula)."""
+    return a.arg if type(a) is Not else Not(a, span=span)  # type: ignore[attr-defined,arg-type]
+
+
+def implies(a: Formula, b: Formula, span: object) -> Formula:
+    """a -> b, as ¬a ∨ b (flloat's LTLfImplies.to_nnf)."""
+    return Or(_neg(a, span), b, span=span)  # type: ignore[arg-type]
+
+
+def equiv(ops: list[Formula], span: object) -> Formula:
+    """a <-> b <-> …: all true or all false (flloat's LTLfEquivalence.to_nnf)."""
+    pos, neg = ops[0], _neg(ops[0], span)
+    for o in ops[1:]:
+        pos, neg = And(pos, o, span=span), And(neg, _neg(o, span), span=span)  # type: ignore[arg-type]
+    return Or(pos, neg, span=span)  # type: ignore[arg-type]
+
+
+def release(a: Formula, b: Formula, span: object) -> Formula:
+    """a R b, as ¬(¬a U ¬b): b holds up to and including the step where a does, or forever."""
+    return Not(Until(_neg(a, span), _neg(b, span), span=span), span=span)  # type: ignore[arg-type]
+
+
+def weak_next(a: Formula, span: object) -> Formula:
+    """WX a, as ¬X ¬a: true at the last step."""
+    return Not(Next(_neg(a, span), span=span), span=span)  # type: ignore[arg-type]
+
+
+def last(span: object) -> Formula:
+    """flloat's ``last`` (WX false): true exactly at the last step, as ¬X true."""
+    return Not(Next(Const(True, span=span), span=span), span=span)  # type: ignore[arg-type]
+
+
 class _Parser:
     def __init__(self, toks: Tokens, syntax: str) -> None:
         self.vals = toks.vals
-        self.kinds = toks.kinds
+        self.kinds = toks.kinds if syntax == "prefix" else toks.infix_kinds()
         self.pos = toks.pos
         self.i = 0
         self.defs: dict[str, Formula] = {}
@@ -401,7 +473,7 @@ class _Parser:
                     f = g
             i += 1
 
-    # ---- infix: precedence climbing, every binary operator left-associative
+    # ---- infix: precedence climbing as infix.lark (flloat's precedence and grouping)
 
     def infix_formula(self, i: int) -> tuple[Formula, int]:
         self.i = i
@@ -411,15 +483,27 @@ class _Parser:
     def infix(self, min_prec: int) -> Formula:
         start = self.i
         left = self.unary()
-        kinds = self.kinds
+        kinds, pos = self.kinds, self.pos
         while True:
             kind = kinds[self.i]
             prec = _PREC.get(kind)  # type: ignore[arg-type]
             if prec is None or prec < min_prec:
                 return left
+            if kind == EQUIV:  # a chain: all equal
+                ops = [left]
+                while kinds[self.i] == EQUIV:
+                    self.i += 1
+                    ops.append(self.infix(prec + 1))
+                left = equiv(ops, pos.span_at(start << 32 | self.i - 1))
+                continue
             self.i += 1
-            right = self.infix(prec + 1)
-            left = _binary(_BINARY_CLS[kind], left, right, start, self.i - 1, self.pos)  # type: ignore[index]
+            right = self.infix(prec if kind == UNTIL or kind == RELEASE else prec + 1)
+            if kind == IMPLIES:
+                left = implies(left, right, pos.span_at(start << 32 | self.i - 1))
+            elif kind == RELEASE:
+                left = release(left, right, pos.span_at(start << 32 | self.i - 1))
+            else:
+                left = _binary(_BINARY_CLS[kind], left, right, start, self.i - 1, pos)  # type: ignore[index]
 
     def unary(self) -> Formula:
         kind = self.kinds[self.i]
@@ -428,6 +512,11 @@ class _Parser:
             self.i += 1
             a = self.unary()
             return _unary(_UNARY_CLS[kind], a, start, self.i - 1, self.pos)
+        if kind == WEAKNEXT:
+            start = self.i
+            self.i += 1
+            a = self.unary()
+            return weak_next(a, self.pos.span_at(start << 32 | self.i - 1))
         return self.primary()
 
     def primary(self) -> Formula:
@@ -441,6 +530,9 @@ class _Parser:
         if kind == TRUE or kind == FALSE:
             self.i += 1
             return _const(kind == TRUE, i, self.pos)
+        if kind == LAST:
+            self.i += 1
+            return last(self.pos.span_at(i << 32 | i))
         if kind == LPAR:
             self.i += 1
             f = self.infix(1)
@@ -451,7 +543,7 @@ class _Parser:
         raise _Fail
 
 
-_BINARY_KINDS = (OR, AND, UNTIL)
+_BINARY_KINDS = (OR, AND, UNTIL, IMPLIES, EQUIV)
 _OPERAND_KINDS = (NAME, TRUE, FALSE)
 
 
@@ -462,7 +554,8 @@ def detect(toks: Tokens | None) -> str:
     """
     if toks is None:
         return "prefix"
-    kinds, pos = toks.kinds, toks.pos
+    kinds, pos, vals = toks.kinds, toks.pos, toks.vals
+    release = "R" in toks.words  # R is a binary operator when it is read as infix
     n = len(kinds) - 1  # without END
     i = 0
     seen_operand = False
@@ -484,12 +577,13 @@ def detect(toks: Tokens | None) -> str:
             continue
         if kind == SEMI:
             seen_operand = False
-        elif kind in _BINARY_KINDS:
+        elif kind in _BINARY_KINDS or (release and kind is NAME and vals[i] == "R"):
             return "infix" if seen_operand else "prefix"
         elif kind in _OPERAND_KINDS:
             seen_operand = True
         i += 1
-    return "prefix"
+    # No binary operator: the syntaxes agree, unless infix reads a name as a keyword (WX, last, end).
+    return "infix" if toks.words - {"R"} else "prefix"
 
 
 def token_kinds(text: str) -> list[tuple[str, int]] | None:

@@ -3,6 +3,15 @@
 The two syntaxes never disagree on a text both accept: in prefix notation the first
 binary operator comes before the first operand, in infix notation after it. ``auto``
 uses that rule to pick one, so the error a user sees comes from the syntax they meant.
+A text without a binary operator is prefix, unless it has a word only infix notation
+reads as a keyword (``WX``, ``last``, ``end``).
+
+Infix notation reads flloat 0.3's files as flloat does (``infix.lark``): ``->``, ``<->``,
+``R``, ``WX`` and ``last`` are taken (as ¬a ∨ b, all-equal, ¬(¬a U ¬b), ¬X¬a and ¬X true:
+the AST keeps the paper's operators), ``U`` and ``R`` group to the right, ``->`` to the
+left, ``true``/``false`` in any case are the constants; ``end``, which flloat declares but
+does not implement, is refused. Prefix notation keeps the paper's rules: there ``R``,
+``WX``, ``last`` and ``end`` are propositions.
 
 A text may start with named definitions (``psi_key := …``, optional ``;``) that later
 definitions and the final formula use by name.
@@ -17,7 +26,7 @@ from typing import Literal
 from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
-from ._fastparse import detect, fast_parse_tokens, tokenize
+from ._fastparse import detect, equiv, fast_parse_tokens, implies, last, release, tokenize, weak_next
 from .errors import ParseError, Span
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
 from ._deep import deep
@@ -56,6 +65,12 @@ _HUMAN = {
     "SEMI": "';'",
     "LPAR": "'('",
     "RPAR": "')'",
+    "IMPLIES": "'->'",
+    "EQUIV": "'<->'",
+    "RELEASE": "'R'",
+    "WEAKNEXT": "'WX'",
+    "LAST": "'last'",
+    "ENDKW": "'end'",
     "$END": "the end of the text",
 }
 
@@ -105,6 +120,32 @@ class _Build(Transformer):
 
     def until(self, meta, ch):  # noqa: D102
         return self._bin(Until, meta, ch)
+
+    def implies(self, meta, ch):  # noqa: D102
+        ops = [c for c in ch if isinstance(c, Formula)]
+        return implies(ops[0], ops[1], _span(meta))
+
+    def equiv(self, meta, ch):  # noqa: D102
+        return equiv([c for c in ch if isinstance(c, Formula)], _span(meta))
+
+    def release(self, meta, ch):  # noqa: D102
+        ops = [c for c in ch if isinstance(c, Formula)]
+        return release(ops[0], ops[1], _span(meta))
+
+    def weak_next(self, meta, ch):  # noqa: D102
+        return weak_next(ch[-1], _span(meta))
+
+    def last(self, meta, ch):  # noqa: D102
+        return last(_span(meta))
+
+    def end_(self, meta, ch):  # noqa: D102
+        raise ParseError(
+            f"'{ch[0]}' is flloat's keyword for the end of the trace, which flloat declares but does not implement; "
+            "it is not a proposition",
+            source=self.source, span=_span(meta), origin=self.origin,
+            hint="for 'this is the last step' write last (or WX false); to use a proposition of that name, rename it "
+                 "or write the formula in prefix notation, where end is a name",
+        )
 
     def not_(self, meta, ch):  # noqa: D102
         return self._un(Not, meta, ch)
@@ -250,13 +291,14 @@ def _convert(exc: UnexpectedInput, text: str, syntax: str, origin: str) -> Parse
     if isinstance(exc, UnexpectedCharacters):
         ch = text[exc.pos_in_stream] if exc.pos_in_stream < len(text) else ""
         span = Span(exc.line, exc.column, exc.pos_in_stream, exc.pos_in_stream + 1)
-        return ParseError(
-            f"unexpected character {ch!r}",
-            source=text,
-            span=span,
-            hint="operators are ¬ ! ~ not, ∧ & and, ∨ | or, X F G U; propositions are names like Fire or Action_Home",
-            origin=origin,
-        )
+        hint = "operators are ¬ ! ~ not, ∧ & and, ∨ | or, X F G U; propositions are names like Fire or Action_Home"
+        if syntax == "infix":
+            hint = ("operators are ¬ ! ~ not, ∧ & and, ∨ | or, -> <->, X WX F G U R; "
+                    "propositions are names like Fire or Action_Home")
+        elif text[exc.pos_in_stream:exc.pos_in_stream + 2] in ("->", "<-") or ch in "→↔":
+            hint = ("-> and <-> are infix operators (flloat's); prefix notation has ∨ ∧ ¬ U X F G: write ∨ ¬a b "
+                    "for a -> b, or pass --infix")
+        return ParseError(f"unexpected character {ch!r}", source=text, span=span, hint=hint, origin=origin)
     tok: Token | None = getattr(exc, "token", None)
     at_end = isinstance(exc, UnexpectedEOF) or (tok is not None and tok.type == "$END")
     if tok is None or at_end:

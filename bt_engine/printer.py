@@ -2,7 +2,10 @@
 
 Both printers produce text that :func:`bt_engine.parse` reads back into an equal formula.
 Prefix output parenthesises every binary operand, as the paper does; infix output uses the
-fewest parentheses that the precedence (unary > U > ∧ > ∨, left-associative) allows.
+fewest parentheses that the precedence (unary > U > ∧ > ∨; ∧ and ∨ left-associative) allows,
+and always parenthesises a U inside a U, on either side: ltlfbt and flloat group an
+unparenthesised U chain to the right, other tools to the left, and the text should mean
+the same to all of them. ASCII infix output (``ascii_only``) is flloat syntax.
 """
 
 from __future__ import annotations
@@ -80,7 +83,7 @@ def to_infix(f: Formula, ascii_only: bool = False, names: Mapping[Formula, str] 
         p = prec(g)
         left = go(g.left)
         right = go(g.right)
-        if prec(g.left) < p:
+        if prec(g.left) < p or (type(g) is Until and prec(g.left) == p):
             left = f"({left})"
         if prec(g.right) <= p:
             right = f"({right})"

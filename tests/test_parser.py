@@ -40,12 +40,12 @@ def test_infix_precedence_unary_until_and_or():
 
 
 @pytest.mark.parametrize("text,expected", [
-    ("a U b U c", Until(Until(a, b), c)),
+    ("a U b U c", Until(a, Until(b, c))),
     ("a & b & c", And(And(a, b), c)),
     ("a | b | c", Or(Or(a, b), c)),
 ])
-def test_infix_binary_operators_are_left_associative(text, expected):
-    """All binary operators associate to the left."""
+def test_infix_chains_group_as_flloat_does(text, expected):
+    """∧ and ∨ chains group to the left (associative); a U chain to the right, as flloat's n-ary U."""
     assert bt.parse(text) == expected
 
 
