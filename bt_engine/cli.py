@@ -111,7 +111,9 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     from .compiler import compile_mission
     from .export import export
 
-    tree = compile_mission(_mission_arg(args), args.construction)
+    m = _mission_arg(args)
+    _notes(m)
+    tree = compile_mission(m, args.construction, args.monitor)
     data = export(tree, args.format)
     if args.output:
         p = Path(args.output)
@@ -124,6 +126,14 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     else:
         out.write(data if data.endswith("\n") else data + "\n")
     return EXIT_OK
+
+
+def _notes(m) -> None:  # noqa: ANN001
+    """How the authors' notation was read, on stderr (never silently)."""
+    for n in m.notation:
+        sys.stderr.write(f"note: {n.message}\n")
+    if m.notation:
+        sys.stderr.write("note: `ltlfbt lint` shows the normalised mission\n")
 
 
 # ---------------------------------------------------------------- verify
@@ -177,10 +187,12 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
             m.action_t_task_max = {k: min(v, 30) for k, v in m.action_t_task_max.items()}
         from .compiler import compile_mission
 
-        compile_mission(m, args.construction)  # refuse early, with the grammar error
+        _notes(m)
+        compile_mission(m, args.construction, args.monitor)  # refuse early, with the grammar error
         upd, close = _progress(args.episodes, f"verify {m.name}", show)
         try:
-            report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd)
+            report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd,
+                          world=args.world, monitor=args.monitor)
         finally:
             close()
         out.write(f"{m.name} ({args.construction} construction, time limit {m.time_limit}, T_TaskMax {m.t_task_max}, θ {m.theta})\n")
@@ -188,7 +200,8 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
         per = max(1, args.episodes // args.random_missions) if args.mission is None else args.episodes
         upd, close = _progress(per * args.random_missions, "verify random missions", show)
         try:
-            rnd = fuzz_random(args.random_missions, per, args.construction, seed=args.seed, progress=upd)
+            rnd = fuzz_random(args.random_missions, per, args.construction, seed=args.seed, progress=upd,
+                              world=args.world, monitor=args.monitor)
         finally:
             close()
         out.write(f"random missions from M1–M8 ({args.construction} construction): {rnd.summary()}\n")
@@ -364,6 +377,9 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--construction", choices=("sound", "paper"), default="sound",
                    help="sound (default): repaired, every success satisfies the formula; paper: the literal tree")
+    p.add_argument("--monitor", choices=("auto", "always", "never"), default="auto",
+                   help="δMonitor (runtime verification of Ψ) under the root: auto (default) when the construction "
+                        "cannot keep a subformula by the tree's shape, always, or never (refuse such missions)")
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
     p.add_argument("--theta", type=int, metavar="N", help="max resets of each mission-level F (overrides the file)")
     p.add_argument("--time-limit", type=int, metavar="TICKS", help="mission time limit of δMission")
@@ -430,8 +446,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        formatter_class=fmt, description=(
         "Run the compiled tree in random abstract worlds (propositions flip, actions make\n"
         "their postconditions true with some probability, disturbances undo them) until it\n"
-        "halts, and check every successful trace with the LTLf semantics. Prints episodes,\n"
-        "successes, failures and violations; exit 1 when any violation is found.\n"
+        "halts, and check every trace with the LTLf semantics. Prints episodes, successes,\n"
+        "failures, violations (successes on traces that break Ψ) and failures on satisfying\n"
+        "traces (runs the tree gave up although Ψ held); exit 1 when any violation is found.\n"
         "Unless given, the time limit is capped at 80 ticks and T_TaskMax at 30."), epilog=(
         "examples:\n"
         "  ltlfbt verify missions/keydoor.toml --episodes 10000\n"
@@ -442,6 +459,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--disturb", type=float, default=0.05, metavar="P", help="per-tick disturbance probability (default 0.05)")
     p.add_argument("--random-missions", type=int, default=0, metavar="K", help="also fuzz K random missions from the grammar")
+    p.add_argument("--world", choices=("random", "fair", "slow"), default="random",
+                   help="how the abstract world changes: random (default: per-proposition flip rates, actions, "
+                        "disturbances), fair (every proposition a fair coin each tick), slow (rare flips)")
     p.add_argument("--dump", metavar="DIR", help="write each violation (trace and a shrunk trace) under DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_mission_options(p)

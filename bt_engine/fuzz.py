@@ -1,31 +1,52 @@
 """The soundness fuzzer: random abstract worlds drive a compiled tree until it halts, and
-every successful trace is checked against the mission formula with :func:`holds`.
+every trace is checked against the mission formula with :func:`holds` — in both directions.
 
 A world holds the mission's propositions. Each tick, after the tree has ticked on the
-current state: every proposition flips with its own probability; each running action
-makes its postcondition true with its own probability; a disturbance may undo the
-postcondition of some task. Random missions come straight from the productions M1–M8
-with random propositional conditions. A violation is a trace on which the root returned
-SUCCESS but the formula does not hold; :func:`shrink` minimises one by replaying the tree.
+current state, it changes in one of three ways (``world``):
+
+``random`` (default)
+    every proposition flips with its own probability (0 to 0.3); each running action
+    makes its postcondition true with its own probability; a disturbance may undo the
+    postcondition of some task; planners fail now and then;
+``fair``
+    every proposition is a fair coin at every tick, whatever the tree does (the authors'
+    experiments drive their trees this way);
+``slow``
+    a slowly changing world: every proposition flips with probability 0.03, running actions
+    make their postconditions true with probability 0.3, a disturbance every ~100 ticks.
+
+Random missions come straight from the productions M1–M8 with random propositional
+conditions. A *violation* is a trace on which the root returned SUCCESS but the formula
+does not hold (there must be none); :func:`shrink` minimises one by replaying the tree.
+The other direction is a measure, not a bug: a *failure on a satisfying trace* is a run
+the tree gave up (FAILURE) although the trace so far satisfies the formula —
+``FuzzReport.failures_satisfied`` counts them, :func:`direction_table` tabulates them.
 """
 
 from __future__ import annotations
 
 import itertools
 import random
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 from .compiler import Construction, compile_condition, compile_mission
 from .errors import MissionGrammarError
+from .guard import MonitorMode
 from .formula import And, Atom, Const, Finally, Formula, Globally, Not, Or, Until, atoms
 from .grammar import iter_tasks, recognise_mission
 from .mission import Mission
 from .planning import Feedback, Goal, PlannerRegistry
 from .semantics import holds
 from .status import Status
+from .tree import BehaviorTree
 
-__all__ = ["Episode", "FuzzReport", "World", "fuzz", "fuzz_random", "random_mission", "replay", "shrink"]
+__all__ = ["WORLDS", "Episode", "FuzzReport", "World", "WorldKind", "direction_table", "fuzz", "fuzz_random",
+           "random_mission", "replay", "shrink"]
+
+WorldKind = Literal["random", "fair", "slow"]
+WORLDS: tuple[str, ...] = ("random", "fair", "slow")
 
 
 def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
@@ -40,24 +61,31 @@ def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
 
 
 class World:
-    """A random abstract world for one mission."""
+    """A random abstract world for one mission (``kind``: see the module docstring)."""
 
-    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.05) -> None:
+    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.05, kind: WorldKind = "random") -> None:
+        if kind not in WORLDS:
+            raise ValueError(f"unknown world {kind!r}; use one of {', '.join(WORLDS)}")
         self.rng = rng
+        self.kind = kind
         self.props = mission.propositions
-        self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) for p in self.props}
+        self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) if kind == "random" else 0.03 for p in self.props}
         self.state: dict[str, bool] = {p: rng.random() < 0.5 for p in self.props}
         self.active: set[str] = set()
         tasks = {t.action: t for t in iter_tasks(mission.expr)}
-        self.effect = {a: rng.choice((0.05, 0.15, 0.4, 0.8)) for a in tasks}
+        self.effect = {a: rng.choice((0.05, 0.15, 0.4, 0.8)) if kind == "random" else 0.3 for a in tasks}
         self.make_true = {a: _assignments(t.postcondition, True) for a, t in tasks.items()}
         self.make_false = {a: _assignments(t.postcondition, False) for a, t in tasks.items()}
-        self.fail = {a: rng.choice((0.0, 0.0, 0.01)) for a in tasks}
-        self.disturb = disturb
+        self.fail = {a: rng.choice((0.0, 0.0, 0.01)) if kind == "random" else 0.0 for a in tasks}
+        self.disturb = disturb if kind == "random" else 0.01 if kind == "slow" else 0.0
 
     def step(self) -> None:
-        """Advance one tick: flips, action effects, maybe a disturbance."""
+        """Advance one tick: flips, action effects, maybe a disturbance (fair: coins only)."""
         rng, st = self.rng, self.state
+        if self.kind == "fair":
+            for p in self.props:
+                st[p] = rng.random() < 0.5
+            return
         for p, q in self.flip.items():
             if q and rng.random() < q:
                 st[p] = not st[p]
@@ -90,7 +118,8 @@ class _WorldPlanner:
 
 @dataclass(slots=True)
 class Episode:
-    """One run: the states the tree saw, its final status, and the verdict of ``holds``."""
+    """One run: the states the tree saw, its final status, and the verdict of ``holds`` on
+    its trace (None when the tree did not halt)."""
 
     seed: int
     status: Status
@@ -110,6 +139,10 @@ class FuzzReport:
     violations: list[tuple[Mission, Episode]] = field(default_factory=list)
     refused: int = 0
     missions: int = 0
+    failures_satisfied: int = 0
+    """Failures on a trace that satisfies the formula: the tree gave up a satisfied mission."""
+    monitored: int = 0
+    """Missions whose tree has a δMonitor (a subformula the construction keeps at run time)."""
 
     def merge(self, other: FuzzReport) -> None:
         """Add another report's counts to this one."""
@@ -120,6 +153,8 @@ class FuzzReport:
         self.violations += other.violations
         self.refused += other.refused
         self.missions += other.missions
+        self.failures_satisfied += other.failures_satisfied
+        self.monitored += other.monitored
 
     def summary(self) -> str:
         """One line of counts."""
@@ -127,18 +162,27 @@ class FuzzReport:
             f"episodes {self.episodes}  successes {self.successes}  failures {self.failures}  "
             f"violations {len(self.violations)}"
         )
+        if self.failures:
+            s += f"  failures on satisfying traces {self.failures_satisfied}"
         if self.unfinished:
             s += f"  unfinished {self.unfinished}"
         if self.missions:
-            s += f"  missions {self.missions}  refused {self.refused}"
+            s += f"  missions {self.missions}  refused {self.refused}  monitored {self.monitored}"
         return s
 
 
-def run_episode(mission: Mission, construction: Construction, seed: int, disturb: float = 0.05) -> Episode:
+def run_episode(mission: Mission, construction: Construction, seed: int, disturb: float = 0.05,
+                world: WorldKind = "random", monitor: MonitorMode = "auto") -> Episode:
     """One episode of ``mission`` in a world drawn from ``seed``."""
     rng = random.Random(seed)
-    world = World(mission, rng, disturb)
-    tree = compile_mission(mission, construction)
+    w = World(mission, rng, disturb, world)
+    tree = compile_mission(mission, construction, monitor)
+    return _drive(mission, tree, w, seed)
+
+
+def _drive(mission: Mission, tree: BehaviorTree, world: World, seed: int) -> Episode:
+    """Tick ``tree`` (fresh or reset) in ``world``, its actions bound to the world, until it
+    halts or the time limit passes; the episode."""
     reg = PlannerRegistry()
     reg.register("*", lambda a: _WorldPlanner(world, a))
     tree.bind(reg).record(keys=mission.propositions)
@@ -152,7 +196,7 @@ def run_episode(mission: Mission, construction: Construction, seed: int, disturb
             break
         world.step()
     trace = tree.trace or []
-    sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
+    sat = holds(mission.formula, trace) if st is not Status.RUNNING and trace else None
     return Episode(seed, st, states, trace, sat)
 
 
@@ -163,11 +207,17 @@ def fuzz(
     seed: int = 0,
     disturb: float = 0.05,
     progress: Callable[[int], None] | None = None,
+    world: WorldKind = "random",
+    monitor: MonitorMode = "auto",
 ) -> FuzzReport:
-    """Run ``episodes`` episodes; count outcomes and collect violations."""
+    """Run ``episodes`` episodes; count outcomes, collect violations and count failures on
+    satisfying traces. The tree is compiled once and reset between episodes."""
     rep = FuzzReport()
+    tree = compile_mission(mission, construction, monitor)
     for i in range(episodes):
-        ep = run_episode(mission, construction, seed * 1_000_003 + i, disturb)
+        ep_seed = seed * 1_000_003 + i
+        tree.reset()
+        ep = _drive(mission, tree, World(mission, random.Random(ep_seed), disturb, world), ep_seed)
         rep.episodes += 1
         if ep.status is Status.SUCCESS:
             rep.successes += 1
@@ -175,6 +225,7 @@ def fuzz(
                 rep.violations.append((mission, ep))
         elif ep.status is Status.FAILURE:
             rep.failures += 1
+            rep.failures_satisfied += bool(ep.satisfied)
         else:
             rep.unfinished += 1
         if progress:
@@ -262,22 +313,61 @@ def fuzz_random(
     seed: int = 0,
     general: float = 0.4,
     progress: Callable[[int], None] | None = None,
+    world: WorldKind = "random",
+    monitor: MonitorMode = "auto",
 ) -> FuzzReport:
-    """Fuzz ``missions`` random missions; missions the construction refuses are counted."""
+    """Fuzz ``missions`` random missions; missions the construction refuses (only with
+    ``monitor="never"``) and missions kept by a δMonitor are counted."""
+    from .guard import MonitorDecorator
+
     rng = random.Random(seed)
     total = FuzzReport()
     for k in range(missions):
         m = random_mission(rng, general=general)
         total.missions += 1
         try:
-            compile_mission(m, construction)
+            tree = compile_mission(m, construction, monitor)
         except MissionGrammarError:
             total.refused += 1
             if progress:
                 progress(episodes_per_mission)
             continue
-        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, progress=progress))
+        total.monitored += isinstance(tree.root.children[0], MonitorDecorator)
+        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, progress=progress, world=world,
+                         monitor=monitor))
     return total
+
+
+def direction_table(
+    missions: Sequence[tuple[str, Mission]],
+    constructions: Sequence[str] = ("sound", "paper"),
+    worlds: Sequence[str] = WORLDS,
+    episodes: int = 2000,
+    random_missions: tuple[int, int] = (0, 0),
+    seed: int = 0,
+) -> str:
+    """Both directions as a Markdown table: per mission, construction and world, the
+    successes, the violations (successes on traces that break the formula) and the failures
+    on traces that satisfy it. ``random_missions`` = (K, N) adds K random missions × N episodes."""
+    head = ("| mission | construction | world | episodes | successes | violations | failures | "
+            "failures on satisfying traces |\n|---|---|---|---:|---:|---:|---:|---:|")
+    rows = [head]
+
+    def row(name: str, c: str, w: str, rep: FuzzReport) -> None:
+        pct = f" ({rep.failures_satisfied / rep.failures:.0%} of failures)" if rep.failures else ""
+        rows.append(f"| {name} | {c} | {w} | {rep.episodes} | {rep.successes} | {len(rep.violations)} | {rep.failures} | "
+                    f"{rep.failures_satisfied}{pct} |")
+
+    for name, m in missions:
+        for c in constructions:
+            for w in worlds:
+                row(name, c, w, fuzz(m, episodes, c, seed=seed, world=w))  # type: ignore[arg-type]
+    k, n = random_missions
+    if k:
+        for c in constructions:
+            for w in worlds:
+                row(f"{k} random missions (M1–M8)", c, w, fuzz_random(k, n, c, seed=seed, world=w))  # type: ignore[arg-type]
+    return "\n".join(rows) + "\n"
 
 
 # ---------------------------------------------------------------- shrinking
