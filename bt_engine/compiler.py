@@ -239,7 +239,8 @@ def _unanchored_until(m: Mission, e: MUntil) -> MissionGrammarError:
         span=e.right.formula.span,
         origin=m.origin,
         hint=f"write U … F ({right if len(right) < 40 else 'task'}), or F (∧ (A) (F (B))) to demand the order; "
-        "--construction paper builds the literal tree anyway",
+        "without --monitor never the tree keeps it at run time (a δMonitor); --construction paper builds the literal "
+        "tree anyway",
         counterexample="docs/soundness.md § U with a bare right task",
     )
 

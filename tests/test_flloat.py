@@ -104,3 +104,19 @@ def test_flloat_reads_the_infix_printer_output_the_same(f, tr):
 def test_chains_and_precedence_as_flloat(text):
     """The chains and precedences where tools differ read as flloat reads them."""
     _agree(text, random.Random(text), k=200)
+
+
+def test_fast_path_agrees_with_lark_on_flloat_formulas():
+    """The fast parser builds what lark builds for flloat's operators, spans included."""
+    from bt_engine._fastparse import fast_parse
+    from bt_engine.formula import subformulas
+    from bt_engine.parser import _PARSERS, _Build
+
+    rng = random.Random(7)
+    for _ in range(300):
+        text = flloat_text(rng, 8)
+        fast = fast_parse(text, "infix")
+        ref = _Build(text, "<t>").transform(_PARSERS["infix"].parse(text))
+        assert fast is not None and fast[1] == ref, text
+        spans = [(g.span.start, g.span.end) if g.span is not None else None for g in subformulas(fast[1])]
+        assert spans == [(g.span.start, g.span.end) if g.span is not None else None for g in subformulas(ref)], text

@@ -277,7 +277,8 @@ def test_fast_path_spans_and_hashes_agree_with_lark(f, layout):
 
 _PIECES = ["∨", "||", "|", "\\/", "or", "∧", "&&", "&", "/\\", "and", "¬", "!", "~", "not", "U", "X", "F", "G",
            "true", "TRUE", "⊤", "false", "⊥", ":=", ";", "(", ")", "a", "Fire", "F1", "Xa", "orx", "_u", " ", "\n",
-           "#c\n", "# c", "1", "é", "@", "=", ":", "/", "\\", "⊤a", "\u00a0", "\v"]
+           "#c\n", "# c", "1", "é", "@", "=", ":", "/", "\\", "⊤a", "\u00a0", "\v",
+           "->", "<->", "→", "↔", "<", "-", "R", "WX", "last", "End", "tRuE", "faLse"]
 
 
 @settings(max_examples=500, deadline=None)
@@ -344,3 +345,60 @@ def test_a_character_no_lexer_knows_is_reported_where_it_is():
     with pytest.raises(bt.ParseError, match="no formula to check") as e:
         bt.parse("A:=H")
     assert (e.value.span.line, e.value.span.column) == (1, 5)
+
+
+def test_flloat_operators_in_infix():
+    """->, <->, R, WX and last read as flloat defines them, in the paper's operators."""
+    a, b, c = Atom("a"), Atom("b"), Atom("c")
+    assert bt.parse("a -> b", "infix") == Or(Not(a), b)
+    assert bt.parse("a -> b -> c", "infix") == Or(Not(Or(Not(a), b)), c)  # left, as flloat's LTLfImplies
+    assert bt.parse("a <-> b <-> c", "infix") == Or(And(And(a, b), c), And(And(Not(a), Not(b)), Not(c)))
+    assert bt.parse("a R b", "infix") == Not(Until(Not(a), Not(b)))
+    assert bt.parse("a R b R c", "infix") == Not(Until(Not(a), Until(Not(b), Not(c))))
+    assert bt.parse("a U b R c", "infix") == Until(a, Not(Until(Not(b), Not(c))))  # R binds tighter than U
+    assert bt.parse("WX a", "infix") == Not(Next(Not(a)))
+    assert bt.parse("G last", "infix") == Globally(Not(Next(Const(True))))
+    assert bt.parse("a | b -> c", "infix") == Or(Not(Or(a, b)), c)  # -> binds weaker than ∨
+
+
+@pytest.mark.parametrize("text,value", [("tRuE", True), ("TrUe", True), ("⊤", True), ("fALSE", False), ("FaLsE", False)])
+def test_constants_in_any_case(text, value):
+    """true and false in any case are the constants (flloat's (?i:true)), in both syntaxes."""
+    assert bt.parse(text) == Const(value) and bt.parse(f"F {text}") == Finally(Const(value))
+    assert bt.parse(f"{text} U a", "infix") == Until(Const(value), Atom("a"))
+
+
+def test_prefix_keeps_the_paper_rules():
+    """In prefix notation R, WX, last and end are propositions, and U R b is the paper's U."""
+    assert bt.parse("U R b") == Until(Atom("R"), Atom("b"))
+    assert bt.parse("∧ WX end", "prefix") == And(Atom("WX"), Atom("end"))
+    assert bt.parse("F last", "prefix") == Finally(Atom("last"))
+
+
+def test_auto_detects_infix_only_keywords():
+    """A text without a binary operator is infix when it has WX, last or end."""
+    assert detect_syntax("WX a") == "infix" and detect_syntax("G last") == "infix"
+    assert detect_syntax("a R b") == "infix" and detect_syntax("F R") == "prefix"
+    assert detect_syntax("a -> b") == "infix"
+
+
+def test_end_is_refused_with_a_hint():
+    """end is flloat's keyword that flloat does not implement: a clear error, never a proposition."""
+    with pytest.raises(bt.ParseError) as info:
+        bt.parse("G (a -> F end)", "infix")
+    assert "end" in info.value.message and "last" in info.value.hint and info.value.span.column == 11
+
+
+def test_implication_in_prefix_is_refused_with_a_hint():
+    """-> is infix-only: the prefix error says how to write it."""
+    with pytest.raises(bt.ParseError) as info:
+        bt.parse("∨ (-> a b) c", "prefix")
+    assert "infix" in info.value.hint
+
+
+def test_infix_printer_parenthesises_nested_until():
+    """A U inside a U is parenthesised on either side (flloat and ltlfbt group chains to the right)."""
+    a, b, c = Atom("a"), Atom("b"), Atom("c")
+    assert to_infix(Until(Until(a, b), c)) == "(a U b) U c"
+    assert to_infix(Until(a, Until(b, c))) == "a U (b U c)"
+    assert bt.parse("(a U b) U c", "infix") == Until(Until(a, b), c)
