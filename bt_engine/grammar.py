@@ -297,6 +297,16 @@ def recognise_task(f: Formula, name: str = "", source: str = "", origin: str = "
 # ---------------------------------------------------------------- missions
 
 
+def _condition(f: Formula) -> bool:
+    """A propositional formula, or G of one (what a task's branches are made of)."""
+    return is_propositional(f.arg if type(f) is Globally else f)  # type: ignore[attr-defined]
+
+
+def _post_branch(f: Formula) -> bool:
+    """``∧ GC PoC`` with G allowed on GC: the left branch of a task, never a mission."""
+    return type(f) is And and _condition(f.left) and _condition(f.right)  # type: ignore[attr-defined]
+
+
 @dataclass(slots=True)
 class _Recogniser:
     source: str
@@ -332,7 +342,7 @@ class _Recogniser:
 
     def mission(self, f: Formula) -> MissionExpr:
         if isinstance(f, Or) and self.task(f) is None:
-            if is_propositional(f.left) or is_propositional(f.right):
+            if is_propositional(f.left) or is_propositional(f.right) or _post_branch(f.left):
                 return self.l3(f)  # a misshapen task, not a choice of missions: say why
             if isinstance(f.right, Or) and self.task(f.right) is None:
                 raise self.error(
@@ -346,10 +356,7 @@ class _Recogniser:
     def authors_task(self, f: Formula) -> bool:
         """``∧ GC (∨ …)`` with a propositional or G-wrapped GC: a task in the authors' notation,
         never a mission ∧ (whose left operand is no proposition and no G)."""
-        if not factored(f):
-            return False
-        g = f.left  # type: ignore[attr-defined]
-        return is_propositional(g.arg if type(g) is Globally else g)  # type: ignore[attr-defined]
+        return factored(f) and _condition(f.left)  # type: ignore[attr-defined]
 
     def l1(self, f: Formula) -> MissionExpr:
         if isinstance(f, And) and not self.authors_task(f):

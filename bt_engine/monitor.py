@@ -4,10 +4,12 @@ far satisfies the formula, and whether that verdict is final (no continuation ca
 It works by formula progression. The formula is put in negation normal form (with weak
 next and release so that negation needs no lookahead); the monitor keeps a positive
 boolean combination of obligations on the rest of the trace, each either *strong* (the
-rest must be non-empty and satisfy it) or *weak* (the rest may be empty). If the trace
-ends now, strong obligations fail and weak ones hold. The verdict is final when the
-obligations simplify to true or to false: sound, though it may notice a final verdict
-later than an exact automaton would.
+rest must be non-empty and satisfy it) or *weak* (the rest may be empty), in disjunctive
+normal form with absorption, so the states are finitely many; transitions are memoised
+per formula, so a tick that reaches a state seen before (in this run or an earlier one)
+costs one dictionary lookup. If the trace ends now, strong obligations fail and weak ones
+hold. The verdict is final when the obligations simplify to true or to false: sound,
+though it may notice a final verdict later than an exact automaton would.
 """
 
 from __future__ import annotations
@@ -46,69 +48,171 @@ def _nnf(f: Formula, neg: bool = False) -> tuple:
     raise TypeError(f"not a formula: {f!r}")
 
 
-def _mk(op: str, items) -> tuple:
-    unit, zero = (_T, _F) if op == "&" else (_F, _T)
-    out: set[tuple] = set()
-    for it in items:
-        if it == zero:
-            return zero
-        if it == unit:
-            continue
-        if it[0] == op:
-            out.update(it[1])
+# ---------------------------------------------------------------- obligations in DNF
+#
+# A monitor state is a positive boolean combination of obligations in disjunctive normal
+# form: a frozenset of clauses, each a frozenset of obligations. An obligation is an int,
+# 2·term + strong, where term numbers a subformula of the NNF formula (interned) and strong
+# says the rest of the trace must be non-empty and satisfy it (weak: it may be empty).
+# TRUE is the one empty clause, FALSE no clause. Every obligation's term is a subformula,
+# so the states are finitely many; a clause that contains another is dropped (absorption)
+# and a strong obligation absorbs the weak one of the same term. Transitions are memoised
+# per formula (:class:`_Automaton`): a state seen before costs one lookup per step.
+
+_TRUE: frozenset = frozenset((frozenset(),))
+_FALSE: frozenset = frozenset()
+
+
+def _tidy(c: frozenset) -> frozenset:
+    """A clause without the weak obligations whose term is also a strong one."""
+    drop = [o for o in c if not o & 1 and o + 1 in c]
+    return c.difference(drop) if drop else c
+
+
+def _absorb(clauses: set[frozenset]) -> frozenset:
+    """The clauses without those that contain another clause."""
+    out: list[frozenset] = []
+    for c in sorted({_tidy(c) for c in clauses}, key=len):
+        if not any(o <= c for o in out):
+            out.append(c)
+    return frozenset(out)
+
+
+def _or(a: frozenset, b: frozenset) -> frozenset:
+    if a == _TRUE or b == _TRUE:
+        return _TRUE
+    if not a:
+        return b
+    if not b:
+        return a
+    return _absorb(set(a) | set(b))
+
+
+def _and(a: frozenset, b: frozenset) -> frozenset:
+    if not a or not b:
+        return _FALSE
+    if a == _TRUE:
+        return b
+    if b == _TRUE:
+        return a
+    return _absorb({x | y for x in a for y in b})
+
+
+class _Automaton:
+    """The memoised progression of one formula over letters (bit i: the formula's i-th atom)."""
+
+    __slots__ = ("atoms", "nodes", "start", "_ids", "_prog", "_next", "_end")
+
+    def __init__(self, formula: Formula) -> None:
+        from .formula import atoms
+
+        self.atoms: tuple[str, ...] = tuple(sorted(atoms(formula)))
+        self.nodes: list[tuple] = []  # term → (tag, operand terms…) or ("p", atom bit, polarity)
+        self._ids: dict[tuple, int] = {}
+        self.start: frozenset = frozenset((frozenset((2 * self._intern(_nnf(formula)) + 1,)),))
+        self._prog: dict[tuple[int, int], frozenset] = {}
+        self._next: dict[tuple[frozenset, int], frozenset] = {}
+        self._end: dict[frozenset, bool] = {}
+
+    def _intern(self, t: tuple) -> int:
+        got = self._ids.get(t)
+        if got is not None:
+            return got
+        tag = t[0]
+        if tag == "p":
+            node: tuple = ("p", self.atoms.index(t[1]), t[2])
+        elif tag in ("T", "F"):
+            node = (tag,)
         else:
-            out.add(it)
-    if not out:
-        return unit
-    if len(out) == 1:
-        return next(iter(out))
-    return (op, frozenset(out))
+            node = (tag, *(self._intern(x) for x in t[1:]))
+        self._ids[t] = len(self.nodes)
+        self.nodes.append(node)
+        return self._ids[t]
+
+    def letter(self, s: Mapping[str, bool]) -> int:
+        """The formula's atoms' truth values in ``s`` as bits (a missing name is false)."""
+        get = s.get
+        bits = 0
+        for i, a in enumerate(self.atoms):
+            if get(a, False):
+                bits |= 1 << i
+        return bits
+
+    def _one(self, strong: bool, term: int) -> frozenset:
+        return frozenset((frozenset((2 * term + strong,)),))
+
+    def prog(self, term: int, letter: int) -> frozenset:
+        """What the rest of the trace must satisfy once a step with ``letter`` is consumed."""
+        key = (term, letter)
+        got = self._prog.get(key)
+        if got is not None:
+            return got
+        f = self.nodes[term]
+        tag = f[0]
+        if tag == "T":
+            r = _TRUE
+        elif tag == "F":
+            r = _FALSE
+        elif tag == "p":
+            r = _TRUE if bool(letter >> f[1] & 1) == f[2] else _FALSE
+        elif tag == "and":
+            r = _and(self.prog(f[1], letter), self.prog(f[2], letter))
+        elif tag == "or":
+            r = _or(self.prog(f[1], letter), self.prog(f[2], letter))
+        elif tag == "X":
+            r = self._one(True, f[1])
+        elif tag == "WX":
+            r = self._one(False, f[1])
+        elif tag == "Fin":
+            r = _or(self.prog(f[1], letter), self._one(True, term))
+        elif tag == "G":
+            r = _and(self.prog(f[1], letter), self._one(False, term))
+        elif tag == "U":
+            r = _or(self.prog(f[2], letter), _and(self.prog(f[1], letter), self._one(True, term)))
+        elif tag == "R":
+            r = _and(self.prog(f[2], letter), _or(self.prog(f[1], letter), self._one(False, term)))
+        else:  # pragma: no cover - _nnf produces only the tags above
+            raise ValueError(tag)
+        self._prog[key] = r
+        return r
+
+    def advance(self, state: frozenset, letter: int) -> frozenset:
+        """The state after a step with ``letter``."""
+        key = (state, letter)
+        got = self._next.get(key)
+        if got is None:
+            got = _FALSE
+            for clause in state:
+                c = _TRUE
+                for o in clause:
+                    c = _and(c, self.prog(o >> 1, letter))
+                    if not c:
+                        break
+                got = _or(got, c)
+                if got == _TRUE:
+                    break
+            self._next[key] = got
+        return got
+
+    def at_end(self, state: frozenset) -> bool:
+        """Whether the trace satisfies the formula if it ends now: some clause only weak."""
+        got = self._end.get(state)
+        if got is None:
+            got = self._end[state] = any(all(not o & 1 for o in c) for c in state)
+        return got
 
 
-def _prog(f: tuple, s: Mapping[str, bool]) -> tuple:
-    """What the rest of the trace must satisfy once ``s`` is consumed."""
-    tag = f[0]
-    if tag == "T" or tag == "F":
-        return f
-    if tag == "p":
-        return _T if bool(s.get(f[1], False)) == f[2] else _F
-    if tag == "and":
-        return _mk("&", (_prog(f[1], s), _prog(f[2], s)))
-    if tag == "or":
-        return _mk("|", (_prog(f[1], s), _prog(f[2], s)))
-    if tag == "X":
-        return ("S", f[1])
-    if tag == "WX":
-        return ("W", f[1])
-    if tag == "Fin":
-        return _mk("|", (_prog(f[1], s), ("S", f)))
-    if tag == "G":
-        return _mk("&", (_prog(f[1], s), ("W", f)))
-    if tag == "U":
-        return _mk("|", (_prog(f[2], s), _mk("&", (_prog(f[1], s), ("S", f)))))
-    if tag == "R":
-        return _mk("&", (_prog(f[2], s), _mk("|", (_prog(f[1], s), ("W", f)))))
-    raise ValueError(tag)
+_AUTOMATA: dict[Formula, _Automaton] = {}
 
 
-def _advance(state: tuple, s: Mapping[str, bool]) -> tuple:
-    tag = state[0]
-    if tag == "S" or tag == "W":
-        return _prog(state[1], s)
-    if tag == "&" or tag == "|":
-        return _mk(tag, (_advance(x, s) for x in state[1]))
-    return state
-
-
-def _at_end(state: tuple) -> bool:
-    tag = state[0]
-    if tag == "T" or tag == "W":
-        return True
-    if tag == "F" or tag == "S":
-        return False
-    if tag == "&":
-        return all(_at_end(x) for x in state[1])
-    return any(_at_end(x) for x in state[1])
+def _automaton(formula: Formula) -> _Automaton:
+    """The formula's (shared) automaton; a small cache, cleared when it grows past 256."""
+    a = _AUTOMATA.get(formula)
+    if a is None:
+        if len(_AUTOMATA) >= 256:
+            _AUTOMATA.clear()
+        a = _AUTOMATA[formula] = _Automaton(formula)
+    return a
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,27 +234,29 @@ class Monitor:
     (Verdict(satisfied=False, final=False, steps=1), Verdict(satisfied=True, final=True, steps=2))
     """
 
-    __slots__ = ("formula", "_state", "_steps", "final_at", "_verdict")
+    __slots__ = ("formula", "_auto", "_state", "_steps", "final_at", "_verdict")
 
     def __init__(self, formula: Formula) -> None:
         self.formula = formula
-        self._state: tuple = ("S", _nnf(formula))
+        self._auto = _automaton(formula)
+        self._state: frozenset = self._auto.start
         self._steps = 0
         self.final_at: int | None = None
         self._verdict: Verdict | None = None
 
     def step(self, state: Mapping[str, bool]) -> Verdict:
         """Consume one state; the verdict for the trace so far."""
-        if self._verdict is not None and self._verdict.final:
-            self._steps += 1
-            self._verdict = Verdict(self._verdict.satisfied, True, self._steps)
-            return self._verdict
-        self._state = _advance(self._state, state)
+        v = self._verdict
         self._steps += 1
-        final = self._state == _T or self._state == _F
+        if v is not None and v.final:
+            self._verdict = Verdict(v.satisfied, True, self._steps)
+            return self._verdict
+        auto = self._auto
+        st = self._state = auto.advance(self._state, auto.letter(state))
+        final = st == _TRUE or not st
         if final and self.final_at is None:
             self.final_at = self._steps
-        self._verdict = Verdict(_at_end(self._state), final, self._steps)
+        self._verdict = Verdict(auto.at_end(st), final, self._steps)
         return self._verdict
 
     @property
@@ -178,16 +284,18 @@ def bounded_witness(
         if derive is not None:
             s.update(derive(s))
         steps.append(s)
-    frontier: dict[tuple, list[dict[str, bool]]] = {("S", _nnf(formula)): []}
+    auto = _automaton(formula)
+    letters = [auto.letter(s) for s in steps]
+    frontier: dict[frozenset, list[dict[str, bool]]] = {auto.start: []}
     seen = set(frontier)
     for _ in range(max_len):
-        nxt: dict[tuple, list[dict[str, bool]]] = {}
+        nxt: dict[frozenset, list[dict[str, bool]]] = {}
         for state, path in frontier.items():
-            for s in steps:
-                st = _advance(state, s)
-                if _at_end(st):
+            for s, letter in zip(steps, letters):
+                st = auto.advance(state, letter)
+                if auto.at_end(st):
                     return path + [s]
-                if st != _F and st not in seen:
+                if st and st not in seen:
                     seen.add(st)
                     nxt[st] = path + [s]
         if not nxt:

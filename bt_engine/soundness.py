@@ -79,9 +79,11 @@ CLASSES: tuple[UnsoundClass, ...] = (
         "`U L R` with R a bare task requires R at the step it starts and L at *every* earlier step. "
         "While L is still running, its formula at those steps depends on preconditions the tree "
         "remembered instead of re-checking, so the left side can be false at a step before R starts.",
-        "Refused: no tree can check the left side at every step before R, so the sound "
-        "construction raises MissionGrammarError [M6/sound] and suggests `U L F (R)` or "
-        "`F (∧ L (F R))`.",
+        "No arrangement of the paper's nodes can check the left side at every step before R, so "
+        "the sound construction keeps this U at run time: the tree gets a δMonitor under δMission "
+        "(see *The runtime monitor* below) that lets SUCCESS through only when the trace so far "
+        "satisfies Ψ. `--monitor never` refuses the mission instead (MissionGrammarError [M6/sound], "
+        "suggesting `U L F (R)` or `F (∧ L (F R))`, which keep the order by the tree's shape).",
     ),
     UnsoundClass(
         "g-global-outlives", "A finished task's G GC is broken while the mission goes on", "b",
@@ -181,18 +183,129 @@ succeeds at a later anchor. F floats (F ψ holds at every step before a step whe
 holds), so any later anchor below an F is fine; ∧ starts both sides at its own anchor and
 ticks them every tick; ∨ starts a non-floating right side only at its own anchor; U with
 a floating right side holds at its anchor as soon as the right side does, so the left side
-owes nothing; U with a bare right side is refused. G constraints are the one part of a
+owes nothing; U with a bare right side is kept by the runtime monitor instead (or refused
+with `--monitor never`). G constraints are the one part of a
 task formula that later steps can falsify; they are guarded from the task's first success
 until the mission ends. Formulas without G are closed under extension, so a witness stays
 a witness.
 
 The fuzzer is the check of that argument: `ltlfbt verify --random-missions 200` runs
-random missions from M1–M8 (with general-form tasks) and must find 0 violations, and the
-test suite does the same for ≥ 10⁴ episodes.
+random missions from M1–M8 (with general-form tasks), refuses none of them and must find
+0 violations; the test suite does the same for ≥ 10⁴ episodes, `make chaos` for ≥ 10⁵
+in all three worlds (tests/test_guard.py).
 """
 
+_MONITOR = """## The runtime monitor (δMonitor)
 
-def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.soundness") -> str:
+For a shape no arrangement of the paper's nodes can keep — today exactly one, U with a bare
+task on its right (class 4 above; the authors' own `P3 U P4` experiment) — a construction
+*refuses* the subformula through one hook (`bt_engine.guard.Refusals.refuse`, the same for
+the `sound` construction and any other), and instead of failing the compile the tree is
+built with the literal shape for it and one extra node just below δMission:
+
+```
+◇ δMission  time limit 1000
+└── ◇ δMonitor  Ψ checked at run time for 1 subformula the tree cannot keep
+    └── → U
+        ├── ◇ δPPATask  T0 …
+        └── ◇ δPPATask  T1 …
+```
+
+δMonitor ticks its child, then feeds the state of the tick to the incremental LTLf monitor
+(`bt_engine.monitor.Monitor`, formula progression), reading each action atom `Action_X` as
+X's postcondition — exactly what the tree records in its trace. Then:
+
+| child returns | verdict on the trace so far | δMonitor returns |
+|---|---|---|
+| SUCCESS | Ψ holds | SUCCESS |
+| SUCCESS | Ψ does not hold yet, a continuation may satisfy it | RUNNING (the child is ticked on) |
+| SUCCESS or RUNNING | final: no continuation can satisfy Ψ | FAILURE |
+| RUNNING | not final | RUNNING |
+| FAILURE | — | FAILURE |
+
+So every SUCCESS of the root is a trace that satisfies Ψ, by construction; the price is a
+progression step per tick (docs/benchmarks.md, *tick*) and runs the tree gives up or
+finishes later than the formula would allow (the table below). The node is drawn in every
+export (ASCII, DOT/SVG — a bold purple diamond —, JSON with the formula, the kept
+subformulas and the last verdict) and in `ltlfbt watch`; `ltlfbt lint` reports each kept
+subformula (`runtime-monitor`) with the reason. `--monitor always` puts it on any tree
+(the literal `paper` tree included: then it has no violation either); `--monitor never`
+restores the refusal.
+"""
+
+_NOTATION = """## The authors' notation
+
+The authors' LTLf2BT code (github.com/aadeshnpn/LTLf2BT, the paper's published code; the
+corpus with file and line is tests/authors_corpus.py) writes PPA tasks in two forms the
+paper's Eq. (PPATask) does not, and ltlfbt reads both, with a note each time (`ltlfbt
+compile` prints it on stderr, `ltlfbt lint` reports `authors-notation` and shows the
+`normalised-mission` it compiled):
+
+- **the action atom is the postcondition**: `(G(d) & b) | ((G(d) & a) & (c U (b & G(d))))`
+  uses `b` both as PoC and as the action's atom. It is read as `Action_b`. The meaning is
+  the same: every trace the tree records has `Action_b` ⇔ b.
+- **G(GC) outside the disjunction**: `G(c) & (a | (b & (d U (a & G(c)))))` is distributed,
+  `(G(c) & a) | ((G(c) & b) & (d U (a & G(c))))` (A ∧ (B ∨ C) ≡ (A ∧ B) ∨ (A ∧ C)). No
+  mission ∧ has a G or a proposition as its left operand, so the form is never ambiguous.
+
+Their formulas are flloat syntax; infix notation reads it as flloat does (`->`, `<->`, `R`,
+`WX`, `last`; U and R chains grouped to the right; `true`/`false` in any case; `end`,
+which flloat does not implement, refused) — docs/lint.md § Notation. All 7 tasks and 7
+missions of the corpus compile as written; their 98 LTLf string literals read as flloat
+reads them (tests/test_flloat.py).
+"""
+
+_DIRECTIONS = """## Both directions: failures on satisfying traces
+
+The promise is one-way: a SUCCESS is a satisfying trace. The authors' experiments also
+count the other direction — the tree FAILS on a trace that satisfies the formula (it gave
+up a mission the trace would have satisfied). That is a measure, not a bug: a tree decides
+with what it has seen, a formula is judged on the whole trace. The fuzzer counts it
+(`ltlfbt verify` prints *failures on satisfying traces*) in three worlds: `random` (the
+default: per-proposition flip rates, actions that make their postconditions true,
+disturbances, planner failures), `fair` (every proposition a fair coin every tick, as the
+authors drive their trees) and `slow` (flips with probability 0.03, effective actions,
+rare disturbances). A violation is a SUCCESS on a trace that breaks Ψ.
+
+Missions: the shipped c2h and key-door; the authors' `T1 U T2` (ppamission.py:434, bare
+task right of U: the sound tree has a δMonitor) and `F(T1) U F(T2)` (test_ppatask_mission.py:293),
+both as written in the authors' notation; and {k} random missions from M1–M8 × {n}
+episodes. Time limit 80 ticks, T_TaskMax 30; {episodes} episodes per row.
+
+{table}
+Reading the table: the `sound` rows have 0 violations everywhere, the `paper` rows show the
+literal tree's violations where the mission has a bare task right of U; failures on
+satisfying traces are frequent in fair-coin worlds (a condition the tree checks flips back
+and forth, so a task fails that the formula, judged on the whole trace, would have let
+pass) and rare in slowly changing ones.
+"""
+
+# The authors' missions for the table, as written (tests/authors_corpus.py has the provenance).
+_T1 = "G(gc1) & (poc1 | (prc1 & (tc1 U ((poc1) & G(gc1)))))"
+_T2 = "G(gc2) & (poc2 | (prc2 & (tc2 U ((poc2) & G(gc2)))))"
+_CHEESE = "(G (t) & c) | ((G(t) & p) & (a U (c & G(t))))"
+_HOME = "(G (t) & h) | ((G(t) & c) & (a U (h & G(t))))"
+DIRECTION_MISSIONS: tuple[tuple[str, str], ...] = (
+    ("c2h", "missions/c2h.toml"),
+    ("keydoor", "missions/keydoor.toml"),
+    ("authors T1 U T2", f"({_T1}) U ({_T2})"),
+    ("authors F(C) U F(H)", f"(F({_CHEESE})) U (F({_HOME}))"),
+)
+
+
+def directions(episodes: int = 1000, random_missions: tuple[int, int] = (100, 20)) -> str:
+    """The both-directions section of docs/soundness.md."""
+    from .fuzz import direction_table
+
+    ms = [(name, load_mission(spec, time_limit=80, t_task_max=30)) for name, spec in DIRECTION_MISSIONS]
+    table = direction_table(ms, ("sound", "paper"), episodes=episodes, random_missions=random_missions)
+    k, n = random_missions
+    return _DIRECTIONS.format(table=table, episodes=episodes, k=k, n=n)
+
+
+
+def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.soundness",
+                    direction_episodes: int = 1000) -> str:
     """docs/soundness.md."""
     out = [_INTRO.format(command=command)]
     for i, cls in enumerate(CLASSES, 1):
@@ -213,7 +326,8 @@ def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.so
             first = str(res).splitlines()[0]
             out.append(f"Sound construction: refused —\n\n```\n{first}\n```\n")
         else:
-            out.append(f"Sound construction on the same mission: {res.summary()}.\n")
+            kept = " (kept by the δMonitor)" if compile_mission(m, "sound").root.children[0].kind == "monitor" else ""
+            out.append(f"Sound construction on the same mission{kept}: {res.summary()}.\n")
     out.append("## The shipped missions\n")
     for path in ("missions/c2h.toml", "missions/keydoor.toml"):
         m = load_mission(path, time_limit=80, t_task_max=30)
@@ -224,6 +338,7 @@ def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.so
         "\nNeither shipped mission has a bare task or a G constraint, so both constructions are "
         "sound on them; the differences show on the wider grammar.\n"
     )
+    out += [_MONITOR, _NOTATION, directions(direction_episodes)]
     return "\n".join(out) + "\n"
 
 
