@@ -573,13 +573,68 @@ def run(quick: bool = False) -> list[Table]:
         "leaves are py_trees Decorator/Behaviour subclasses with bt_engine's rules; memories (F PrC latch, δF "
         "resets, α start) are cleared only where bt_engine resets a subtree, not on every py_trees stop(INVALID).",
     ]
-    return [t]
+    return [t, monitor_table(quick)]
+
+
+# The authors' T1 U T2 (ppamission.py:434 of their LTLf2BT code; tests/authors_corpus.py), in
+# the paper's notation with atom constraints so that states_for keeps it running.
+AUTHORS_UNTIL = ("T1 := ∨ (∧ gc1 poc1) (∧ (∧ gc1 prc1) (U tc1 (∧ Action_poc1 gc1)));\n"
+                 "T2 := ∨ (∧ gc2 poc2) (∧ (∧ gc2 prc2) (U tc2 (∧ Action_poc2 gc2)));\nU T1 T2")
+
+
+def monitor_table(quick: bool = False) -> Table:
+    """tick-monitor: ticks/s of a tree with the δMonitor beside the same tree without it."""
+    import bt_engine as bt
+
+    k, budget = (2, 1.0) if quick else (20, 10.0)
+    big = 1_000_000_000
+    cases = [
+        ("keydoor", str(REPO / "missions" / "keydoor.toml"), "sound", "always", 300 if quick else 2000),
+        ("100 tasks", hundred_task_text(100), "sound", "always", 30 if quick else 200),
+        ("authors T1 U T2", AUTHORS_UNTIL, "paper", "auto", 300 if quick else 2000),
+    ]
+    t = Table(
+        "tick-monitor",
+        "tick: the δMonitor (runtime verification of Ψ) beside the plain tree",
+        ["mission", "plain tree", "monitored tree", "states", "plain ticks/s", "monitored ticks/s",
+         "monitor µs/tick", "monitored/plain"],
+    )
+    for label, spec, plain_c, mode, n in cases:
+        m = bt.load_mission(spec, time_limit=big, t_task_max=big)
+        states = states_for(m, n)
+        plain = bt.compile_mission(m, plain_c, monitor="never")
+        mon = bt.compile_mission(m, "sound", monitor=mode)
+        assert mon.root.children[0].kind == "monitor"
+        halts = (_run_bt(plain, states), _run_bt(mon, states))
+        plain.reset()
+        mon.reset()
+        r_plain, r_mon = _rates([(lambda ss: _run_bt(plain, ss), states, plain.reset),
+                                 (lambda ss: _run_bt(mon, ss), states, mon.reset)], k, budget)
+        h = "" if halts == (0, 0) else f" ({halts[0]}/{halts[1]} halts)"
+        t.add(label, f"{plain_c}, {len(plain)} nodes", f"sound + δMonitor, {len(mon)} nodes", f"{len(states)}{h}",
+              fmt_rate(r_plain), fmt_rate(r_mon), f"{(1 / r_mon - 1 / r_plain) * 1e6:.1f}", fmt_ratio(r_mon / r_plain))
+    t.notes += [
+        "plain tree: the same mission without the monitor (keydoor and 100 tasks: the sound tree; the authors' "
+        "T1 U T2, which the sound construction keeps only with the monitor: the paper's literal tree, the same "
+        "shape). monitored tree: the sound construction with δMonitor under δMission (--monitor always for "
+        "keydoor and 100 tasks; by default for T1 U T2).",
+        "States: as in the table above (states_for); δMonitor progresses Ψ over the same states each tick, so a "
+        "monitored tree may halt where the plain one runs on (halts: plain/monitored, the tree reset each time). "
+        "Transitions are memoised per formula: a state and letter seen before cost one dictionary lookup; the "
+        "100-task mission's fair-coin letters (≈ 300 atoms) are new at every tick, the worst case.",
+        f"Ticks/s: best of up to {k} interleaved passes (≤ {budget:.0f} s each side) after a warm-up.",
+    ]
+    return t
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.tick")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--monitor", action="store_true", help="only the δMonitor table, as Markdown")
     a = ap.parse_args(argv)
+    if a.monitor:
+        print(monitor_table(a.quick).markdown())
+        return 0
     for tbl in run(a.quick):
         print(tbl.text(), end="\n\n")
     return 0

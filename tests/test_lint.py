@@ -42,6 +42,11 @@ CASES = {
     "global-constraint-differs": (
         "T0 := ∨ (∧ x g0) (∧ (∧ y true) (U true (∧ Action_0 true)));\nF T0", task(0, gc="x") + "F T0"),
     "parallel-dependency": (task(0) + task(1, pre="g0") + "∧ F T0 F T1", task(0) + task(1, pre="z") + "∧ F T0 F T1"),
+    "runtime-monitor": (task(0) + task(1) + "U T0 T1", task(0) + task(1) + "U T0 F T1"),
+    "authors-notation": ("(G (d) & b) | ((G(d) & a) & (c U (b & G(d))))",
+                         "(G (d) & b) | ((G(d) & a) & (c U (Action_b & G(d))))"),
+    "normalised-mission": ("G(c) & (a | (b & (d U ((a) & G(c)))))",
+                           "(G(c) & a) | ((G(c) & b) & (d U (Action_a & G(c))))"),
 }
 
 
