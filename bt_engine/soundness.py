@@ -273,11 +273,13 @@ both as written in the authors' notation; and {k} random missions from M1–M8 �
 episodes. Time limit 80 ticks, T_TaskMax 30; {episodes} episodes per row.
 
 {table}
-Reading the table: the `sound` rows have 0 violations everywhere, the `paper` rows show the
-literal tree's violations where the mission has a bare task right of U; failures on
-satisfying traces are frequent in fair-coin worlds (a condition the tree checks flips back
-and forth, so a task fails that the formula, judged on the whole trace, would have let
-pass) and rare in slowly changing ones.
+Reading the table: the `sound` rows have 0 violations everywhere; the `paper` rows have
+violations only on the random missions (bare tasks in ∨ and U, G constraints: the classes
+above) — on the shipped missions and the authors' two both trees behave alike (on the
+authors' `T1 U T2` the δMonitor never had to hold a success back in these runs). Failures
+on satisfying traces are frequent in fair-coin worlds (a condition the tree checks flips
+back and forth, so a task fails that the formula, judged on the whole trace, would have
+let pass) and rarer in slowly changing ones.
 """
 
 # The authors' missions for the table, as written (tests/authors_corpus.py has the provenance).
