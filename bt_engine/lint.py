@@ -211,7 +211,10 @@ class _Linter:
         if len(props) > 10:
             return  # 2^n assignments per step: too many to search exactly
         posts = [(t.action, compile_condition(t.postcondition)) for t in self.tasks]
-        witness = bounded_witness(m.formula, props, max_len, lambda s: {a: bool(fn(s)) for a, fn in posts})
+        try:
+            witness = bounded_witness(m.formula, props, max_len, lambda s: {a: bool(fn(s)) for a, fn in posts})
+        except ValueError:
+            return  # too large to search exactly: say nothing rather than guess
         if witness is None:
             self.add("unsatisfiable-mission", "warning",
                      f"no trace of up to {max_len} steps satisfies the mission formula, so the (sound) tree can "

@@ -88,6 +88,15 @@ def _or(a: frozenset, b: frozenset) -> frozenset:
     return _absorb(set(a) | set(b))
 
 
+MAX_CLAUSES = 256
+"""A state of more clauses than this (a conjunction of many disjunctions: a 100-task ∧
+chain of F) makes the monitor fall back to the DP semantics on the trace it has seen."""
+
+
+class _TooBig(Exception):
+    pass
+
+
 def _and(a: frozenset, b: frozenset) -> frozenset:
     if not a or not b:
         return _FALSE
@@ -95,7 +104,12 @@ def _and(a: frozenset, b: frozenset) -> frozenset:
         return b
     if b == _TRUE:
         return a
-    return _absorb({x | y for x in a for y in b})
+    if len(a) * len(b) > MAX_CLAUSES * 4:
+        raise _TooBig
+    r = _absorb({x | y for x in a for y in b})
+    if len(r) > MAX_CLAUSES:
+        raise _TooBig
+    return r
 
 
 class _Automaton:
@@ -234,7 +248,7 @@ class Monitor:
     (Verdict(satisfied=False, final=False, steps=1), Verdict(satisfied=True, final=True, steps=2))
     """
 
-    __slots__ = ("formula", "_auto", "_state", "_steps", "final_at", "_verdict")
+    __slots__ = ("formula", "_auto", "_state", "_steps", "final_at", "_verdict", "_letters", "_trace")
 
     def __init__(self, formula: Formula) -> None:
         self.formula = formula
@@ -243,6 +257,13 @@ class Monitor:
         self._steps = 0
         self.final_at: int | None = None
         self._verdict: Verdict | None = None
+        self._letters: list[int] = []
+        self._trace = None  # the DP fallback's trace (bt_engine.semantics.Trace), once the state grew too big
+
+    @property
+    def exact(self) -> bool:
+        """False once the monitor fell back to the DP semantics (then no verdict is final)."""
+        return self._trace is None
 
     def step(self, state: Mapping[str, bool]) -> Verdict:
         """Consume one state; the verdict for the trace so far."""
@@ -252,11 +273,39 @@ class Monitor:
             self._verdict = Verdict(v.satisfied, True, self._steps)
             return self._verdict
         auto = self._auto
-        st = self._state = auto.advance(self._state, auto.letter(state))
+        letter = auto.letter(state)
+        if self._trace is not None:
+            return self._dp_step(letter)
+        self._letters.append(letter)
+        try:
+            st = self._state = auto.advance(self._state, letter)
+        except _TooBig:
+            return self._fall_back()
         final = st == _TRUE or not st
         if final and self.final_at is None:
             self.final_at = self._steps
         self._verdict = Verdict(auto.at_end(st), final, self._steps)
+        return self._verdict
+
+    def _fall_back(self) -> Verdict:
+        """Switch to the DP semantics over the letters seen so far (bounded cost per tick)."""
+        from .semantics import Trace
+
+        atoms = self._auto.atoms
+        self._trace = Trace({a: [bool(l >> i & 1) for l in self._letters] for i, a in enumerate(atoms)},
+                            length=len(self._letters))
+        self._letters = []
+        return self._verdict_now()
+
+    def _dp_step(self, letter: int) -> Verdict:
+        atoms = self._auto.atoms
+        self._trace.append({a: bool(letter >> i & 1) for i, a in enumerate(atoms)})  # type: ignore[union-attr]
+        return self._verdict_now()
+
+    def _verdict_now(self) -> Verdict:
+        from .semantics import holds
+
+        self._verdict = Verdict(holds(self.formula, self._trace), False, self._steps)  # type: ignore[arg-type]
         return self._verdict
 
     @property
@@ -275,6 +324,7 @@ def bounded_witness(
     ``formula``, or None: an exact bounded search, breadth first over progression states.
 
     ``derive`` adds propositions fixed by the others (a mission's ``Action_X`` ⇔ PoC).
+    Raises ValueError when the search's states grow past :data:`MAX_CLAUSES` clauses.
     """
     import itertools
 
@@ -292,7 +342,10 @@ def bounded_witness(
         nxt: dict[frozenset, list[dict[str, bool]]] = {}
         for state, path in frontier.items():
             for s, letter in zip(steps, letters):
-                st = auto.advance(state, letter)
+                try:
+                    st = auto.advance(state, letter)
+                except _TooBig:
+                    raise ValueError("the formula's monitor states are too large for an exact search") from None
                 if auto.at_end(st):
                     return path + [s]
                 if st and st not in seen:

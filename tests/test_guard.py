@@ -159,3 +159,17 @@ def test_chaos_whole_grammar_no_violation_in_ten_to_the_five_episodes():
         assert rep.violations == [], rep.violations[:1]
         total += rep.episodes
     assert total >= 100_000
+
+
+def test_a_huge_monitor_state_falls_back_to_the_dp_semantics():
+    """∧ of 12 F (a_i ∨ X b_i): the DNF would have 2^12 clauses; the monitor switches to the
+    DP semantics on the trace it has seen, and its verdicts stay those of holds."""
+    from bt_engine.monitor import Monitor
+
+    f = bt.parse(" ∧ ".join(f"F (a{i} ∨ X b{i})" for i in range(12)), "infix")
+    m = Monitor(f)
+    trace = [{f"a{i}": (i + t) % 5 == 0 for i in range(12)} for t in range(8)]
+    for t, s in enumerate(trace):
+        v = m.step(s)
+        assert v.satisfied == bt.holds(f, trace[: t + 1])
+    assert not m.exact
