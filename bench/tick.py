@@ -620,8 +620,10 @@ def monitor_table(quick: bool = False) -> Table:
         "keydoor and 100 tasks; by default for T1 U T2).",
         "States: as in the table above (states_for); δMonitor progresses Ψ over the same states each tick, so a "
         "monitored tree may halt where the plain one runs on (halts: plain/monitored, the tree reset each time). "
-        "Transitions are memoised per formula: a state and letter seen before cost one dictionary lookup; the "
-        "100-task mission's fair-coin letters (≈ 300 atoms) are new at every tick, the worst case.",
+        "Transitions are memoised per formula: a state and letter seen before cost one dictionary lookup. The "
+        "100-task ∧ chain of F is the worst case: its monitor state (a conjunction of 100 disjunctions) passes "
+        "256 DNF clauses at once, so the monitor falls back to the DP semantics on the trace seen so far, whose "
+        "cost per tick grows with the trace (O(|φ|·t)).",
         f"Ticks/s: best of up to {k} interleaved passes (≤ {budget:.0f} s each side) after a warm-up.",
     ]
     return t
