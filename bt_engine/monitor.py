@@ -112,6 +112,10 @@ def _and(a: frozenset, b: frozenset) -> frozenset:
     return r
 
 
+_MEMO_MAX = 200_000
+"""Memoised progressions kept per formula before the memo starts over."""
+
+
 class _Automaton:
     """The memoised progression of one formula over letters (bit i: the formula's i-th atom)."""
 
@@ -195,6 +199,9 @@ class _Automaton:
         key = (state, letter)
         got = self._next.get(key)
         if got is None:
+            if len(self._prog) > _MEMO_MAX or len(self._next) > _MEMO_MAX:  # bounded memory on long runs
+                self._prog.clear()
+                self._next.clear()
             got = _FALSE
             for clause in state:
                 c = _TRUE
