@@ -57,6 +57,13 @@ def cmd_parse(args: argparse.Namespace, out: IO[str]) -> int:
     if args.output == "json":
         out.write(json.dumps(_formula_json(f), ensure_ascii=False) + "\n")
     elif args.output == "infix":
+        from ._fastparse import INFIX_WORDS, _CONSTS
+        from .formula import atoms
+
+        clash = sorted(n for n in atoms(f) if n in INFIX_WORDS or n in _CONSTS)
+        if clash:
+            raise LtlfbtError(f"error: proposition {clash[0]} is a keyword in infix notation (flloat's), so no infix "
+                              "text can name it; print in prefix notation (the default) or rename it")
         out.write(to_infix(f, args.ascii) + "\n")
     else:
         out.write(to_prefix(f, args.ascii) + "\n")
@@ -394,7 +401,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "Parse a formula and print it in canonical form.\n\n"
         "Input notation is detected: prefix when the first binary operator comes before\n"
         "any operand (the paper's `U F (a) F (b)`), infix otherwise (`(F a) U (F b)`).\n"
-        "Operators: ¬ ! ~ not | ∧ & and | ∨ | or | X F G U; constants true/false.\n"
+        "Operators: ¬ ! ~ not | ∧ & and | ∨ | or | X F G U; constants true/false (any case).\n"
+        "Infix also reads flloat's -> <-> R WX last (U and R chains group to the right).\n"
         "Definitions may come first: `a := F x; b := F y; a U b`."), epilog=(
         "examples:\n"
         "  ltlfbt parse 'U True ∧ Action_Cheese ¬Fire'\n"

@@ -402,3 +402,12 @@ def test_infix_printer_parenthesises_nested_until():
     assert to_infix(Until(Until(a, b), c)) == "(a U b) U c"
     assert to_infix(Until(a, Until(b, c))) == "a U (b U c)"
     assert bt.parse("(a U b) U c", "infix") == Until(Until(a, b), c)
+
+
+def test_parse_refuses_to_print_a_keyword_proposition_in_infix(capsys):
+    """A proposition named R has no infix text (R is flloat's release): a clear error, exit 2."""
+    from bt_engine.cli import main
+
+    assert main(["parse", "U R b", "--infix"]) == 2
+    assert "keyword in infix" in capsys.readouterr().err
+    assert main(["parse", "U R b"]) == 0
