@@ -101,7 +101,7 @@ def skill_success(env, runs: int, seed: int = 5000) -> dict[str, Counter]:
     """Each skill on ``runs`` seeded scenes set up for it, planned from perception."""
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics, interpolate
-    from planners.fetch.skills import SkillError, plan_pick_place, skill_targets
+    from planners.fetch.skills import SkillError, plan_skill
     from sim.keydoor import env as kd
     from sim.keydoor.layout import BLOCKS, PASSIVE
 
@@ -123,8 +123,7 @@ def skill_success(env, runs: int, seed: int = 5000) -> dict[str, Counter]:
             kin = ArmKinematics(u)
             f = u.capture_head()
             try:
-                pick, pz, drop, dz = skill_targets(skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
-                plan = plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR)
+                plan = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
             except SkillError:
                 out[skill]["no plan"] += 1
                 continue

@@ -123,7 +123,7 @@ def run_trial(
     env.reset(seed=seed)
     u = env.unwrapped
     kin = ArmKinematics(u)
-    from planners.fetch.planner import ArmDriver, planners_for
+    from planners.fetch.planner import ArmDriver, View, planners_for
 
     driver = ArmDriver(kin, kd.ARM_CLEAR)
     errors: dict[str, str] = {}
@@ -133,6 +133,10 @@ def run_trial(
         out.mkdir(parents=True, exist_ok=True)
     video = _Video(out / "video.mp4" if out else None)
     sink = (out / "trace.jsonl").open("w", encoding="utf-8") if out else None
+
+    def clock() -> float:
+        """Sim seconds (the frames' time base)."""
+        return float(u.elapsed_steps[0]) / u.control_freq
 
     def control(n: int) -> None:
         for _ in range(n):
@@ -155,7 +159,13 @@ def run_trial(
         if mode == "bt":
             tree = compile_mission(m)
             reg = PlannerRegistry()
-            for action, planner in planners_for(driver, lambda: perception.detections, errors).items():
+            def view() -> View:
+                return View(perception.detections, perception.valid_at)
+
+            def say(msg: str) -> None:
+                events.append(f"tick {tree.ticks}: {msg}")
+
+            for action, planner in planners_for(driver, view, errors, clock, log=say).items():
                 reg.register(action, planner)
             tree.bind(reg)
             tree.record(sink)
@@ -199,7 +209,7 @@ def run_trial(
 def _baseline(u, driver, perception, observe, control, disturbance, events, video, sink, limit, progress):
     """Run planners/baseline_keydoor.py's if-else chain; the trace is recorded like the tree's."""
     from planners.baseline_keydoor import STEPS, baseline_plan
-    from planners.fetch.skills import SkillError, plan_pick_place, skill_targets
+    from planners.fetch.skills import SkillError, plan_skill
 
     trace: list[dict[str, bool]] = []
     ticks = 0
@@ -228,8 +238,7 @@ def _baseline(u, driver, perception, observe, control, disturbance, events, vide
     for skill in baseline_plan(lambda: state):
         action = action_of[skill]
         try:
-            pick, pz, drop, dz = skill_targets(skill, perception.detections)
-            driver.run(action, plan_pick_place(driver.kin, pick, pz, drop, dz, driver.clear))
+            driver.run(action, plan_skill(driver.kin, skill, perception.detections, driver.clear))
         except SkillError as exc:
             events.append(f"baseline: {exc}")
             break

@@ -21,9 +21,10 @@ import numpy as np
 
 from sim.keydoor.layout import ACTIVE, BLOCKS, PASSIVE, TABLE_Z
 
-__all__ = ["Detection", "Perception", "PROPOSITIONS", "detect", "propositions_from"]
+__all__ = ["Detection", "Perception", "PROPOSITIONS", "detect", "face_yaw", "propositions_from"]
 
 PROPOSITIONS = ("KeyStacked", "IsKeyDoor", "VisibleKeyDoor", "KeyDoorPassive", "PrizePassive", "PrizeVisible")
+FACE_BAND = 0.004  # m below the highest point that still count as the top face
 MIN_AREA = 25  # pixels; a 4 cm block at 0.8 m covers a few hundred
 
 
@@ -38,17 +39,18 @@ class Detection:
     area: int
     pixel: tuple[float, float]
     confidence: float
+    yaw: float = 0.0  # of the top face's sides on the table, in [-π/4, π/4) (a box is the same every 90°)
 
     def to_wire(self) -> dict:
         """The map of ``<ns>/perception/detections`` (docs/keys.md)."""
         return {"x": self.x, "y": self.y, "top": self.top, "area": self.area, "pixel": list(self.pixel),
-                "confidence": self.confidence}
+                "confidence": self.confidence, "yaw": self.yaw}
 
     @classmethod
     def from_wire(cls, name: str, d: dict) -> Detection:
         """The inverse of :meth:`to_wire`, for a validated ``detections`` message."""
         return cls(name, float(d["x"]), float(d["y"]), float(d["top"]), int(d.get("area", 0)),
-                   tuple(d.get("pixel", (0.0, 0.0))), float(d.get("confidence", 1.0)))
+                   tuple(d.get("pixel", (0.0, 0.0))), float(d.get("confidence", 1.0)), float(d.get("yaw", 0.0)))
 
 
 def _masks(rgb: np.ndarray) -> dict[str, np.ndarray]:
@@ -100,13 +102,36 @@ def detect(rgb: np.ndarray, depth: np.ndarray, intrinsic: np.ndarray, extrinsic:
         if top > 0.25:  # something held in the air, not a block on the table
             continue
         # The top face is what the camera sees best: take its points for the centre.
-        face = pts[pts[:, 2] >= top - 0.006]
+        face = pts[pts[:, 2] >= top - FACE_BAND]
         if len(face) < 5:
             face = pts[pts[:, 2] >= top - 0.015]
-        cx, cy = float(np.median(face[:, 0])), float(np.median(face[:, 1]))
+        cx, cy = face_center(face[:, :2])
         conf = float(np.clip(area / 150.0, 0.0, 1.0))
-        found[name] = Detection(name, cx, cy, top, area, (float(cents[best][0]), float(cents[best][1])), conf)
+        found[name] = Detection(name, cx, cy, top, area, (float(cents[best][0]), float(cents[best][1])), conf,
+                                face_yaw(face[:, :2]))
     return found
+
+
+def face_center(xy: np.ndarray) -> tuple[float, float]:
+    """The centre of a top face from its points on the table: the middle of their
+    minimum-area rectangle (the points crowd the edge nearest the camera, so their median
+    is pulled towards it)."""
+    if len(xy) < 5:
+        return float(np.median(xy[:, 0])), float(np.median(xy[:, 1]))
+    (cx, cy), _size, _deg = cv2.minAreaRect((xy * 1000.0).astype(np.float32))
+    return float(cx) / 1000.0, float(cy) / 1000.0
+
+
+def face_yaw(xy: np.ndarray) -> float:
+    """The yaw of a box's top face from its points on the table (metres), in [-π/4, π/4).
+
+    OpenCV's minimum-area rectangle around the points (in millimetres, so the float points
+    keep their precision); a square's sides repeat every 90°, so the angle is taken modulo it.
+    """
+    if len(xy) < 5:
+        return 0.0
+    (_cx, _cy), (_w, _h), deg = cv2.minAreaRect((xy * 1000.0).astype(np.float32))
+    return float((np.deg2rad(deg) + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
 def propositions_from(dets: dict[str, Detection]) -> dict[str, bool]:

@@ -107,7 +107,7 @@ def test_each_skill_on_seeded_scenes(env, seed):
     """StackKey, MoveKeyDoorPassive, MovePrizePassive in turn, planned from perception only."""
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics
-    from planners.fetch.skills import plan_pick_place, skill_targets
+    from planners.fetch.skills import plan_skill
     from sim.keydoor import env as kd
 
     env.reset(seed=seed)
@@ -117,8 +117,7 @@ def test_each_skill_on_seeded_scenes(env, seed):
     expect = {"StackKey": "KeyStacked", "MoveKeyDoorPassive": "KeyDoorPassive", "MovePrizePassive": "PrizePassive"}
     for skill, pred in expect.items():
         f = u.capture_head()
-        pick, pz, drop, dz = skill_targets(skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
-        plan = plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR)
+        plan = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
         from planners.fetch.motion import interpolate
 
         for arm, g in interpolate(kin.arm(), plan.waypoints):
@@ -132,7 +131,7 @@ def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics
     from planners.fetch.planner import ArmDriver
-    from planners.fetch.skills import HOVER, plan_pick_place, skill_targets
+    from planners.fetch.skills import HOVER, plan_skill
     from sim.keydoor import env as kd
 
     env.reset(seed=21)
@@ -140,9 +139,9 @@ def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     kin = ArmKinematics(u)
     settle(env)
     f = u.capture_head()
-    pick, pz, drop, dz = skill_targets("StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
-    driver.run("Action_KeyStacked", plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR))
+    driver.run("Action_KeyStacked", plan_skill(kin, "StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic),
+                                               kd.ARM_CLEAR))
     down = driver.check_at - 30  # mid-descent, gripper still open
     for _ in range(down):
         arm, g = driver.next()

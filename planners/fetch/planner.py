@@ -1,29 +1,32 @@
 """The Fetch skills as action-node planners (the bt_engine planner protocol).
 
 One :class:`ArmDriver` owns the arm; each :class:`SkillPlanner` serves one action of Ψ^KD.
-On ``start`` a planner plans its skill from the latest perception (never ground truth) and
-hands the plan to the driver, which the trial loop steps once per control step. On
-``poll`` it checks the grasp, re-plans when an attempt ended without the postcondition
-(up to ``retries`` times), and reports an error — the paper's NoErr false — when it cannot
-plan or a grasp closes on nothing. Cancelling stops the arm and sends it back to the pose
-that clears the camera.
+A planner never plans from what it saw while its arm was in the way: it first brings the
+arm to the look pose (out of the head camera's view), waits for perception's detections
+from a frame taken there (never ground truth), plans from them and hands the plan to the
+driver, which the host steps once per control step. A grasp that closes on nothing, or an
+attempt that ends without the postcondition, sends it back to look and plan again (up to
+``retries`` re-plans); it reports an error — the paper's NoErr false — when it cannot plan,
+cannot see, or runs out of attempts. Cancelling sends the arm back to the look pose.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import sapien
 
 from bt_engine.planning import Feedback, Goal
+from perception.keydoor import propositions_from
 from sim.keydoor.layout import TABLE_Z
 
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
 from .skills import HOVER, SKILLS, Plan, SkillError, plan_pick_place, skill_targets
 
-__all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "planners_for", "retime"]
+__all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "View", "planners_for", "retime"]
 
 STRATEGIES = ("direct", "gentle")
 GENTLE = 1.6  # the "gentle" back end moves through the same waypoints 1.6× slower (less swing at the grasp)
@@ -42,7 +45,9 @@ class ArmDriver:
     step_index: int = 0
     owner: str | None = None
     check_at: int | None = None
-    grasp_failed: bool = False
+    grip: tuple[float, float] = (EMPTY_GRIP, 0.05)  # finger opening the current plan's grasp must give
+    grasp_failed_by: str | None = None  # the owner whose grasp missed (cleared by its next plan)
+    grasp_opening: float = 0.0  # the finger opening that made it miss
 
     def __post_init__(self) -> None:
         self.target = np.array(self.clear, dtype=float)
@@ -79,7 +84,19 @@ class ArmDriver:
         self.step_index = 0
         self.owner = owner
         self.check_at = check + sum(w.steps for w in pre)
-        self.grasp_failed = False
+        self.grip = plan.grip
+        self.grasp_failed_by = None
+
+    def let_go(self) -> None:
+        """Abandon a grasp where it is: open the gripper here (what it holds stays put), then
+        straight up and back to the look pose."""
+        here = np.array(self.target, dtype=float)
+        self.gripper = GRIPPER_OPEN
+        self.queue = list(interpolate(here, [Waypoint(here, GRIPPER_OPEN, 20)] + self.lift(here)
+                                      + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
+        self.step_index = 0
+        self.check_at = None
+        self.owner = None
 
     def hold(self) -> None:
         """Abandon the current plan and stay at the last target, gripper as it is."""
@@ -99,16 +116,24 @@ class ArmDriver:
     def busy(self) -> bool:
         return self.step_index < len(self.queue)
 
+    @property
+    def at_clear(self) -> bool:
+        """Resting at the look pose (out of the head camera's view), gripper open."""
+        return not self.busy and self.gripper == GRIPPER_OPEN and bool(np.allclose(self.target, self.clear, atol=1e-3))
+
     def next(self) -> tuple[np.ndarray, float]:
         """Arm target and gripper for the next control step."""
         if self.busy:
             self.target, self.gripper = self.queue[self.step_index]
             self.step_index += 1
             if self.check_at is not None and self.step_index == self.check_at:
-                fingers = self.kin.qpos()[-2:]
-                if float(np.mean(fingers)) < EMPTY_GRIP:
-                    self.grasp_failed = True
-                    self.retreat()
+                opening = float(np.mean(self.kin.qpos()[-2:]))
+                lo, hi = self.grip
+                if not lo <= opening <= hi:
+                    failed = self.owner
+                    self.let_go()
+                    self.grasp_failed_by = failed
+                    self.grasp_opening = opening
         return self.target, self.gripper
 
 
@@ -120,79 +145,144 @@ def retime(plan: Plan, factor: float) -> Plan:
             check = sum(x.steps for x in wps)
         total += w.steps
         wps.append(Waypoint(w.arm, w.gripper, max(1, round(w.steps * factor))))
-    return Plan(wps, check if check is not None else sum(x.steps for x in wps))
+    return Plan(wps, check if check is not None else sum(x.steps for x in wps), plan.grip)
+
+
+@dataclass(frozen=True, slots=True)
+class View:
+    """What perception last saw from a clear view: detections by name and the sim time of the
+    frame they come from (``at`` None: nothing usable seen yet)."""
+
+    dets: Mapping[str, Any]
+    at: float | None
+
+
+LOOK_TIMEOUT = 15.0  # sim seconds at the look pose without a usable frame: report an error
+LOOK_SETTLE = 0.25  # sim seconds at the look pose before a frame counts as showing the scene as it is
 
 
 class SkillPlanner:
-    """Serves one Ψ^KD action with its pick-and-place skill."""
+    """Serves one Ψ^KD action with its pick-and-place skill, re-observing before every plan.
 
-    def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str],
-                 retries: int = 2, settle_ticks: int = 3, strategy: str = "direct") -> None:
+    A goal is a loop of *look* → *act*: the arm goes to the look pose (out of the head
+    camera's view) and the planner waits for detections from a frame taken after it got
+    there; if they show the postcondition, it waits for the tree to end the goal; otherwise it
+    plans from them and acts. A grasp that closes on nothing (the target moved while the arm
+    was on its way), or an attempt that ends without the postcondition (the drop spot moved),
+    sends it back to look and plan again, up to ``retries`` re-plans; then it reports an error
+    — the paper's NoErr false. ``clock`` gives sim seconds; ``seen`` the latest :class:`View`.
+    """
+
+    def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], View], errors: dict[str, str],
+                 clock: Callable[[], float], retries: int = 3, strategy: str = "direct",
+                 log: Callable[[str], None] | None = None) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {strategy!r}: {', '.join(STRATEGIES)}")
         self.strategy = strategy
         self.action = action
         self.skill = SKILLS[action]
+        self.post = action.removeprefix("Action_")
         self.driver = driver
         self.seen = seen
         self.errors = errors
+        self.clock = clock
         self.retries = retries
-        self.settle_ticks = settle_ticks
+        self.log = log or (lambda _msg: None)
         self.attempts = 0
-        self.waiting = 0
+        self.phase = "idle"  # idle | look | act
+        self.look_from: float | None = None  # sim time the arm was seen resting at the look pose
         self.goal: Goal | None = None
 
-    def _attempt(self) -> None:
-        self.attempts += 1
-        self.waiting = 0
-        try:
-            pick, pz, drop, dz = skill_targets(self.skill, self.seen())
-            plan = plan_pick_place(self.driver.kin, pick, pz, drop, dz, self.driver.clear)
-        except SkillError as exc:
-            self.errors[self.action] = str(exc)
+    def _say(self, msg: str) -> None:
+        self.log(f"{self.skill}: {msg}")
+
+    def _fail(self, why: str) -> None:
+        self.errors[self.action] = f"{self.skill}: {why}"
+        self._say(f"error: {why}")
+        self.phase = "idle"
+        self.driver.retreat()
+
+    def _look(self) -> None:
+        """Go (back) to the look pose and wait for a fresh view there."""
+        self.phase = "look"
+        self.look_from = None
+        if not self.driver.at_clear:
             self.driver.retreat()
+
+    def _attempt(self, view: View) -> None:
+        if self.attempts > self.retries:
+            self._fail(f"{self.attempts} attempts, {self.post} still not seen")
+            return
+        self.attempts += 1
+        try:
+            t = skill_targets(self.skill, dict(view.dets))
+            plan = plan_pick_place(self.driver.kin, t.pick, t.pick_z, t.drop, t.drop_z, self.driver.clear, t.grip)
+        except SkillError as exc:
+            self._fail(str(exc))
             return
         if self.strategy == "gentle":
             plan = retime(plan, GENTLE)
+        self._say(f"attempt {self.attempts}: grasp at ({t.pick.x:.3f}, {t.pick.y:.3f}) yaw {np.rad2deg(t.pick.yaw):.0f}°, "
+                  f"put down at ({t.drop.x:.3f}, {t.drop.y:.3f})")
         self.driver.run(self.action, plan)
+        self.phase = "act"
 
     def start(self, goal: Goal, state: Mapping[str, bool]) -> None:
         self.goal = goal
         self.attempts = 0
         self.errors.pop(self.action, None)
-        self._attempt()
+        self._look()
 
     def poll(self, state: Mapping[str, bool]) -> Feedback:
-        if self.action in self.errors:
+        if self.action in self.errors or self.phase == "idle":
             return Feedback.RUNNING  # NoErr is false now; the tree reacts through its constraints
         d = self.driver
-        if d.owner == self.action and d.grasp_failed:
-            self.errors[self.action] = f"{self.skill}: the grasp closed on nothing"
+        if self.phase == "act":
+            if d.grasp_failed_by == self.action:
+                what = "nothing (the object moved?)" if d.grasp_opening < EMPTY_GRIP else \
+                    f"the wrong width ({2 * d.grasp_opening * 100:.1f} cm)"
+                self._say(f"the grasp closed on {what}: let go, looking again")
+                d.grasp_failed_by = None
+                self._look()
+            elif not d.busy:
+                self._look()  # the attempt is over: see what it did
             return Feedback.RUNNING
+        # look: the arm must rest at the look pose, then a frame taken after that decides
         if d.busy:
             return Feedback.RUNNING
-        # The attempt is over and the tree still runs this action: its postcondition is not
-        # (yet) seen. Wait for perception to settle, then try again with what it sees now.
-        self.waiting += 1
-        if self.waiting >= self.settle_ticks:
-            if self.attempts > self.retries:
-                self.errors[self.action] = f"{self.skill}: {self.attempts} attempts, postcondition still false"
-            else:
-                self._attempt()
+        if not d.at_clear:
+            d.retreat()
+            return Feedback.RUNNING
+        now = self.clock()
+        if self.look_from is None:
+            self.look_from = now
+        view = self.seen()
+        if view.at is None or view.at < self.look_from + LOOK_SETTLE:
+            if now - self.look_from > LOOK_TIMEOUT:
+                self._fail(f"no clear view of the table for {LOOK_TIMEOUT:.0f} s")
+            return Feedback.RUNNING
+        if propositions_from(dict(view.dets)).get(self.post, False):
+            return Feedback.RUNNING  # done as far as the camera can tell: the tree ends the goal
+        if self.attempts:
+            self._say(f"attempt {self.attempts} ended without {self.post}: planning again from a fresh view")
+        self._attempt(view)
         return Feedback.RUNNING
 
     def cancel(self) -> None:
         self.errors.pop(self.action, None)
+        self.phase = "idle"
         if self.driver.owner == self.action:
             self.driver.retreat()
 
     def hold(self) -> None:
         """Stop where the arm is, grip unchanged (a protective stop: nobody supervises the goal)."""
         self.errors.pop(self.action, None)
+        self.phase = "idle"
         if self.driver.owner == self.action:
             self.driver.hold()
 
 
-def planners_for(driver: ArmDriver, seen: Callable[[], dict], errors: dict[str, str], **kw) -> dict[str, SkillPlanner]:
-    """One planner per Ψ^KD action."""
-    return {a: SkillPlanner(a, driver, seen, errors, **kw) for a in SKILLS}
+def planners_for(driver: ArmDriver, seen: Callable[[], View], errors: dict[str, str], clock: Callable[[], float],
+                 **kw: Any) -> dict[str, SkillPlanner]:
+    """One planner per Ψ^KD action, all on one arm."""
+    return {a: SkillPlanner(a, driver, seen, errors, clock, **kw) for a in SKILLS}
