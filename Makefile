@@ -65,9 +65,10 @@ demo: setup
 	@echo "==> the key-door mission: compiled, drawn, and its tree fuzzed for soundness"
 	@$(VENV)/bin/ltlfbt demo --episodes 3000
 	@echo "==> the key-door mission on the distributed stack (router, sim, perception, planner,"
-	@echo "    ticker: separate processes over Zenoh), with the door moved during the key task"
+	@echo "    ticker: separate processes over Zenoh, on the sim clock at real time), with the door"
+	@echo "    moved 2 sim seconds into the key task"
 	@if [ -t 1 ]; then live=--watch; else live=--wait; fi; \
-	  deploy/up missions/keydoor.toml --disturb move-door --after 30 $$live
+	  deploy/up missions/keydoor.toml --disturb key:move-door --delay 2 --speed 1 $$live
 
 chaos: setup
 	@echo "==> long fault, fuzz and network tests (LTLFBT_CHAOS=1)"

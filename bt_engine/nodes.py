@@ -486,6 +486,10 @@ class Action(Node):
             self.planner.cancel()
         self.active = False
 
+    def stop(self) -> None:
+        """Cancel the planner's goal if one is out (a runner that halts the tree, or stops)."""
+        self._stop()
+
     def tick(self, s: State) -> Status:
         t = self.ctx.t
         if self.status is IDLE or self.status is SUCCESS:

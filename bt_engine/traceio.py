@@ -9,7 +9,7 @@ from typing import IO
 
 from .errors import TraceError
 
-__all__ = ["read_trace", "write_trace"]
+__all__ = ["read_trace", "trace_line", "write_trace"]
 
 
 def read_trace(stream: IO[str], origin: str = "<trace>") -> list[dict[str, bool]]:
@@ -44,3 +44,14 @@ def write_trace(stream: IO[str], steps: Iterable[Mapping[str, bool]]) -> None:
     """Write steps as JSON Lines."""
     for s in steps:
         stream.write(json.dumps({k: bool(v) for k, v in s.items()}, separators=(",", ":")) + "\n")
+
+
+def trace_line(tick: int, status: str, step: Mapping[str, bool], time: float | None = None) -> str:
+    """One recorded step as a JSON Lines line (newline included), with its metadata: ``@t``
+    the tick, ``@time`` the time of the state (the simulator's seconds on the robot), and
+    ``@status`` the root's status after the tick. The one writer of trace lines."""
+    head: dict[str, object] = {"@t": tick}
+    if time is not None:
+        head["@time"] = round(float(time), 4)
+    head["@status"] = status
+    return json.dumps({**head, **step}, separators=(",", ":")) + "\n"

@@ -4,7 +4,6 @@ node ids, the action nodes to bind planners to, per-tick trace recording."""
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from collections.abc import Iterable, Mapping
 from typing import IO, Any
@@ -12,6 +11,7 @@ from typing import IO, Any
 from .nodes import Action, Context, Node, TaskDecorator
 from .planning import PlannerRegistry
 from .status import Status
+from .traceio import trace_line
 
 __all__ = ["BehaviorTree"]
 
@@ -109,8 +109,9 @@ class BehaviorTree:
             step[a.name] = bool(a.poc(state))
         return step
 
-    def tick(self, state: Mapping[str, bool]) -> Status:
-        """One tick on ``state`` (proposition → bool; a missing name is false)."""
+    def tick(self, state: Mapping[str, bool], at: float | None = None) -> Status:
+        """One tick on ``state`` (proposition → bool; a missing name is false); ``at`` is the
+        time the state holds for (recorded as the trace line's ``@time``)."""
         if self.done:
             return self.status
         self.ctx.t = self.ticks
@@ -131,8 +132,7 @@ class BehaviorTree:
                 step = self.trace_step(state)
             self.trace.append(step)
             if self._sink is not None:
-                line = {"@t": self.ticks, "@status": st.value, **step}
-                self._sink.write(json.dumps(line, separators=(",", ":")) + "\n")
+                self._sink.write(trace_line(self.ticks, st.value, step, at))
                 self._sink.flush()
         self.ticks += 1
         self.status = st

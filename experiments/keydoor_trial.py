@@ -112,8 +112,10 @@ def run_trial(
     progress: Callable[[str], None] | None = None,
     mission_path: Path = KEYDOOR,
     max_ticks: int | None = None,
+    speed: float | None = None,
 ) -> TrialSummary:
-    """One trial; ``env`` may be reused across trials (it is reset with ``seed``)."""
+    """One trial; ``env`` may be reused across trials (it is reset with ``seed``). ``speed``:
+    at most that many sim seconds per wall second (None: as fast as the machine allows)."""
     from perception.keydoor import Perception
     from planners.fetch.motion import ArmKinematics
     from sim.keydoor import env as kd
@@ -142,6 +144,10 @@ def run_trial(
         for _ in range(n):
             arm, g = driver.next()
             env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        if speed is not None:  # no faster than ``speed`` sim seconds per wall second
+            ahead = (clock() - sim0) / speed - (time.time() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
 
     def observe() -> tuple[dict[str, bool], object, bool]:
         frame = u.capture_head()
@@ -149,6 +155,7 @@ def run_trial(
         props = perception.update(frame.rgb, frame.depth, frame.intrinsic, frame.extrinsic, frame.sim_time, in_view)
         return {**props, "NoErr": not errors}, frame, in_view
 
+    sim0, wall0 = clock(), time.time()
     control(5)  # let the scene settle
     m = load_mission(mission_path)
     limit = max_ticks or m.time_limit
@@ -171,7 +178,7 @@ def run_trial(
             tree.record(sink)
             for ticks in range(1, limit + 1):
                 state, frame, in_view = observe()
-                status = tree.tick(state)
+                status = tree.tick(state, clock())
                 running = {a.name for a in tree.actions if a.status is Status.RUNNING}
                 video.add(frame.rgb, perception.detections, in_view, _compact(tree), f"BT tick {ticks}  {status.value}")
                 if progress:
@@ -197,7 +204,7 @@ def run_trial(
     gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
     summary = TrialSummary(
         mode=mode, seed=seed, disturbance=disturbance.label if disturbance else None, outcome=outcome, ticks=ticks,
-        sim_time=ticks * TICK_STEPS / 20.0, wall_time=round(time.time() - t0, 2),
+        sim_time=round(clock() - sim0, 3), wall_time=round(time.time() - t0, 2),
         trace_satisfies=bool(holds(m.formula, trace)) if trace else None, ground_truth=gt, events=events,
         perception_frames=perception.frames, perception_skipped=perception.skipped,
     )

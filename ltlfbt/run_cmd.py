@@ -34,7 +34,7 @@ def cmd_run_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             sys.stderr.write(msg + "\n")
 
     sys.stderr.write("starting the simulator (the first camera frame compiles shaders: ~15 s)…\n")
-    s = run_trial(args.mode, args.seed, dist, outdir, progress=progress, max_ticks=args.max_ticks)
+    s = run_trial(args.mode, args.seed, dist, outdir, progress=progress, max_ticks=args.max_ticks, speed=args.speed)
     if tty:
         sys.stderr.write("\r\033[K")
     out.write(f"{s.mode} seed {s.seed}{' ' + s.disturbance if s.disturbance else ''}: {s.outcome} after {s.ticks} ticks "
@@ -43,6 +43,19 @@ def cmd_run_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         out.write(f"  {e}\n")
     out.write(f"wrote {outdir}/trace.jsonl, summary.json, video.mp4\n")
     return 0 if s.outcome == "SUCCESS" else 1
+
+
+def _speed(text: str) -> float | None:
+    """``--speed``: a number > 0 or ``max`` (None)."""
+    if text == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = 0.0
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"a number > 0 or max, not {text!r}")
+    return v
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -67,4 +80,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--seed", type=int, default=1, help="scene seed (default 1)")
     k.add_argument("--out", metavar="DIR", help="output directory (default runs/keydoor-…)")
     k.add_argument("--max-ticks", type=int, metavar="N", help="stop after N ticks (default: the mission time limit)")
+    k.add_argument("--speed", type=_speed, default=None, metavar="X|max",
+                   help="at most X sim seconds per wall second (default max: as fast as the machine allows)")
     k.set_defaults(func=cmd_run_keydoor)

@@ -2,7 +2,8 @@
 driving the same remote planners as the ticker, from the same ``<ns>/props/**`` state.
 
 ``python -m services.baseline missions/keydoor.toml --out DIR [--video]`` stands where
-``python -m services.ticker`` stands: per tick (``--period``, default 0.5 s) it drains the
+``python -m services.ticker`` stands, on the same mission loop (services/loop.py): per tick
+(``--period``, default 0.5 sim seconds) it drains the
 propositions (PropStore, the ticker's staleness rule), records the state as a trace line
 (``Action_X`` ⇔ X's postcondition, like the tree's trace), and advances the if-else chain:
 
@@ -29,16 +30,15 @@ bt_engine planner protocol.
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
-from .keys import Keys, Rejects, encode
+from .keys import Keys
+from .state import DEFAULT_BOUNDS, PropStore, parse_bounds
 
-__all__ = ["IfElseRunner", "SkillRun", "main"]
+__all__ = ["BaselineRunner", "IfElseRunner", "SkillRun", "main"]
 
 
 @dataclass(slots=True)
@@ -161,126 +161,117 @@ class IfElseRunner:
         return self.status
 
 
+class BaselineRunner:
+    """An :class:`IfElseRunner` as the mission loop's runner (services/loop.py): it keeps the
+    trace (``Action_X`` ⇔ X's postcondition, like the tree's) and writes each line to ``sink``."""
+
+    def __init__(self, chain: IfElseRunner, sink=None) -> None:
+        self.chain, self.sink = chain, sink
+        self.trace: list[dict[str, bool]] = []
+
+    @property
+    def ticks(self) -> int:
+        return len(self.trace)
+
+    @property
+    def status(self) -> str:
+        return self.chain.status
+
+    @property
+    def done(self) -> bool:
+        return self.chain.done
+
+    @property
+    def running(self) -> list[str]:
+        return self.chain.running
+
+    def statuses(self) -> dict[str, str]:
+        return self.chain.statuses()
+
+    def tick(self, state: Mapping[str, bool], at: float | None) -> None:
+        self.chain.tick(state)
+        step = self.chain.trace_step(state)
+        self.trace.append(step)
+        if self.sink:
+            from bt_engine.traceio import trace_line
+
+            self.sink.write(trace_line(len(self.trace) - 1, self.chain.status, step, at))
+            self.sink.flush()
+
+    def time_out(self) -> None:
+        self.chain.stop("time limit")
+
+
 def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = None,
          wait_for: tuple[str, ...] = ("perception", "planner"), bounds: dict[str, float] | None = None,
          wait_timeout: float = 300.0, video: bool = False, max_ticks: int | None = None,
          linger: float = 1.0, settle: int = 2, retries: int = 0) -> int:
     import zenoh
 
-    from bt_engine import holds, load_mission, to_infix
-    from bt_engine.compiler import compile_condition
-    from bt_engine.errors import LtlfbtError
-    from planners.baseline_keydoor import STEPS
-
-    from .health import Health
+    from .mission import MissionIO, open_trace
     from .remote import RemotePlanner
-    from .state import PropFeed, PropStore
-    from .ticker import _open_trace
 
     log = setup_logging("baseline")
     zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
+    keys, stop = Keys(ns), Stop()
+    m, why = _load(mission)
+    if m is None:
+        log.error("%s", why)
+        return 2
+    outdir = Path(out) if out else None
+    sink = open_trace(outdir, log)
+    rc = 3
+    with zenoh.open(conf) as session:
+        io = MissionIO(session, keys, "baseline", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS), log, outdir)
+        remotes = {t.action: RemotePlanner(session, keys, t.action, io.rejects) for t in m.tasks}
+        io.planners = lambda: {n: r.describe() for n, r in remotes.items()}
+        runner = BaselineRunner(_chain(m, remotes, settle, retries), sink)
+        vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
+        try:
+            result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
+                            on_tick=(lambda r: vid.draw(runner.chain, runner.ticks, r.stale)) if vid else (lambda _r: None))
+            if result is not None:
+                for r in runner.chain.runs:
+                    log.info("  %s (%s) ticks %s-%s: %s%s", r.skill, r.action, r.started, r.ended, r.how,
+                             f" ({r.error})" if r.error else "")
+                rc = io.finish(result, linger, stop, mode="baseline", steps=[asdict(r) for r in runner.chain.runs])
+        finally:
+            if runner.chain.current is not None:
+                remotes[runner.chain.current.action].cancel()
+            for closable in (*remotes.values(), vid, sink):
+                if closable:
+                    closable.close()
+            io.close()
+    return rc
+
+
+def _load(mission: str):
+    """(the mission, None), or (None, why the baseline cannot run it)."""
+    from bt_engine import load_mission
+    from bt_engine.errors import LtlfbtError
+    from planners.baseline_keydoor import STEPS
+
     try:
         m = load_mission(mission)
     except (LtlfbtError, OSError) as exc:
-        log.error("cannot load the mission: %s", exc)
-        return 2
-    tasks = {t.action: t for t in m.tasks}
-    if set(tasks) != {a for a, _s, _p in STEPS}:
-        log.error("the if-else baseline knows the key-door actions %s; the mission %s has %s",
-                  ", ".join(a for a, _s, _p in STEPS), m.name, ", ".join(tasks) or "none")
-        return 2
-    outdir = Path(out) if out else None
-    if outdir:
-        outdir.mkdir(parents=True, exist_ok=True)
-    sink = _open_trace(outdir / "trace.jsonl", log) if outdir else None
-    rejects = Rejects(log)
-    store = PropStore(m.formula, bounds or {"perception": 3.0, "planner": 10.0})
-    limit = max_ticks or m.time_limit
-    trace: list[dict[str, bool]] = []
-    rc = 3
-    with zenoh.open(conf) as session:
-        token = session.liveliness().declare_token(keys.alive("baseline"))
-        health = Health(session, keys, "baseline", m.name, rejects)
-        feed = PropFeed(session, keys, store, rejects, health)
-        status_pub = session.declare_publisher(keys.bt_status)
-        trace_pub = session.declare_publisher(keys.bt_trace)
-        vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
-        remotes = {a: RemotePlanner(session, keys, a, rejects) for a in tasks}
-        runner = IfElseRunner(remotes, m.t_task_max_for, settle=settle, retries=retries,
-                              posts={a: compile_condition(t.postcondition) for a, t in tasks.items()},
-                              tasks={a: t.name for a, t in tasks.items()},
-                              post_text={a: to_infix(t.postcondition) for a, t in tasks.items()})
+        return None, f"cannot load the mission: {exc}"
+    actions = {t.action for t in m.tasks}
+    if actions != {a for a, _s, _p in STEPS}:
+        return None, (f"the if-else baseline knows the key-door actions {', '.join(a for a, _s, _p in STEPS)}; "
+                      f"the mission {m.name} has {', '.join(sorted(actions)) or 'none'}")
+    return m, None
 
-        log.info("if-else baseline for %s; waiting for %s", m.name, ", ".join(wait_for) or "nothing")
-        feed.wait_heard(wait_for, wait_timeout, stop, log)
-        skipped = 0
-        next_t = time.monotonic()
-        try:
-            while not stop and store.heard(wait_for) and not runner.done:
-                feed.drain()
-                state, stale = store.state(time.monotonic())
-                if state is None:
-                    skipped += 1
-                else:
-                    if runner.ticks >= limit:
-                        runner.stop("time limit")
-                    else:
-                        runner.tick(state)
-                    step = runner.trace_step(state)
-                    trace.append(step)
-                    if sink:
-                        sink.write(json.dumps({"@t": len(trace) - 1, "@status": runner.status, **step},
-                                              separators=(",", ":")) + "\n")
-                        sink.flush()
-                    trace_pub.put(encode("trace", tick=len(trace) - 1, step=step))
-                    health.sent("trace")
-                status_pub.put(encode(
-                    "status", tick=len(trace), t=time.time(), status=runner.status, statuses=runner.statuses(),
-                    stale=stale, running=runner.running, mission=m.name,
-                    planners={n: r.describe() for n, r in remotes.items()}, rejected=dict(rejects.counts)))
-                health.sent("status")
-                if vid:
-                    vid.draw(runner, len(trace), stale)
-                if runner.done:
-                    break
-                next_t += period
-                stop.wait(next_t - time.monotonic())
-                if time.monotonic() - next_t > period:  # fell behind: do not burst
-                    next_t = time.monotonic()
-            if runner.done:
-                sat = bool(holds(m.formula, trace)) if trace else None
-                result = dict(outcome=runner.status, trace_satisfies=sat, ticks=len(trace), mission=m.name, t=time.time())
-                log.info("result: %s after %d ticks (%d skipped as stale); trace satisfies the formula: %s",
-                         runner.status, len(trace), skipped, sat)
-                for r in runner.runs:
-                    log.info("  %s (%s) ticks %s-%s: %s%s", r.skill, r.action, r.started, r.ended, r.how,
-                             f" ({r.error})" if r.error else "")
-                if outdir:
-                    summary = {**result, "mode": "baseline", "skipped_ticks": skipped, "rejected": dict(rejects.counts),
-                               "planners": {n: r.describe() for n, r in remotes.items()},
-                               "steps": [asdict(r) for r in runner.runs]}
-                    (outdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-                payload = encode("result", **result)
-                end = time.monotonic() + linger
-                while True:  # a late subscriber still sees it
-                    session.put(keys.bt_result, payload)
-                    if time.monotonic() > end or stop.wait(0.2):
-                        break
-                rc = 0 if runner.status == "SUCCESS" else 1
-        finally:
-            if runner.current is not None:
-                remotes[runner.current.action].cancel()
-            for r in remotes.values():
-                r.close()
-            if vid:
-                vid.close()
-            if sink:
-                sink.close()
-            health.close()
-            token.undeclare()
-    return rc
+
+def _chain(m, remotes: Mapping[str, object], settle: int, retries: int) -> IfElseRunner:
+    """The if-else chain over the mission's tasks (postconditions compiled from the mission)."""
+    from bt_engine import to_infix
+    from bt_engine.compiler import compile_condition
+
+    tasks = {t.action: t for t in m.tasks}
+    return IfElseRunner(remotes, m.t_task_max_for, settle=settle, retries=retries,
+                        posts={a: compile_condition(t.postcondition) for a, t in tasks.items()},
+                        tasks={a: t.name for a, t in tasks.items()},
+                        post_text={a: to_infix(t.postcondition) for a, t in tasks.items()})
 
 
 class _BaselineVideo:
@@ -307,12 +298,10 @@ class _BaselineVideo:
 
 
 if __name__ == "__main__":
-    from .ticker import _bounds
-
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_arguments(ap)
     ap.add_argument("mission", help="mission file (missions/keydoor.toml)")
-    ap.add_argument("--period", type=float, default=0.5, help="tick period in seconds (default 0.5)")
+    ap.add_argument("--period", type=float, default=0.5, help="tick period in sim seconds (default 0.5)")
     ap.add_argument("--out", help="directory for trace.jsonl and summary.json")
     ap.add_argument("--wait-for", default="perception,planner", help="sources to hear from before the first tick")
     ap.add_argument("--stale", default="perception=3,planner=10", help="staleness bound per source, seconds")
@@ -322,7 +311,7 @@ if __name__ == "__main__":
     ap.add_argument("--retries", type=int, default=0, help="re-plans the planner may make per skill (default 0: the paper's baseline)")
     args = ap.parse_args()
     try:
-        bounds = _bounds(args.stale)
+        bounds = parse_bounds(args.stale)
     except ValueError:
         ap.error(f"--stale: expected SOURCE=SECONDS,…, got {args.stale!r}")
     if args.period <= 0 or args.settle < 1 or args.retries < 0 or (args.max_ticks is not None and args.max_ticks < 1):

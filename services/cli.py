@@ -40,7 +40,7 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
 
     from bt_engine import compile_mission, load_mission
 
-    from .common import make_config
+    from .common import make_config, open_when_up
     from .keys import Keys, Rejects
 
     keys = Keys(args.ns)
@@ -49,8 +49,11 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
     tty = out.isatty() if hasattr(out, "isatty") else False
     deadline = time.monotonic() + args.timeout if args.timeout else None
     shown = 0
-    conf = make_config("client", args.connect or None)
-    with zenoh.open(conf) as session:
+    session = open_when_up(lambda: make_config("client", args.connect or None), deadline, out.write)
+    if session is None:
+        out.write("no router answered (is the stack up? deploy/up starts it)\n")
+        return 3
+    with session:
         status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
         result = session.declare_subscriber(keys.bt_result, zenoh.handlers.RingChannel(1))
         try:

@@ -18,13 +18,14 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .keys import DEFAULT_NS, DEFAULT_PORT
 
 __all__ = ["CONFIG_ENV", "ConfigError", "Stop", "add_config_arguments", "config_from_args", "make_config",
-           "setup_logging"]
+           "open_when_up", "setup_logging"]
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
@@ -108,6 +109,31 @@ def setup_logging(name: str) -> logging.Logger:
     logging.basicConfig(level=os.environ.get("LTLFBT_LOG", "INFO"),
                         format=f"%(asctime)s {name} %(levelname)s %(message)s")
     return logging.getLogger(f"ltlfbt.{name}")
+
+
+def open_when_up(conf: Callable[[], Any], deadline: float | None, say: Callable[[str], Any] = lambda _m: None,
+                 every: float = 0.5):
+    """A Zenoh session once the router listens (a client cannot open before that), tried every
+    ``every`` seconds until ``deadline`` (``time.monotonic``; None: no limit); ``say`` is told
+    once that it waits. None on time-out or Ctrl-C."""
+    import time
+
+    import zenoh
+
+    said = False
+    while True:
+        try:
+            return zenoh.open(conf())
+        except zenoh.ZError as exc:
+            if not said:
+                say(f"waiting for the router ({str(exc).split('!')[0]})…\n")
+                said = True
+        if deadline is not None and time.monotonic() >= deadline:
+            return None
+        try:
+            time.sleep(every)
+        except KeyboardInterrupt:
+            return None
 
 
 class Stop:

@@ -42,6 +42,10 @@ class Keys:
         return f"{self.ns}/sim/camera/{name}"
 
     @property
+    def sim_clock(self) -> str:
+        return f"{self.ns}/sim/clock"
+
+    @property
     def sim_joints(self) -> str:
         return f"{self.ns}/sim/joints"
 
@@ -123,6 +127,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "rgb": ((bytes,), _REQ), "depth": ((bytes,), _REQ), "intrinsic": ((list,), _REQ),
         "extrinsic": ((list,), _REQ), "arm_in_view": ((bool,), _REQ),
     },
+    # sim -> everyone: the simulation clock, every control step (services/clock.py)
+    "clock": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "speed": (_NUM + (type(None),), _OPT)},
     # sim -> planners: joint state after each control step
     "joints": {
         "step": ((int,), _REQ), "t": (_NUM, _REQ), "names": ((list,), _REQ), "qpos": ((list,), _REQ),
@@ -140,7 +146,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     # perception / planners -> ticker: propositions of one source
     "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT)},
     # perception -> planners: the blocks seen in the last usable frame
-    "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ)},
+    "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ),
+                   "valid_at": (_NUM + (type(None),), _OPT)},
     # ticker -> planner: the planner queryable's request and reply
     "goal": {
         "op": ((str,), _REQ), "goal_id": ((int,), _REQ), "action": ((str,), _REQ), "task": ((str,), _OPT),
@@ -150,18 +157,19 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     # planner -> ticker: progress of one goal
     "feedback": {
         "goal_id": ((int,), _REQ), "state": ((str,), _REQ), "planner": ((str,), _REQ), "progress": (_NUM, _OPT),
-        "error": ((str,), _OPT), "t": (_NUM, _OPT),
+        "error": ((str,), _OPT), "t": (_NUM, _OPT), "sim_t": (_NUM, _OPT),
     },
     # ticker -> observers
     "status": {
         "tick": ((int,), _REQ), "t": (_NUM, _REQ), "status": ((str,), _REQ), "statuses": ((dict,), _REQ),
         "stale": ((list,), _REQ), "running": ((list,), _REQ), "mission": ((str,), _OPT),
-        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT),
+        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT), "sim_t": (_NUM + (type(None),), _OPT),
     },
-    "trace": {"tick": ((int,), _REQ), "step": ((dict,), _REQ)},
+    "trace": {"tick": ((int,), _REQ), "step": ((dict,), _REQ), "sim_t": (_NUM + (type(None),), _OPT)},
     "result": {
         "outcome": ((str,), _REQ), "trace_satisfies": ((bool, type(None)), _REQ), "ticks": ((int,), _REQ),
-        "mission": ((str,), _REQ), "t": (_NUM, _OPT),
+        "mission": ((str,), _REQ), "t": (_NUM, _OPT), "sim_time": (_NUM + (type(None),), _OPT),
+        "wall_time": (_NUM, _OPT),
     },
     # every service -> observers, once a second: counters since start (services/health.py)
     "health": {
@@ -179,7 +187,7 @@ class BadMessage(ValueError):
     """A payload that is not msgpack, not a map, of another schema version, or off schema."""
 
 
-def encode(kind: str, **fields: Any) -> bytes:
+def encode(kind: str, /, **fields: Any) -> bytes:
     """A msgpack map of ``fields`` plus ``v``; validated first (a bug here must not reach the wire)."""
     msg = {"v": VERSION, **fields}
     _validate(kind, msg)

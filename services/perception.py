@@ -61,7 +61,7 @@ def main(conf, ns: str) -> None:
                 seq += 1
                 props_pub.put(encode("props", seq=seq, t=time.time(), props=dict(props), valid_at=perception.valid_at))
                 dets = {n: d.to_wire() for n, d in perception.detections.items()}
-                dets_pub.put(encode("detections", seq=seq, t=time.time(), dets=dets))
+                dets_pub.put(encode("detections", seq=seq, t=time.time(), dets=dets, valid_at=perception.valid_at))
                 health.sent("props")
                 health.sent("detections")
         finally:

@@ -32,6 +32,7 @@ __all__ = ["ARM_CLEAR", "main"]
 # sim.keydoor.env.ARM_CLEAR (importing that module costs seconds of mani_skill imports;
 # tests/test_stack_units.py checks the copy).
 ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
+RETRIES = 3  # re-plans a skill may make per goal (a goal may ask for fewer: the baseline asks for 0)
 
 
 def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = "direct",
@@ -40,7 +41,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
 
     from perception.keydoor import Detection
     from planners.fetch.motion import ArmKinematics
-    from planners.fetch.planner import ArmDriver, SkillPlanner
+    from planners.fetch.planner import ArmDriver, SkillPlanner, View
     from planners.fetch.skills import SKILLS
 
     log = setup_logging(f"planner[{strategy}]")
@@ -53,8 +54,10 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     kin = ArmKinematics.from_urdf()
     driver = ArmDriver(kin, ARM_CLEAR)
     errors: dict[str, str] = {}
-    seen: dict[str, Detection] = {}
-    planners = {a: SkillPlanner(a, driver, lambda: seen, errors, strategy=strategy) for a in actions}
+    view = View({}, None)  # the latest detections, and the sim time of their frame
+    sim_t = 0.0  # sim seconds of the latest joint state: the planners' clock
+    planners = {a: SkillPlanner(a, driver, lambda: view, errors, lambda: sim_t, strategy=strategy, log=log.info)
+                for a in actions}
     started = {"yes": False}  # has the active goal's planner been started (needs joints and detections)?
     last_step: int | None = None
     have_joints = have_dets = False
@@ -81,17 +84,18 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
             nonlocal seq
             a, goal = desk.active, desk.goal
             if a is not None and not started["yes"] and have_joints and have_dets:
-                r = goal.params.get("retries", 2)  # re-plans per goal (the baseline asks for 0)
-                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else 2
+                r = goal.params.get("retries", RETRIES)  # re-plans per goal (the baseline asks for 0)
+                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else RETRIES
                 planners[a].start(goal, {})
                 started["yes"] = True
             if a is not None and started["yes"]:
                 planners[a].poll({})
-                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time())
+                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time(), sim_t=sim_t)
             elif a is not None:
-                desk.feedback(a, goal.goal_id, "accepted", t=time.time())
+                desk.feedback(a, goal.goal_id, "accepted", t=time.time(), sim_t=sim_t)
             seq += 1
-            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors}))
+            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors},
+                                 valid_at=sim_t if have_joints else None))
             desk.health.sent("props")
 
         next_props = time.monotonic()
@@ -100,7 +104,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 busy = desk.serve_pending()
                 msg = desk.health.latest(dets_sub, "detections")
                 if msg is not None:
-                    seen = {n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}
+                    view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
                     have_dets = True
                 latest = desk.health.latest(joints_sub, "joints")
                 if latest is not None:
@@ -109,7 +113,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                     if not have_joints:
                         driver.target = kin.arm()  # hold where the arm is (a restart mid-action)
                         have_joints = True
-                    step = latest["step"]
+                    step, sim_t = latest["step"], float(latest["t"])
                     n = 1 if last_step is None or not 0 < step - last_step <= 50 else step - last_step
                     polled = last_step is not None and step // poll_every != last_step // poll_every
                     last_step = step

@@ -1,7 +1,8 @@
-"""The sim service: hosts FetchKeyDoor-v1 and steps it at a fixed rate.
+"""The sim service: hosts FetchKeyDoor-v1 and steps it, ``--speed X`` sim seconds per wall
+second (``max``: as fast as the machine allows), publishing the simulation clock.
 
-Per control step: the latest joint command from ``<ns>/sim/cmd`` (held until the next one)
-→ ``env.step`` → ``<ns>/sim/joints``. Every ``camera_every`` steps: the head camera on
+Per control step (1/20 sim s): the latest joint command from ``<ns>/sim/cmd`` (held until
+the next one) → ``env.step`` → ``<ns>/sim/clock`` (step, sim time, speed) and ``<ns>/sim/joints``. Every ``camera_every`` steps: the head camera on
 ``<ns>/sim/camera/head`` (rgb, depth, calibration, and the robot's self-filter flag
 ``arm_in_view``) and the ground truth on ``<ns>/sim/state``. ``<ns>/sim/control`` (a
 queryable, drained in the step loop so the env is only touched from one thread) serves
@@ -19,10 +20,23 @@ from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .health import Health
 from .keys import Keys, Rejects, encode
 
-__all__ = ["main"]
+__all__ = ["CONTROL_HZ", "main", "parse_speed"]
 
 
-def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 10) -> None:
+CONTROL_HZ = 20.0  # control steps per sim second
+
+
+def parse_speed(text: str) -> float | None:
+    """``--speed``: a positive number of sim seconds per wall second, or ``max`` (None)."""
+    if text == "max":
+        return None
+    v = float(text)
+    if not v > 0:
+        raise ValueError(text)
+    return v
+
+
+def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10) -> None:
     import zenoh
 
     from experiments.keydoor_trial import make_env
@@ -47,11 +61,14 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
         cam_pub = session.declare_publisher(keys.camera("head"))
+        clock_pub = session.declare_publisher(keys.sim_clock)
         joints_pub = session.declare_publisher(keys.sim_joints)
         state_pub = session.declare_publisher(keys.sim_state)
         token = session.liveliness().declare_token(keys.alive("sim", "keydoor"))
         health = Health(session, keys, "sim", "keydoor", rejects)
-        log.info("FetchKeyDoor-v1 seed %d, %.0f steps/s, a camera frame every %d steps", seed, rate, camera_every)
+        log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps", seed,
+                 "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
+                 camera_every)
 
         def act() -> None:
             env.step(np.r_[arm, gripper, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
@@ -61,7 +78,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
             f = u.capture_head()
             h, w = f.depth.shape
             cam_pub.put(encode(
-                "camera", seq=frames, t=step / 20.0, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
+                "camera", seq=frames, t=step / CONTROL_HZ, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
                 depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
                 intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
                 arm_in_view=bool(u.arm_in_view(f))))
@@ -69,7 +86,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
             health.sent("state")
             frames += 1
             poses = u.block_poses()
-            state_pub.put(encode("state", step=step, t=step / 20.0,
+            state_pub.put(encode("state", step=step, t=step / CONTROL_HZ,
                                  blocks={n: [float(x) for x in p] for n, p in poses.items()},
                                  predicates={k: bool(v[0]) for k, v in u.evaluate().items()}))
 
@@ -101,7 +118,7 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
 
         for _ in range(5):  # let the scene settle
             act()
-        period = 1.0 / rate
+        period = 0.0 if speed is None else 1.0 / (speed * CONTROL_HZ)
         next_t = time.monotonic()
         try:
             while not stop:
@@ -113,19 +130,21 @@ def main(conf, ns: str, seed: int = 1, rate: float = 20.0, camera_every: int = 1
                     gripper = float(np.clip(latest["gripper"], -1.0, 1.0))
                 act()
                 step += 1
+                clock_pub.put(encode("clock", step=step, t=step / CONTROL_HZ, speed=speed))
                 qpos = u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
                 root = u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
-                joints_pub.put(encode("joints", step=step, t=step / 20.0, names=names,
+                joints_pub.put(encode("joints", step=step, t=step / CONTROL_HZ, names=names,
                                       qpos=[float(x) for x in qpos], root=[float(x) for x in root]))
                 health.sent("joints")
                 if step % camera_every == 0:
                     publish_frame()
-                next_t += period
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    stop.wait(delay)
-                else:
-                    next_t = time.monotonic()  # rendering took longer than a period: do not burst
+                if period:
+                    next_t += period
+                    delay = next_t - time.monotonic()
+                    if delay > 0:
+                        stop.wait(delay)
+                    else:
+                        next_t = time.monotonic()  # rendering took longer than a period: do not burst
         finally:
             health.close()
             token.undeclare()
@@ -137,7 +156,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     add_config_arguments(ap)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--rate", type=float, default=20.0, help="control steps per second of wall time (default 20)")
+    ap.add_argument("--speed", default="1", metavar="X|max",
+                    help="sim seconds per wall second (default 1: real time; max: as fast as the machine allows)")
     ap.add_argument("--camera-every", type=int, default=10, help="control steps between head-camera frames")
     args = ap.parse_args()
-    main(config_from_args(args), args.ns, args.seed, args.rate, args.camera_every)
+    try:
+        speed = parse_speed(args.speed)
+    except ValueError:
+        ap.error(f"--speed: a number > 0 or max, not {args.speed!r}")
+    main(config_from_args(args), args.ns, args.seed, speed, args.camera_every)

@@ -27,7 +27,21 @@ from dataclasses import dataclass, field
 
 from bt_engine.formula import Atom, Binary, Const, Formula, Not, Unary
 
-__all__ = ["PropFeed", "PropStore", "polarities"]
+__all__ = ["DEFAULT_BOUNDS", "PropFeed", "PropStore", "parse_bounds", "polarities"]
+
+DEFAULT_BOUNDS = {"perception": 3.0, "planner": 10.0}
+"""Staleness bounds (wall seconds) of the key-door sources."""
+
+
+def parse_bounds(text: str) -> dict[str, float]:
+    """``SOURCE=SECONDS,…`` (``--stale``) → bounds; ValueError on anything else."""
+    out = {}
+    for part in filter(None, text.split(",")):
+        k, sep, v = part.partition("=")
+        if not sep or not k:
+            raise ValueError(part)
+        out[k] = float(v)
+    return out
 
 
 def polarities(f: Formula) -> dict[str, set[bool]]:

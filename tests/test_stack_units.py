@@ -198,14 +198,14 @@ def test_a_goal_started_and_halted_in_one_tick_never_reaches_the_wire():
 def test_a_restarted_ticker_keeps_what_its_predecessor_wrote(tmp_path):
     import logging
 
-    from services.ticker import _keep_earlier, _open_trace
+    from services.mission import keep_earlier, open_trace
 
     (tmp_path / "trace.jsonl").write_text('{"@t":0}\n')
     (tmp_path / "trace.1.jsonl").write_text('{"@t":0}\n')  # an even earlier one
-    with _open_trace(tmp_path / "trace.jsonl", logging.getLogger("t")) as f:
+    with open_trace(tmp_path, logging.getLogger("t")) as f:
         f.write('{"@t":0,"new":true}\n')
     (tmp_path / "video.mp4").write_bytes(b"old")
-    _keep_earlier(tmp_path / "video.mp4", logging.getLogger("t"), "video")
+    keep_earlier(tmp_path / "video.mp4", logging.getLogger("t"), "video")
     assert (tmp_path / "trace.2.jsonl").read_text() == '{"@t":0}\n' and "new" in (tmp_path / "trace.jsonl").read_text()
     assert (tmp_path / "video.1.mp4").read_bytes() == b"old" and not (tmp_path / "video.mp4").exists()
 

@@ -1,0 +1,117 @@
+"""The simulation clock, as ROS has ``use_sim_time`` and ``/clock``.
+
+The sim publishes its time on ``<ns>/sim/clock`` (``step``, ``t`` in sim seconds, ``speed``)
+every control step; every service that times behaviour — the ticker's period, the
+planners' timing, the trace's time stamps — reads that time. How long a *process* has been
+quiet stays on the wall clock: a dead process is dead in wall time (staleness, liveliness,
+goal feedback time-outs).
+
+:class:`SimTime` is the clock's state (no Zenoh: testable on its own); :class:`SimClock`
+feeds it from the key; :class:`WallClock` is the same interface on the wall clock (a world
+without a simulator, tests).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+__all__ = ["Clock", "SimClock", "SimTime", "WallClock"]
+
+
+class Clock(Protocol):
+    """What a loop needs of a clock."""
+
+    def now(self) -> float | None:
+        """The current time in seconds, None while unknown."""
+
+    def wait_until(self, t: float, stop) -> bool:
+        """Block until the time reaches ``t``; False when it stalls (or ``stop`` is set) first."""
+
+
+@dataclass
+class SimTime:
+    """The latest sim time heard, and when (wall) it last advanced.
+
+    ``stall`` wall seconds without an advance count as a stopped simulator: ``wait_until``
+    then gives up so that the caller can fall back on its staleness rules.
+    """
+
+    stall: float = 5.0
+    wall: Callable[[], float] = time.monotonic
+    t: float | None = None
+    step: int = -1
+    speed: float | None = None
+    advanced_at: float = field(default=0.0)
+
+    def update(self, t: float, step: int, speed: float | None = None) -> None:
+        """A clock message: times only go forward (an older message is ignored), except
+        after a reset of the sim (``step`` back at 0 or below the last)."""
+        if self.t is None or t > self.t or step < self.step:
+            if self.t is None or t != self.t:
+                self.advanced_at = self.wall()
+            self.t, self.step, self.speed = float(t), int(step), speed
+
+    def now(self) -> float | None:
+        return self.t
+
+    def stalled(self) -> bool:
+        """No advance for ``stall`` wall seconds (or never heard)."""
+        return self.t is None or self.wall() - self.advanced_at > self.stall
+
+
+class SimClock:
+    """:class:`SimTime` fed by ``<ns>/sim/clock`` (a ring of 1: only the newest matters)."""
+
+    def __init__(self, session, keys, rejects, stall: float = 5.0) -> None:
+        import zenoh
+
+        self.state = SimTime(stall=stall)
+        self.rejects = rejects
+        self.sub = session.declare_subscriber(keys.sim_clock, zenoh.handlers.RingChannel(1))
+
+    def poll(self) -> None:
+        """Take the newest clock message, if any (never blocks)."""
+        s = self.sub.try_recv()
+        if s is not None:
+            msg = self.rejects.decode("clock", s.payload, "clock")
+            if msg is not None:
+                self.state.update(msg["t"], msg["step"], msg.get("speed"))
+
+    def now(self) -> float | None:
+        self.poll()
+        return self.state.now()
+
+    def wait_until(self, t: float, stop) -> bool:
+        while not stop:
+            self.poll()
+            if self.state.t is not None and self.state.t >= t - 1e-9:
+                return True
+            if self.state.stalled():
+                return False
+            stop.wait(0.001)
+        return False
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
+class WallClock:
+    """The clock interface on the wall clock (``time.monotonic``)."""
+
+    def __init__(self, wall: Callable[[], float] = time.monotonic) -> None:
+        self.wall = wall
+
+    def now(self) -> float:
+        return self.wall()
+
+    def wait_until(self, t: float, stop) -> bool:
+        left = t - self.wall()
+        if left > 0:
+            stop.wait(left)
+        return not stop
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,87 @@
+"""The disturber: the paper's person who moves or removes a block while the robot works.
+
+``python -m services.disturber key:move-door --delay 2`` waits until the ticker's
+``<ns>/bt/status`` shows the stage's action running (``key`` → Action_KeyStacked, ``door`` →
+Action_KeyDoorPassive, ``prize`` → Action_PrizePassive), then ``--delay`` seconds of the
+simulation clock (``<ns>/sim/clock``), then asks the sim (``<ns>/sim/control``, op
+``disturb``) to do KIND, logs the sim's answer and exits (0 when the sim did it, 1 when the
+mission ended or ``--timeout`` wall seconds passed first, 2 on a bad argument).
+
+The moment is tied to the mission and to sim time, not to when the stack happened to start,
+so the same arguments disturb the same moment of the task on any machine and at any speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from .common import Stop, add_config_arguments, config_from_args, open_when_up, setup_logging
+from .keys import Keys, Rejects, encode
+
+__all__ = ["main"]
+
+
+def main(conf, ns: str, stage: str, kind: str, delay: float = 2.0, seed: int = 0, timeout: float = 900.0) -> int:
+    import zenoh
+
+    from sim.keydoor.disturb import STAGES
+
+    from .clock import SimClock
+
+    log = setup_logging("disturber")
+    zenoh.init_log_from_env_or("error")
+    keys, stop, rejects = Keys(ns), Stop(), Rejects()
+    action = STAGES[stage]
+    end = time.monotonic() + timeout
+    session = open_when_up(lambda: conf, end, log.info)
+    if session is None:
+        log.error("no router answered within %.0f s", timeout)
+        return 1
+    with session:
+        status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
+        clock = SimClock(session, keys, rejects, stall=timeout)
+        started: float | None = None
+        try:
+            while not stop and time.monotonic() < end:
+                s = status.try_recv()
+                msg = rejects.decode("status", s.payload, "status") if s is not None else None
+                if msg is not None:
+                    if msg["status"] != "RUNNING":
+                        log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
+                        return 1
+                    if started is None and action in msg["running"]:
+                        started = clock.now() or 0.0
+                        log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
+                if started is not None and (clock.now() or 0.0) >= started + delay:
+                    req = encode("control", op="disturb", kind=kind, seed=seed)
+                    for reply in session.get(keys.sim_control, payload=req, timeout=10.0):
+                        if reply.ok is not None:
+                            ans = rejects.decode("control_reply", reply.ok.payload, "control reply")
+                            if ans is not None:
+                                log.info("sim: %s", ans["msg"])
+                                return 0 if ans["ok"] else 1
+                    log.error("no answer from the sim")
+                    return 1
+                stop.wait(0.01)
+        finally:
+            clock.close()
+    log.error("gave up after %.0f s: %s never ran", timeout, action)
+    return 1
+
+
+if __name__ == "__main__":
+    from sim.keydoor.disturb import KINDS, STAGES
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_config_arguments(ap)
+    ap.add_argument("disturbance", metavar="STAGE:KIND", help=f"STAGE {'|'.join(STAGES)}, KIND {'|'.join(KINDS)}")
+    ap.add_argument("--delay", type=float, default=2.0, help="sim seconds into the stage (default 2)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random spot a moved block goes to")
+    ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds to wait for the stage (default 900)")
+    args = ap.parse_args()
+    stage, _, kind = args.disturbance.partition(":")
+    if stage not in STAGES or kind not in KINDS or args.delay < 0:
+        ap.error(f"expected STAGE:KIND with STAGE one of {', '.join(STAGES)} and KIND one of {', '.join(KINDS)}, "
+                 f"and --delay ≥ 0; got {args.disturbance!r}")
+    raise SystemExit(main(config_from_args(args), args.ns, stage, kind, args.delay, args.seed, args.timeout))

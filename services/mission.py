@@ -1,0 +1,119 @@
+"""The Zenoh side of a mission run, shared by the ticker and the baseline service.
+
+:class:`MissionIO` owns what both mains need around the pure :class:`~services.loop.MissionLoop`:
+the liveliness token, health beats, the proposition feed, the simulation clock, the
+``<ns>/bt/status`` and ``<ns>/bt/trace`` publishers, and at the end ``summary.json`` and a
+``<ns>/bt/result`` repeated for ``linger`` seconds (a late subscriber still sees it;
+``ltlfbt watch`` ends on it). A main only wires config, session, runner and loop.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+from .clock import SimClock, WallClock
+from .health import Health
+from .keys import Keys, Rejects, encode
+from .loop import MissionLoop, Result, Runner, TickReport
+from .state import PropFeed, PropStore
+
+__all__ = ["MissionIO", "keep_earlier", "open_trace"]
+
+
+def keep_earlier(path: Path, log: logging.Logger, what: str) -> None:
+    """Move an earlier run's non-empty ``path`` aside as NAME.N.EXT (the first free N).
+
+    A ticker restarted with the same ``--out`` must not overwrite what its predecessor wrote.
+    """
+    if path.exists() and path.stat().st_size > 0:
+        n = 1
+        while (old := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
+            n += 1
+        path.rename(old)
+        log.warning("an earlier %s was in %s: kept as %s", what, path.parent, old.name)
+
+
+def open_trace(outdir: Path | None, log: logging.Logger) -> IO[str] | None:
+    """``outdir/trace.jsonl`` opened for writing (an earlier trace there kept as trace.N.jsonl)."""
+    if outdir is None:
+        return None
+    outdir.mkdir(parents=True, exist_ok=True)
+    path = outdir / "trace.jsonl"
+    keep_earlier(path, log, "trace")
+    return path.open("w", encoding="utf-8")
+
+
+class MissionIO:
+    """Transport of one mission run (see the module docstring)."""
+
+    def __init__(self, session, keys: Keys, service: str, mission, store: PropStore, log: logging.Logger,
+                 outdir: Path | None = None, sim_time: bool = True, stall: float = 5.0) -> None:
+        self.session, self.keys, self.mission, self.store, self.log = session, keys, mission, store, log
+        self.outdir = outdir
+        self.rejects = Rejects(log)
+        self.token = session.liveliness().declare_token(keys.alive(service))
+        self.health = Health(session, keys, service, mission.name, self.rejects)
+        self.feed = PropFeed(session, keys, store, self.rejects, self.health)
+        self.clock = SimClock(session, keys, self.rejects, stall=stall) if sim_time else WallClock()
+        self.status_pub = session.declare_publisher(keys.bt_status)
+        self.trace_pub = session.declare_publisher(keys.bt_trace)
+        self.planners: Callable[[], dict[str, Any]] = dict
+
+    def report(self, runner: Runner, r: TickReport) -> None:
+        """``bt/trace`` for a tick taken, and ``bt/status`` for every turn."""
+        if r.ticked and runner.trace:
+            self.trace_pub.put(encode("trace", tick=runner.ticks - 1, step=runner.trace[-1], sim_t=r.at))
+            self.health.sent("trace")
+        self.status_pub.put(encode(
+            "status", tick=runner.ticks, t=time.time(), sim_t=r.at, status=runner.status,
+            statuses=runner.statuses(), stale=r.stale, running=runner.running, mission=self.mission.name,
+            planners=self.planners(), rejected=dict(self.rejects.counts)))
+        self.health.sent("status")
+
+    def run(self, runner: Runner, period: float, limit: int, stop, wait_for: tuple[str, ...], wait_timeout: float,
+            on_tick: Callable[[TickReport], None] = lambda _r: None, wake: threading.Event | None = None) -> Result | None:
+        """Wait for the sources, then the loop; its result (None: stopped first)."""
+        self.log.info("mission %s; waiting for %s", self.mission.name, ", ".join(wait_for) or "nothing")
+        if not self.feed.wait_heard(wait_for, wait_timeout, stop, self.log):
+            return None
+
+        def report(r: TickReport) -> None:
+            self.report(runner, r)
+            on_tick(r)
+
+        loop = MissionLoop(runner, self.store, self.clock, period, limit, self.mission.formula,
+                           drain=self.feed.drain, report=report, wake=wake)
+        result = loop.run(stop)
+        if result is not None:
+            self.log.info("result: %s after %d ticks (%d skipped as stale), %s s simulated, %.1f s wall; "
+                          "trace satisfies the formula: %s", result.outcome, result.ticks, result.skipped,
+                          "?" if result.sim_time is None else f"{result.sim_time:.1f}", result.wall_time,
+                          result.trace_satisfies)
+        return result
+
+    def finish(self, result: Result, linger: float, stop, **summary: Any) -> int:
+        """``summary.json`` (the result plus ``summary``), ``bt/result`` for ``linger`` seconds;
+        the exit code (0 SUCCESS, 1 FAILURE)."""
+        fields = {**result.fields(), "mission": self.mission.name}
+        if self.outdir:
+            doc = {**fields, "skipped_ticks": result.skipped, "rejected": dict(self.rejects.counts),
+                   "planners": self.planners(), **summary}
+            (self.outdir / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        payload = encode("result", t=time.time(), **fields)
+        end = time.monotonic() + linger
+        while True:
+            self.session.put(self.keys.bt_result, payload)
+            if time.monotonic() > end or stop.wait(0.2):
+                break
+        return 0 if result.outcome == "SUCCESS" else 1
+
+    def close(self) -> None:
+        self.health.close()
+        self.clock.close()
+        self.token.undeclare()
