@@ -1,5 +1,7 @@
 """``python -m bench [compile|tick|check …] [--quick] [--write | --no-write] [--out PATH]``
 
+``python -m bench keydoor …`` is the robot benchmark (bench/keydoor.py, its own options).
+
 Runs the named benchmarks (default: all three), prints one table per result, then a
 summary of the targets. A full run of all three (no ``--quick``) writes
 ``docs/benchmarks.md``: the tables, the machine and the exact command. ``--write`` writes
@@ -96,6 +98,10 @@ def _markdown(tables: list[Table], summary: Table, info: dict[str, str], command
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["keydoor"]:  # the robot benchmark: hours, its own options and document
+        from . import keydoor
+
+        return keydoor.main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n\n")[1])
     ap.add_argument("benchmarks", nargs="*", metavar="BENCH",
                     help="compile, tick, check (default: all)")

@@ -156,8 +156,8 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         raise bad(f"--trials must be at least 1, got {args.trials}")
     if args.delay < 0:
         raise bad(f"--delay must be ≥ 0, got {args.delay}")
-    if not args.rate > 0 or not args.period > 0:
-        raise bad("--rate and --period must be positive")
+    if not args.period > 0:
+        raise bad("--period must be positive")
     if args.trial_timeout <= 0:
         raise bad("--trial-timeout must be positive")
     try:
@@ -169,12 +169,8 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         raise bad(f"no mission file {mission}")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
     cfg = ks.Config(out=outdir, trials=args.trials or 25, modes=modes, seed=args.seed, delay=args.delay,
-                    rate=args.rate, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
+                    speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
                     trial_timeout=args.trial_timeout, mission=mission.resolve())
-    steps = args.rate * args.period
-    if abs(steps - 10) > 1e-6:
-        out.write(f"note: --rate × --period = {steps:g} sim steps per tick, not the 10 of the one-process runner: "
-                  "T_TaskMax, the time limit and --delay (all in ticks) mean other sim times\n")
     specs = ks.plan_trials(cfg.cells or ks.cell_counts(cfg.trials), cfg.seed, cfg.modes, cfg.kinds)
     show = args.progress if args.progress is not None else sys.stderr.isatty()
     bar = None
@@ -223,6 +219,8 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    from services.clock import speed_arg
+
     """Register ``experiment`` and its studies on a subparsers object."""
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("experiment", help="run the paper's studies (mouse and cheese, key-door)", formatter_class=fmt,
@@ -305,8 +303,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--delay", type=int, default=2, metavar="TICKS",
                    help="ticks after the stage's action first runs before the disturbance (default 2)")
     k.add_argument("--kinds", metavar="SPEC", help="disturbance kinds per stage, e.g. 'key=move-key,move-door;door=knock-key'")
-    k.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="sim control steps per wall second (default 20)")
-    k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in seconds (default 0.5)")
+    k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
+                   help="sim seconds per wall second (default max: as fast as the machine allows)")
+    k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in sim seconds (default 0.5)")
     k.add_argument("--trial-timeout", type=float, default=900.0, metavar="S",
                    help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
     k.add_argument("--mission", metavar="FILE", help="mission file (default missions/keydoor.toml)")

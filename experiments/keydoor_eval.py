@@ -123,7 +123,7 @@ def skill_success(env, runs: int, seed: int = 5000) -> dict[str, Counter]:
             kin = ArmKinematics(u)
             f = u.capture_head()
             try:
-                plan = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
+                plan, _t = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
             except SkillError:
                 out[skill]["no plan"] += 1
                 continue

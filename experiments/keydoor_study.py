@@ -116,7 +116,7 @@ class Row:
     wall_s: float
     trace_satisfies: bool | None
     fired_at: int | None  # the tick the disturbance fired at
-    steps_per_tick: float | None  # sim control steps per tick (10 when the sim keeps its rate)
+    steps_per_tick: float | None  # sim control steps per tick (10: the tick period is in sim time)
     reason: str
     ground_truth: str  # the sim's predicates at the end that were true
     dir: str
@@ -135,8 +135,8 @@ class Config:
     modes: tuple[str, ...] = MODES
     seed: int = 1
     delay: int = 2
-    rate: float = 20.0  # sim control steps per wall second
-    period: float = 0.5  # tick period, seconds: rate × period = 10 steps per tick as in the one-process runner
+    speed: float | None = None  # sim seconds per wall second (None: as fast as the machine allows)
+    period: float = 0.5  # tick period, sim seconds: 10 control steps per tick as in the one-process runner
     video: bool = True
     kinds: Mapping[str, Sequence[str]] = field(default_factory=lambda: dict(STAGE_KINDS))
     cells: Mapping[str, int] | None = None  # explicit per-cell counts (overrides ``trials``)
@@ -431,8 +431,8 @@ class StudyStack:
 
     SERVICES = ("router", "sim", "perception", "planner")
 
-    def __init__(self, logdir: Path, seed: int, rate: float, log: Callable[[str], None]) -> None:
-        self.logdir, self.seed, self.rate, self.log = logdir, seed, rate, log
+    def __init__(self, logdir: Path, seed: int, speed: float | None, log: Callable[[str], None]) -> None:
+        self.logdir, self.seed, self.speed, self.log = logdir, seed, speed, log
         self.stack = None
         self.session = None
         self.starts = 0
@@ -452,7 +452,7 @@ class StudyStack:
         st.start("router", "router")
         if not st.wait_log("router", "up:", 30):
             raise RuntimeError("the router did not come up:\n" + st.log("router")[-2000:])
-        st.start("sim", "sim", "--seed", str(self.seed), "--rate", str(self.rate))
+        st.start("sim", "sim", "--seed", str(self.seed), "--speed", "max" if self.speed is None else f"{self.speed:g}")
         st.start("perception", "perception")
         st.start("planner", "planner", "--instance", "study")
         for label, text, timeout in (("sim", "steps/s", 300), ("perception", "perception up", 120),
@@ -734,7 +734,7 @@ def run(cfg: Config, specs: Sequence[TrialSpec] | None = None, progress=None,
     t0 = time.monotonic()
     if todo:
         log(f"keydoor study: {len(todo)} trial(s) to run, {len(specs) - len(todo)} already in {csv_path}")
-        ss = StudyStack(out / "logs", cfg.seed, cfg.rate, log)
+        ss = StudyStack(out / "logs", cfg.seed, cfg.speed, log)
         try:
             for spec in todo:
                 cell_video = videos / f"{spec.mode}-{spec.stage}.mp4"

@@ -44,6 +44,7 @@ class TrialSummary:
     trace_satisfies: bool | None
     ground_truth: dict[str, bool]
     events: list[str] = field(default_factory=list)
+    perturbation: str = "nominal"
     perception_frames: int = 0
     perception_skipped: int = 0
 
@@ -113,6 +114,7 @@ def run_trial(
     mission_path: Path = KEYDOOR,
     max_ticks: int | None = None,
     speed: float | None = None,
+    perturbation=None,
 ) -> TrialSummary:
     """One trial; ``env`` may be reused across trials (it is reset with ``seed``). ``speed``:
     at most that many sim seconds per wall second (None: as fast as the machine allows)."""
@@ -121,7 +123,10 @@ def run_trial(
     from sim.keydoor import env as kd
 
     t0 = time.time()
+    from sim.keydoor.perturb import Perturbation
+
     env = env or make_env()
+    env.unwrapped.perturb(perturbation or Perturbation())
     env.reset(seed=seed)
     u = env.unwrapped
     kin = ArmKinematics(u)
@@ -143,7 +148,7 @@ def run_trial(
     def control(n: int) -> None:
         for _ in range(n):
             arm, g = driver.next()
-            env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+            env.step(u.action(arm, g))
         if speed is not None:  # no faster than ``speed`` sim seconds per wall second
             ahead = (clock() - sim0) / speed - (time.time() - wall0)
             if ahead > 0:
@@ -206,6 +211,7 @@ def run_trial(
         mode=mode, seed=seed, disturbance=disturbance.label if disturbance else None, outcome=outcome, ticks=ticks,
         sim_time=round(clock() - sim0, 3), wall_time=round(time.time() - t0, 2),
         trace_satisfies=bool(holds(m.formula, trace)) if trace else None, ground_truth=gt, events=events,
+        perturbation=u.perturbation.label,
         perception_frames=perception.frames, perception_skipped=perception.skipped,
     )
     if out is not None:
@@ -245,7 +251,7 @@ def _baseline(u, driver, perception, observe, control, disturbance, events, vide
     for skill in baseline_plan(lambda: state):
         action = action_of[skill]
         try:
-            driver.run(action, plan_skill(driver.kin, skill, perception.detections, driver.clear))
+            driver.run(action, plan_skill(driver.kin, skill, perception.detections, driver.clear)[0])
         except SkillError as exc:
             events.append(f"baseline: {exc}")
             break

@@ -34,9 +34,15 @@ def cmd_run_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             sys.stderr.write(msg + "\n")
 
     sys.stderr.write("starting the simulator (the first camera frame compiles shaders: ~15 s)…\n")
-    s = run_trial(args.mode, args.seed, dist, outdir, progress=progress, max_ticks=args.max_ticks, speed=args.speed)
+    from sim.keydoor.perturb import Perturbation
+
+    pert = Perturbation.draw(args.perturb) if args.perturb is not None else None
+    s = run_trial(args.mode, args.seed, dist, outdir, progress=progress, max_ticks=args.max_ticks, speed=args.speed,
+                  perturbation=pert)
     if tty:
         sys.stderr.write("\r\033[K")
+    if s.perturbation != "nominal":
+        out.write(f"{s.perturbation}\n")
     out.write(f"{s.mode} seed {s.seed}{' ' + s.disturbance if s.disturbance else ''}: {s.outcome} after {s.ticks} ticks "
               f"({s.sim_time:.0f} s simulated, {s.wall_time:.0f} s wall); trace satisfies Ψ^KD: {s.trace_satisfies}\n")
     for e in s.events:
@@ -45,20 +51,9 @@ def cmd_run_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
     return 0 if s.outcome == "SUCCESS" else 1
 
 
-def _speed(text: str) -> float | None:
-    """``--speed``: a number > 0 or ``max`` (None)."""
-    if text == "max":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        v = 0.0
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"a number > 0 or max, not {text!r}")
-    return v
-
-
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    from services.clock import speed_arg
+
     """Register ``run``."""
     p = sub.add_parser("run", help="run a mission on the simulated robot (one process)",
                        formatter_class=argparse.RawDescriptionHelpFormatter, description=(
@@ -80,6 +75,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--seed", type=int, default=1, help="scene seed (default 1)")
     k.add_argument("--out", metavar="DIR", help="output directory (default runs/keydoor-…)")
     k.add_argument("--max-ticks", type=int, metavar="N", help="stop after N ticks (default: the mission time limit)")
-    k.add_argument("--speed", type=_speed, default=None, metavar="X|max",
+    k.add_argument("--perturb", type=int, metavar="SEED",
+                   help="a perturbed scene: friction and mass ±30 %%, block sizes ±2 mm, base pose 5 mm/3°, head 3° "
+                        "(sim/keydoor/perturb.py), drawn from SEED")
+    k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
                    help="at most X sim seconds per wall second (default max: as fast as the machine allows)")
     k.set_defaults(func=cmd_run_keydoor)

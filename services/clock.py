@@ -18,7 +18,23 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
-__all__ = ["Clock", "SimClock", "SimTime", "WallClock"]
+__all__ = ["Clock", "SimClock", "SimTime", "WallClock", "speed_arg"]
+
+
+def speed_arg(text: str) -> float | None:
+    """``--speed``: sim seconds per wall second, a number > 0, or ``max`` (None: as fast as the
+    machine allows). An argparse ``type``."""
+    import argparse
+
+    if text == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = 0.0
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"a number > 0 or max, not {text!r}")
+    return v
 
 
 class Clock(Protocol):

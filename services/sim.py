@@ -16,24 +16,15 @@ import time
 
 import numpy as np
 
+from .clock import speed_arg
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .health import Health
 from .keys import Keys, Rejects, encode
 
-__all__ = ["CONTROL_HZ", "main", "parse_speed"]
+__all__ = ["CONTROL_HZ", "main"]
 
 
 CONTROL_HZ = 20.0  # control steps per sim second
-
-
-def parse_speed(text: str) -> float | None:
-    """``--speed``: a positive number of sim seconds per wall second, or ``max`` (None)."""
-    if text == "max":
-        return None
-    v = float(text)
-    if not v > 0:
-        raise ValueError(text)
-    return v
 
 
 def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10) -> None:
@@ -71,7 +62,7 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
                  camera_every)
 
         def act() -> None:
-            env.step(np.r_[arm, gripper, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+            env.step(u.action(arm, gripper))
 
         def publish_frame() -> None:
             nonlocal frames
@@ -156,12 +147,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     add_config_arguments(ap)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--speed", default="1", metavar="X|max",
+    ap.add_argument("--speed", type=speed_arg, default=1.0, metavar="X|max",
                     help="sim seconds per wall second (default 1: real time; max: as fast as the machine allows)")
     ap.add_argument("--camera-every", type=int, default=10, help="control steps between head-camera frames")
     args = ap.parse_args()
-    try:
-        speed = parse_speed(args.speed)
-    except ValueError:
-        ap.error(f"--speed: a number > 0 or max, not {args.speed!r}")
-    main(config_from_args(args), args.ns, args.seed, speed, args.camera_every)
+    main(config_from_args(args), args.ns, args.seed, args.speed, args.camera_every)

@@ -31,7 +31,7 @@ def settle(env, steps: int = 5) -> None:
     from sim.keydoor import env as kd
 
     for _ in range(steps):
-        env.step(np.r_[kd.ARM_CLEAR, 1.0, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        env.step(env.unwrapped.action(kd.ARM_CLEAR, 1.0))
 
 
 def test_env_predicates_follow_the_scene(env):
@@ -117,11 +117,11 @@ def test_each_skill_on_seeded_scenes(env, seed):
     expect = {"StackKey": "KeyStacked", "MoveKeyDoorPassive": "KeyDoorPassive", "MovePrizePassive": "PrizePassive"}
     for skill, pred in expect.items():
         f = u.capture_head()
-        plan = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
+        plan, _t = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
         from planners.fetch.motion import interpolate
 
         for arm, g in interpolate(kin.arm(), plan.waypoints):
-            env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+            env.step(env.unwrapped.action(arm, g))
         settle(env, 15)
         assert bool(u.evaluate()[pred][0]), f"{skill} did not make {pred} true"
 
@@ -141,11 +141,11 @@ def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     f = u.capture_head()
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
     driver.run("Action_KeyStacked", plan_skill(kin, "StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic),
-                                               kd.ARM_CLEAR))
+                                               kd.ARM_CLEAR)[0])
     down = driver.check_at - 30  # mid-descent, gripper still open
     for _ in range(down):
         arm, g = driver.next()
-        env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        env.step(env.unwrapped.action(arm, g))
     low = kin.ee_pose()
     assert low.p[2] < HOVER - 0.05
     driver.retreat()

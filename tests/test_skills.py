@@ -38,7 +38,7 @@ def test_a_box_is_grasped_square_to_its_faces():
 
 def test_stack_key_puts_the_key_on_the_door_centre_turned_to_its_faces():
     """StackKey: the key from the table (tips just above it), onto the door's centre, faces aligned."""
-    t = skill_targets("StackKey", {"key": det("key", -0.45, 0.05, yaw=0.2), "door": det("door", -0.40, -0.1, yaw=-0.3)})
+    t = skill_targets("StackKey", {"key": det("key", -0.45, 0.05, yaw=0.2), "door": det("door", -0.40, -0.1, yaw=-0.3)})[0]
     assert (t.drop.x, t.drop.y) == (-0.40, -0.1)
     turn = (t.drop.yaw - t.pick.yaw) % (np.pi / 2)
     assert min(abs(turn - ((-0.3 - 0.2) % (np.pi / 2))), np.pi / 2 - abs(turn - ((-0.3 - 0.2) % (np.pi / 2)))) < 1e-9
@@ -52,13 +52,15 @@ def test_stack_carry_grips_the_door_along_the_axis_where_the_key_is_centred():
     pads reach beside the key; the expected grip is the door's width, not the key's."""
     door = det("door", -0.45, 0.0, yaw=0.0)
     key = det("key", -0.45 + 0.008, 0.001, top=0.09)  # 8 mm off along x
-    t = skill_targets("MoveKeyDoorPassive", {"key": key, "door": door})
+    ts = skill_targets("MoveKeyDoorPassive", {"key": key, "door": door})
+    t = ts[0]
     assert (t.pick.x, t.pick.y) == (door.x, door.y)
     assert abs(closing_axis(t.pick.yaw) @ np.array([1.0, 0.0])) < 1e-6  # closes along y, the key's 1 mm
     door_top = 2 * BLOCKS["door"].half[2]
     assert t.pick_z + 0.029 > door_top + 0.02  # the pads reach 2 cm up beside the key
     assert t.grip[0] > BLOCKS["key"].half[0]  # gripping only the key would read as a miss
     assert t.grip[1] < OPEN_HALF
+    assert abs(abs(ts[1].pick.yaw - t.pick.yaw) - np.pi) < 1e-9  # next: the same grasp, the hand turned half round
 
 
 def test_a_skill_that_cannot_see_its_block_says_which():
@@ -95,7 +97,7 @@ class _Driver:
 def _planner(monkeypatch, view, clock):
     import planners.fetch.planner as fp
 
-    monkeypatch.setattr(fp, "plan_pick_place", lambda *a, **k: fp.Plan([], 0))
+    monkeypatch.setattr(fp, "plan_skill", lambda kin, skill, seen, clear: (fp.Plan([], 0), skill_targets(skill, seen)[0]))
     errors: dict[str, str] = {}
     d = _Driver()
     p = fp.SkillPlanner("Action_KeyStacked", d, view, errors, clock, retries=1)

@@ -24,7 +24,7 @@ from perception.keydoor import propositions_from
 from sim.keydoor.layout import TABLE_Z
 
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
-from .skills import HOVER, SKILLS, Plan, SkillError, plan_pick_place, skill_targets
+from .skills import HOVER, SKILLS, Plan, SkillError, plan_skill
 
 __all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "View", "planners_for", "retime"]
 
@@ -215,8 +215,7 @@ class SkillPlanner:
             return
         self.attempts += 1
         try:
-            t = skill_targets(self.skill, dict(view.dets))
-            plan = plan_pick_place(self.driver.kin, t.pick, t.pick_z, t.drop, t.drop_z, self.driver.clear, t.grip)
+            plan, t = plan_skill(self.driver.kin, self.skill, dict(view.dets), self.driver.clear)
         except SkillError as exc:
             self._fail(str(exc))
             return

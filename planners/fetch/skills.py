@@ -17,10 +17,11 @@ from sim.keydoor.layout import BLOCKS, PASSIVE, TABLE_Z
 
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, down_pose
 
-__all__ = ["SKILLS", "Place", "Plan", "SkillError", "Targets", "finger_room", "grasp_yaw", "plan_pick_place", "plan_skill",
+__all__ = ["SKILLS", "Place", "Plan", "SkillError", "Targets", "finger_room", "grasp_yaw", "grasp_yaws", "plan_pick_place", "plan_skill",
            "skill_targets"]
 
 HOVER = 0.18  # gripper height above the table while carrying
+HOVERS = (HOVER, 0.14, 0.11)  # lower approach heights, for the far side of the table (out of reach at 18 cm)
 # The finger pads span from 3.1 cm below the gripper link (the TCP) to 2.9 cm above it, and
 # each pad's inner face sits at the finger joint's value from the gripper's centre line.
 PAD_BELOW, PAD_ABOVE = 0.031, 0.029
@@ -70,27 +71,27 @@ class Targets:
 
 
 def plan_pick_place(kin: ArmKinematics, pick: Place, pick_z: float, drop: Place, drop_z: float,
-                    clear: np.ndarray, grip: tuple[float, float] = (0.004, OPEN_HALF)) -> Plan:
+                    clear: np.ndarray, grip: tuple[float, float] = (0.004, OPEN_HALF), hover: float = HOVER) -> Plan:
     """Waypoints that carry the object at ``pick`` (gripper at height ``pick_z``) to ``drop``."""
     seed = kin.arm()
-    hover_pick = kin.ik(down_pose(pick.x, pick.y, HOVER, pick.yaw), seed)
+    hover_pick = kin.ik(down_pose(pick.x, pick.y, hover, pick.yaw), seed)
     if hover_pick is None:
         raise SkillError(f"no IK above the object at ({pick.x:.2f}, {pick.y:.2f})")
-    descend = kin.line(down_pose(pick.x, pick.y, HOVER, pick.yaw), down_pose(pick.x, pick.y, pick_z, pick.yaw),
+    descend = kin.line(down_pose(pick.x, pick.y, hover, pick.yaw), down_pose(pick.x, pick.y, pick_z, pick.yaw),
                        hover_pick, 6)
-    lift = kin.line(down_pose(pick.x, pick.y, pick_z, pick.yaw), down_pose(pick.x, pick.y, HOVER, pick.yaw),
+    lift = kin.line(down_pose(pick.x, pick.y, pick_z, pick.yaw), down_pose(pick.x, pick.y, hover, pick.yaw),
                     descend[-1] if descend else hover_pick, 6)
-    hover_drop = kin.ik(down_pose(drop.x, drop.y, HOVER, drop.yaw), lift[-1] if lift else hover_pick)
+    hover_drop = kin.ik(down_pose(drop.x, drop.y, hover, drop.yaw), lift[-1] if lift else hover_pick)
     if not descend or not lift or hover_drop is None:
         raise SkillError("no straight-line IK for the approach")
     near = drop_z + 0.02  # the last 2 cm slowly: the object touches down gently
-    lower = kin.line(down_pose(drop.x, drop.y, HOVER, drop.yaw), down_pose(drop.x, drop.y, near, drop.yaw),
+    lower = kin.line(down_pose(drop.x, drop.y, hover, drop.yaw), down_pose(drop.x, drop.y, near, drop.yaw),
                      hover_drop, 5)
     last = kin.line(down_pose(drop.x, drop.y, near, drop.yaw), down_pose(drop.x, drop.y, drop_z, drop.yaw),
                     lower[-1], 1) if lower else None
     if not lower or not last:
         raise SkillError(f"no IK to place at ({drop.x:.2f}, {drop.y:.2f})")
-    raise_ = kin.line(down_pose(drop.x, drop.y, drop_z, drop.yaw), down_pose(drop.x, drop.y, HOVER, drop.yaw),
+    raise_ = kin.line(down_pose(drop.x, drop.y, drop_z, drop.yaw), down_pose(drop.x, drop.y, hover, drop.yaw),
                       last[0], 4)
     wps = [Waypoint(hover_pick, GRIPPER_OPEN, 60)]
     wps += [Waypoint(q, GRIPPER_OPEN, 8) for q in descend]
@@ -132,12 +133,18 @@ def finger_room(x: float, y: float, yaw: float, obstacles: list[tuple[float, flo
     return room
 
 
-def grasp_yaw(target, obstacles: list[tuple[float, float, float]], box: bool) -> float:
-    """The gripper yaw for picking ``target`` (a detection): fingers square to a box's faces,
-    on whichever of its two axes leaves the fingers the most room from ``obstacles``; any yaw
-    (in 15° steps) for a cylinder."""
+def grasp_yaws(target, obstacles: list[tuple[float, float, float]], box: bool) -> list[float]:
+    """Gripper yaws for picking ``target`` (a detection), best first: fingers square to a box's
+    faces (either axis), any yaw in 15° steps for a cylinder, ranked by the room the open
+    fingers leave to ``obstacles`` (then the smaller turn)."""
     cands = [target.yaw, target.yaw + np.pi / 2] if box else list(np.linspace(-np.pi / 2, np.pi / 2, 12, endpoint=False))
-    return _fold(max(cands, key=lambda c: (round(finger_room(target.x, target.y, c, obstacles), 3), -abs(_fold(c)))))
+    cands = [_fold(c) for c in cands]
+    return sorted(cands, key=lambda c: (-round(finger_room(target.x, target.y, c, obstacles), 3), abs(c)))
+
+
+def grasp_yaw(target, obstacles: list[tuple[float, float, float]], box: bool) -> float:
+    """The best of :func:`grasp_yaws`."""
+    return grasp_yaws(target, obstacles, box)[0]
 
 
 def _footprint(d, name: str) -> tuple[float, float, float]:
@@ -146,8 +153,16 @@ def _footprint(d, name: str) -> tuple[float, float, float]:
     return d.x, d.y, float(np.hypot(hx, hy)) if BLOCKS[name].shape == "box" else hx
 
 
-def skill_targets(skill: str, seen: dict) -> Targets:
-    """Grasp and put-down from perceived blocks ``seen`` (never ground truth).
+def _with_flips(ts: list[Targets]) -> list[Targets]:
+    """Each grasp, then the same grasp with the hand turned half round (the fingers are
+    symmetric, the arm's joints are not: one of the two may be out of reach)."""
+    flipped = [Targets(Place(t.pick.x, t.pick.y, t.pick.yaw + np.pi), t.pick_z,
+                       Place(t.drop.x, t.drop.y, t.drop.yaw + np.pi), t.drop_z, t.grip) for t in ts]
+    return [x for pair in zip(ts, flipped) for x in pair]
+
+
+def skill_targets(skill: str, seen: dict) -> list[Targets]:
+    """Grasps and put-downs from perceived blocks ``seen`` (never ground truth), best first.
 
     - StackKey: the key from the table (fingers square to its faces, on the axis that keeps
       them off the door and the prize), put on the door's centre turned to the door's faces;
@@ -165,12 +180,12 @@ def skill_targets(skill: str, seen: dict) -> Targets:
     if skill == "StackKey":
         k, d = seen["key"], seen["door"]
         others = [_footprint(seen[n], n) for n in seen if n != "key"]
-        yaw = grasp_yaw(k, others, box=True)
         turn = (d.yaw - k.yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4  # key's faces onto the door's
         support = float(np.clip(d.top, 0.8 * door_h, 1.2 * door_h))
         half = BLOCKS["key"].half[0]
-        return Targets(Place(k.x, k.y, yaw), table_grasp, Place(d.x, d.y, _fold(yaw + turn)),
-                       support + (table_grasp - TABLE_Z) + PLACE_CLEAR, (half - 0.006, half + 0.010))
+        return _with_flips([Targets(Place(k.x, k.y, y), table_grasp, Place(d.x, d.y, _fold(y + turn)),
+                                    support + (table_grasp - TABLE_Z) + PLACE_CLEAR, (half - 0.006, half + 0.010))
+                            for y in grasp_yaws(k, others, box=True)])
     if skill == "MoveKeyDoorPassive":
         k = seen["key"]
         d = seen.get("door")
@@ -178,32 +193,37 @@ def skill_targets(skill: str, seen: dict) -> Targets:
             d = k
         top = float(np.clip(k.top - 2 * BLOCKS["key"].half[2], 0.8 * door_h, 1.2 * door_h))
         pick_z = top - 0.005
-        # of the door's two face axes, the one along which the key sits most centred
-        cands = [d.yaw, d.yaw + np.pi / 2]
         off = np.array([k.x - d.x, k.y - d.y])
         others = [_footprint(seen[n], n) for n in seen if n not in ("key", "door")]
 
-        def score(c: float) -> tuple[float, float]:
+        def score(c: float) -> tuple[float, float]:  # room for the fingers, then the key most centred
             along = abs(float(off @ np.array([-np.sin(c), np.cos(c)])))
-            return (round(min(finger_room(d.x, d.y, c, others), 0.02), 3), -along)
+            return (-round(min(finger_room(d.x, d.y, c, others), 0.02), 3), along)
 
-        yaw = _fold(max(cands, key=score))
         half = BLOCKS["door"].half[0]
-        return Targets(Place(d.x, d.y, yaw), pick_z, Place(*PASSIVE_KEYDOOR, yaw), TABLE_Z + (pick_z - TABLE_Z) + PLACE_CLEAR,
-                       (half - 0.006, half + 0.010))
+        yaws = sorted((_fold(d.yaw), _fold(d.yaw + np.pi / 2)), key=score)
+        return _with_flips([Targets(Place(d.x, d.y, y), pick_z, Place(*PASSIVE_KEYDOOR, y),
+                                    TABLE_Z + (pick_z - TABLE_Z) + PLACE_CLEAR, (half - 0.006, half + 0.010))
+                            for y in yaws])
     p = seen["prize"]
     others = [_footprint(seen[n], n) for n in seen if n != "prize"]
-    yaw = grasp_yaw(p, others, box=False)
     half = BLOCKS["prize"].half[0]
-    return Targets(Place(p.x, p.y, yaw), table_grasp, Place(*PASSIVE_PRIZE, yaw), table_grasp + PLACE_CLEAR,
-                   (half - 0.006, half + 0.010))
+    return _with_flips([Targets(Place(p.x, p.y, y), table_grasp, Place(*PASSIVE_PRIZE, y), table_grasp + PLACE_CLEAR,
+                                (half - 0.006, half + 0.010)) for y in grasp_yaws(p, others, box=False)])
 
 
-def plan_skill(kin: ArmKinematics, skill: str, seen: dict, clear: np.ndarray) -> Plan:
-    """The whole plan of ``skill`` from perceived blocks: :func:`skill_targets`, then
-    :func:`plan_pick_place`. :class:`SkillError` when it cannot see or reach."""
-    t = skill_targets(skill, seen)
-    return plan_pick_place(kin, t.pick, t.pick_z, t.drop, t.drop_z, clear, t.grip)
+def plan_skill(kin: ArmKinematics, skill: str, seen: dict, clear: np.ndarray) -> tuple[Plan, Targets]:
+    """The plan of ``skill`` from perceived blocks: the first of :func:`skill_targets` that
+    :func:`plan_pick_place` can reach, and those targets. :class:`SkillError` when it cannot
+    see, or reach none of them."""
+    why = ""
+    for t in skill_targets(skill, seen):
+        for hover in HOVERS:
+            try:
+                return plan_pick_place(kin, t.pick, t.pick_z, t.drop, t.drop_z, clear, t.grip, hover), t
+            except SkillError as exc:
+                why = str(exc)
+    raise SkillError(f"{skill}: no grasp within reach ({why})")
 
 
 SKILLS = {

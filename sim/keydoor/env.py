@@ -27,6 +27,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
 
+from .perturb import Perturbation
 from .layout import (
     ACTIVE,
     BLOCKS,
@@ -117,6 +118,9 @@ class FetchKeyDoorEnv(BaseEnv):
     agent: FetchKeyDoorAgent
 
     def __init__(self, *args: Any, robot_uids: str = "fetch_keydoor", **kwargs: Any) -> None:
+        self.perturbation = Perturbation()
+        self._built_sizes: dict[str, tuple[float, float, float]] | None = None
+        self.head_pan, self.head_tilt = HEAD_PAN, HEAD_TILT
         kwargs.setdefault("sim_backend", "physx_cpu")
         kwargs.setdefault("render_backend", "cpu")
         kwargs.setdefault("control_mode", "pd_joint_pos")
@@ -139,14 +143,17 @@ class FetchKeyDoorEnv(BaseEnv):
         self.table_scene = TableSceneBuilder(env=self, robot_init_qpos_noise=0)
         self.table_scene.build()
         self.blocks = {}
+        self.half = {n: self.perturbation.half(n) for n in BLOCKS}  # this scene's block sizes
         for name, spec in BLOCKS.items():
+            half = self.half[name]
             if spec.shape == "cylinder":
-                b = actors.build_cylinder(self.scene, radius=spec.half[0], half_length=spec.half[2], color=spec.color,
+                b = actors.build_cylinder(self.scene, radius=half[0], half_length=half[2], color=spec.color,
                                           name=name, body_type="dynamic", initial_pose=sapien.Pose(p=[0, 0, 1]))
             else:
-                b = actors.build_box(self.scene, half_sizes=list(spec.half), color=spec.color, name=name,
+                b = actors.build_box(self.scene, half_sizes=list(half), color=spec.color, name=name,
                                      body_type="dynamic", initial_pose=sapien.Pose(p=[0, 0, 1]))
             self.blocks[name] = b
+        self._built_sizes = dict(self.half)
         for region, color in ((ACTIVE, [0.85, 0.85, 0.8, 1]), (PASSIVE, [0.55, 0.8, 0.55, 1])):
             self._mark(region, color)
 
@@ -158,21 +165,55 @@ class FetchKeyDoorEnv(BaseEnv):
         b.initial_pose = sapien.Pose(p=[(r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2, TABLE_Z + 0.0005])
         b.build_kinematic(name=f"region-{r.name}")
 
+    def perturb(self, p: Perturbation) -> None:
+        """Use ``p`` from the next reset on (block sizes: that reset rebuilds the scene)."""
+        self.perturbation = p
+
+    def reset(self, *args: Any, seed=None, options: dict | None = None):
+        options = dict(options or {})
+        if {n: self.perturbation.half(n) for n in BLOCKS} != self._built_sizes and self._built_sizes is not None:
+            options["reconfigure"] = True  # other block sizes: build the scene anew
+        return super().reset(*args, seed=seed, options=options)
+
+    def _apply_physics(self) -> None:
+        """The perturbation's friction and mass on every block."""
+        p = self.perturbation
+        for b in self.blocks.values():
+            comp = b._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            if not hasattr(b, "_nominal"):
+                m0 = comp.collision_shapes[0].physical_material
+                b._nominal = (float(comp.mass), float(m0.static_friction), float(m0.dynamic_friction),
+                              float(m0.restitution))
+            mass, sf, df, rest = b._nominal
+            comp.set_mass(mass * p.mass)
+            mat = sapien.physx.PhysxMaterial(sf * p.friction, df * p.friction, rest)
+            for shape in comp.collision_shapes:
+                shape.set_physical_material(mat)
+
+    def action(self, arm: np.ndarray, gripper: float) -> np.ndarray:
+        """The full ``pd_joint_pos`` action: arm targets and gripper, the body held where this
+        scene keeps it (head pan/tilt, torso), the base still."""
+        return np.r_[arm, gripper, self.head_pan, self.head_tilt, TORSO, 0.0, 0.0].astype(np.float32)
+
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         self.table_scene.initialize(env_idx)
+        self._apply_physics()
+        p = self.perturbation
+        self.head_pan, self.head_tilt = HEAD_PAN + p.head[0], HEAD_TILT + p.head[1]
         rng = np.random.default_rng(int(self._episode_seed[0]) if hasattr(self, "_episode_seed") else None)
         placements = options.get("placements") or sample_placements(rng)
         for name, (x, y, yaw) in placements.items():
             self.set_block(name, x, y, yaw)
         qpos = self.agent.robot.get_qpos().clone()
         names = [j.name for j in self.agent.robot.get_active_joints()]
-        q = {"torso_lift_joint": TORSO, "head_tilt_joint": HEAD_TILT, "head_pan_joint": HEAD_PAN}
+        q = {"torso_lift_joint": TORSO, "head_tilt_joint": self.head_tilt, "head_pan_joint": self.head_pan}
         q.update(dict(zip(self.agent.arm_joint_names, ARM_CLEAR)))
         q.update({"l_gripper_finger_joint": 0.04, "r_gripper_finger_joint": 0.04})
         for k, v in q.items():
             qpos[..., names.index(k)] = float(v)
         self.agent.reset(qpos)
-        self.agent.robot.set_pose(sapien.Pose([-1.05, 0, -0.92]))
+        dx, dy, dyaw = p.base
+        self.agent.robot.set_pose(sapien.Pose([-1.05 + dx, dy, -0.92], euler2quat(0, 0, dyaw)))
 
     def capture_head(self) -> Frame:
         """Render the head camera now (the only rendering the task does)."""
@@ -220,7 +261,7 @@ class FetchKeyDoorEnv(BaseEnv):
     def set_block(self, name: str, x: float, y: float, yaw: float = 0.0, z: float | None = None) -> None:
         """Put a block at (x, y) resting on the table (or at height ``z``) with a yaw."""
         spec = BLOCKS[name]
-        zz = TABLE_Z + spec.half[2] if z is None else z
+        zz = TABLE_Z + self.half[name][2] if z is None else z
         q = euler2quat(0, 0, yaw)
         if spec.shape == "cylinder":  # ManiSkill's cylinders lie along x: stand it up
             q = qmult(q, euler2quat(0, -np.pi / 2, 0))
