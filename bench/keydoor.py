@@ -72,15 +72,17 @@ class Job:
 
 
 def jobs(n: int, perturbed: int, moves: int, skills: int) -> list[Job]:
-    out = []
+    """Every run, interleaved across the cells: a run stopped early still has every cell."""
+    cells: list[list[Job]] = []
     for mode in ("bt", "baseline"):
-        out += [Job("undisturbed", mode, s) for s in range(1, n + 1)]
-        out += [Job("perturbed", mode, 10000 + p, p) for p in range(1, perturbed + 1)]
+        cells.append([Job("undisturbed", mode, s) for s in range(1, n + 1)])
+        cells.append([Job("perturbed", mode, 10000 + p, p) for p in range(1, perturbed + 1)])
         for kind in ("move-key", "move-door"):
-            out += [Job("moves", mode, 20000 + s, None, f"key:{kind}") for s in range(1, moves + 1)]
+            cells.append([Job("moves", mode, 20000 + s, None, f"key:{kind}") for s in range(1, moves + 1)])
     for skill in ("StackKey", "MoveKeyDoorPassive", "MovePrizePassive"):
-        out += [Job("skill", skill, 30000 + s, s if s % 2 else None) for s in range(1, skills + 1)]
-    return out
+        cells.append([Job("skill", skill, 30000 + s, s if s % 2 else None) for s in range(1, skills + 1)])
+    longest = max(len(c) for c in cells)
+    return [c[i] for i in range(longest) for c in cells if i < len(c)]
 
 
 def _skill_alone(env, job: Job) -> dict:

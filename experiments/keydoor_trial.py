@@ -50,12 +50,10 @@ class TrialSummary:
 
 
 def make_env():
-    """The FetchKeyDoor-v1 env (importing sim.keydoor.env registers it)."""
-    import gymnasium as gym
+    """The FetchKeyDoor-v1 env (sim/keydoor/env.py)."""
+    from sim.keydoor.env import make_env as make
 
-    import sim.keydoor.env  # noqa: F401 - registers FetchKeyDoor-v1
-
-    return gym.make("FetchKeyDoor-v1", num_envs=1)
+    return make()
 
 
 class _Video:

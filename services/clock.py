@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
-__all__ = ["Clock", "SimClock", "SimTime", "WallClock", "speed_arg"]
+__all__ = ["Clock", "Pacer", "SimClock", "SimTime", "WallClock", "speed_arg"]
 
 
 def speed_arg(text: str) -> float | None:
@@ -131,3 +131,24 @@ class WallClock:
 
     def close(self) -> None:
         pass
+
+
+class Pacer:
+    """Keeps a stepping loop at ``speed`` sim seconds per wall second (None: no waiting), for
+    ``hz`` steps per sim second; a step that took too long is not made up with a burst."""
+
+    def __init__(self, speed: float | None, hz: float, wall: Callable[[], float] = time.monotonic) -> None:
+        self.period = 0.0 if speed is None else 1.0 / (speed * hz)
+        self.wall = wall
+        self.next = wall()
+
+    def wait(self, stop) -> None:
+        """After one step: sleep (on ``stop``) until the next one is due."""
+        if not self.period:
+            return
+        self.next += self.period
+        delay = self.next - self.wall()
+        if delay > 0:
+            stop.wait(delay)
+        else:
+            self.next = self.wall()

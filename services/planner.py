@@ -32,6 +32,7 @@ __all__ = ["ARM_CLEAR", "main"]
 # sim.keydoor.env.ARM_CLEAR (importing that module costs seconds of mani_skill imports;
 # tests/test_stack_units.py checks the copy).
 ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
+HELD_OPENING = 0.035  # finger joint (m) below which a planner that starts finds the gripper closed
 RETRIES = 3  # re-plans a skill may make per goal (a goal may ask for fewer: the baseline asks for 0)
 
 
@@ -40,7 +41,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     import zenoh
 
     from perception.keydoor import Detection
-    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics
     from planners.fetch.planner import ArmDriver, SkillPlanner, View
     from planners.fetch.skills import SKILLS
 
@@ -110,8 +111,9 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 if latest is not None:
                     busy = True
                     kin.set_state(latest["names"], latest["qpos"], latest["root"])
-                    if not have_joints:
-                        driver.target = kin.arm()  # hold where the arm is (a restart mid-action)
+                    if not have_joints:  # a restart mid-action: hold where the arm is, the grip as it is
+                        driver.target = kin.arm()
+                        driver.gripper = GRIPPER_CLOSED if float(np.mean(kin.qpos()[-2:])) < HELD_OPENING else GRIPPER_OPEN
                         have_joints = True
                     step, sim_t = latest["step"], float(latest["t"])
                     n = 1 if last_step is None or not 0 < step - last_step <= 50 else step - last_step

@@ -12,135 +12,143 @@ queryable, drained in the step loop so the env is only touched from one thread) 
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-from .clock import speed_arg
+from .clock import Pacer, speed_arg
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .health import Health
 from .keys import Keys, Rejects, encode
 
-__all__ = ["CONTROL_HZ", "main"]
+__all__ = ["CONTROL_HZ", "KeydoorSim", "main"]
 
 
 CONTROL_HZ = 20.0  # control steps per sim second
 
 
+class KeydoorSim:
+    """The sim's work without Zenoh: the env, the held joint command, control requests and the
+    messages of one step (what the main loop publishes)."""
+
+    def __init__(self, env, seed: int, speed: float | None) -> None:
+        from sim.keydoor import env as kd
+
+        self.env, self.u, self.seed, self.speed = env, env.unwrapped, seed, speed
+        self.clear = np.array(kd.ARM_CLEAR, dtype=float)
+        self.arm, self.gripper = self.clear.copy(), 1.0
+        self.step, self.frames = 0, 0
+        self.events: list[str] = []
+        self.names = [j.name for j in self.u.agent.robot.get_active_joints()]
+        env.reset(seed=seed)
+        for _ in range(5):  # let the scene settle
+            env.step(self.u.action(self.arm, self.gripper))
+
+    @property
+    def t(self) -> float:
+        return self.step / CONTROL_HZ
+
+    def command(self, msg: dict) -> None:
+        """The planners' newest joint command, held until the next one."""
+        self.arm = np.asarray(msg["arm"], dtype=float)
+        self.gripper = float(np.clip(msg["gripper"], -1.0, 1.0))
+
+    def control(self, msg: dict) -> tuple[bool, str]:
+        """``reset`` (seed), ``disturb`` (kind), ``state``: (done, what happened)."""
+        from sim.keydoor.disturb import parse_disturbance
+
+        if msg["op"] == "reset":
+            self.env.reset(seed=int(msg.get("seed", self.seed)))
+            self.arm, self.gripper = self.clear.copy(), 1.0
+            self.events.append(f"step {self.step}: reset seed {msg.get('seed', self.seed)}")
+            return True, self.events[-1]
+        if msg["op"] == "disturb":
+            try:
+                d = parse_disturbance(f"@0:{msg['kind']}", seed=int(msg.get("seed", self.seed)))
+            except (ValueError, KeyError) as exc:
+                return False, str(exc)
+            self.events.append(d.apply(self.u, self.step))
+            return True, self.events[-1]
+        return True, "state"
+
+    def advance(self) -> None:
+        """One control step."""
+        self.env.step(self.u.action(self.arm, self.gripper))
+        self.step += 1
+
+    def joints(self) -> dict:
+        qpos = self.u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
+        root = self.u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
+        return dict(step=self.step, t=self.t, names=self.names, qpos=[float(x) for x in qpos],
+                    root=[float(x) for x in root])
+
+    def camera(self) -> dict:
+        """The head camera now, with the robot's self-filter flag."""
+        f = self.u.capture_head()
+        h, w = f.depth.shape
+        self.frames += 1
+        return dict(seq=self.frames - 1, t=self.t, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
+                    depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
+                    intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
+                    arm_in_view=bool(self.u.arm_in_view(f)))
+
+    def state(self) -> dict:
+        """Ground truth (tests and scoring only)."""
+        poses = self.u.block_poses()
+        return dict(step=self.step, t=self.t, blocks={n: [float(x) for x in p] for n, p in poses.items()},
+                    predicates={k: bool(v[0]) for k, v in self.u.evaluate().items()})
+
+
 def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10) -> None:
     import zenoh
 
-    from experiments.keydoor_trial import make_env
-    from sim.keydoor import env as kd
-    from sim.keydoor.disturb import Disturbance, parse_disturbance
+    from sim.keydoor.env import make_env
 
     log = setup_logging("sim")
     zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
-    env = make_env()
-    env.reset(seed=seed)
-    u = env.unwrapped
-    names = [j.name for j in u.agent.robot.get_active_joints()]
-    rejects = Rejects(log)
-    arm = np.array(kd.ARM_CLEAR, dtype=float)
-    gripper = 1.0
-    step = 0
-    frames = 0
-    events: list[str] = []
+    keys, stop, rejects = Keys(ns), Stop(), Rejects(log)
+    sim = KeydoorSim(make_env(), seed, speed)
     with zenoh.open(conf) as session:
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
-        cam_pub = session.declare_publisher(keys.camera("head"))
-        clock_pub = session.declare_publisher(keys.sim_clock)
-        joints_pub = session.declare_publisher(keys.sim_joints)
-        state_pub = session.declare_publisher(keys.sim_state)
+        pubs = {k: session.declare_publisher(key) for k, key in (("camera", keys.camera("head")), ("clock", keys.sim_clock),
+                                                                  ("joints", keys.sim_joints), ("state", keys.sim_state))}
         token = session.liveliness().declare_token(keys.alive("sim", "keydoor"))
         health = Health(session, keys, "sim", "keydoor", rejects)
         log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps", seed,
                  "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
                  camera_every)
-
-        def act() -> None:
-            env.step(u.action(arm, gripper))
-
-        def publish_frame() -> None:
-            nonlocal frames
-            f = u.capture_head()
-            h, w = f.depth.shape
-            cam_pub.put(encode(
-                "camera", seq=frames, t=step / CONTROL_HZ, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
-                depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
-                intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
-                arm_in_view=bool(u.arm_in_view(f))))
-            health.sent("camera")
-            health.sent("state")
-            frames += 1
-            poses = u.block_poses()
-            state_pub.put(encode("state", step=step, t=step / CONTROL_HZ,
-                                 blocks={n: [float(x) for x in p] for n, p in poses.items()},
-                                 predicates={k: bool(v[0]) for k, v in u.evaluate().items()}))
-
-        def serve(query) -> None:
-            nonlocal step, arm, gripper
-            health.got("control")
-            with query:
-                msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
-                if msg is None:
-                    query.reply(keys.sim_control, encode("control_reply", ok=False, msg="malformed control request"))
-                    return
-                if msg["op"] == "reset":
-                    env.reset(seed=int(msg.get("seed", seed)))
-                    arm, gripper = np.array(kd.ARM_CLEAR, dtype=float), 1.0
-                    events.append(f"step {step}: reset seed {msg.get('seed', seed)}")
-                    text = events[-1]
-                elif msg["op"] == "disturb":
-                    try:
-                        d: Disturbance = parse_disturbance(f"@0:{msg['kind']}", seed=int(msg.get("seed", seed)))
-                    except ValueError as exc:
-                        query.reply(keys.sim_control, encode("control_reply", ok=False, msg=str(exc)))
-                        return
-                    text = d.apply(u, step)
-                    events.append(text)
-                else:
-                    text = "state"
-                log.info("control: %s", text)
-                query.reply(keys.sim_control, encode("control_reply", ok=True, msg=text, events=events[-20:]))
-
-        for _ in range(5):  # let the scene settle
-            act()
-        period = 0.0 if speed is None else 1.0 / (speed * CONTROL_HZ)
-        next_t = time.monotonic()
+        pace = Pacer(speed, CONTROL_HZ)
         try:
             while not stop:
                 while (q := control.try_recv()) is not None:
-                    serve(q)
-                latest = health.latest(cmd_sub, "cmd")  # the planners' newest valid command
-                if latest is not None:
-                    arm = np.asarray(latest["arm"], dtype=float)
-                    gripper = float(np.clip(latest["gripper"], -1.0, 1.0))
-                act()
-                step += 1
-                clock_pub.put(encode("clock", step=step, t=step / CONTROL_HZ, speed=speed))
-                qpos = u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
-                root = u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
-                joints_pub.put(encode("joints", step=step, t=step / CONTROL_HZ, names=names,
-                                      qpos=[float(x) for x in qpos], root=[float(x) for x in root]))
+                    _serve(q, sim, keys, rejects, health, log)
+                if (latest := health.latest(cmd_sub, "cmd")) is not None:
+                    sim.command(latest)
+                sim.advance()
+                for kind, msg in (("clock", dict(step=sim.step, t=sim.t, speed=speed)), ("joints", sim.joints())):
+                    pubs[kind].put(encode(kind, **msg))
                 health.sent("joints")
-                if step % camera_every == 0:
-                    publish_frame()
-                if period:
-                    next_t += period
-                    delay = next_t - time.monotonic()
-                    if delay > 0:
-                        stop.wait(delay)
-                    else:
-                        next_t = time.monotonic()  # rendering took longer than a period: do not burst
+                if sim.step % camera_every == 0:
+                    for kind in ("camera", "state"):
+                        pubs[kind].put(encode(kind, **getattr(sim, kind)()))
+                        health.sent(kind)
+                pace.wait(stop)
         finally:
             health.close()
             token.undeclare()
-            env.close()
-    log.info("sim stopped after %d steps, %d frames", step, frames)
+            sim.env.close()
+    log.info("sim stopped after %d steps, %d frames", sim.step, sim.frames)
+
+
+def _serve(query, sim: KeydoorSim, keys: Keys, rejects: Rejects, health: Health, log) -> None:
+    """One ``sim/control`` query (always answered)."""
+    health.got("control")
+    with query:
+        msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
+        ok, text = sim.control(msg) if msg is not None else (False, "malformed control request")
+        if ok:
+            log.info("control: %s", text)
+        query.reply(keys.sim_control, encode("control_reply", ok=ok, msg=text, events=sim.events[-20:]))
 
 
 if __name__ == "__main__":

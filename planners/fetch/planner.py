@@ -31,6 +31,7 @@ __all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "View", "planners_for", "r
 STRATEGIES = ("direct", "gentle")
 GENTLE = 1.6  # the "gentle" back end moves through the same waypoints 1.6× slower (less swing at the grasp)
 EMPTY_GRIP = 0.004  # finger joint opening (m) below which a closed gripper holds nothing
+PUT_DOWN_Z = 0.05  # gripper height at which a retreat lets go of what it holds (a block's drop ≤ 1.5 cm)
 
 
 @dataclass(slots=True)
@@ -105,9 +106,29 @@ class ArmDriver:
         self.check_at = None
         self.owner = None
 
+    def put_down(self, start: np.ndarray) -> list[Waypoint]:
+        """With the gripper closed (holding something, or so a restarted planner must assume):
+        straight down to PUT_DOWN_Z, then open — nothing is let go of in mid-air."""
+        if self.gripper != GRIPPER_CLOSED:
+            return []
+        pose = self.kin.ee_pose(start)
+        if pose.p[2] <= TABLE_Z + PUT_DOWN_Z + 0.005:
+            return [Waypoint(np.asarray(start, dtype=float), GRIPPER_OPEN, 20)]
+        down = sapien.Pose(p=[float(pose.p[0]), float(pose.p[1]), TABLE_Z + PUT_DOWN_Z], q=pose.q)
+        qs = self.kin.line(pose, down, start, 4)
+        if not qs:
+            return []
+        return [Waypoint(q, GRIPPER_CLOSED, 10) for q in qs] + [Waypoint(qs[-1], GRIPPER_OPEN, 20)]
+
     def retreat(self) -> None:
-        """Abandon the current plan: up if low, then to the clear pose with the gripper open."""
-        self.queue = list(interpolate(self.target, self.lift(self.target) + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
+        """Abandon the current plan: put down what the gripper holds, up if low, then to the
+        clear pose with the gripper open."""
+        down = self.put_down(self.target)
+        here = down[-1].arm if down else self.target
+        gripper, self.gripper = self.gripper, (GRIPPER_OPEN if down else self.gripper)
+        up = self.lift(here)
+        self.gripper = gripper
+        self.queue = list(interpolate(self.target, down + up + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
         self.step_index = 0
         self.check_at = None
         self.owner = None

@@ -39,7 +39,7 @@ from .layout import (
     sample_placements,
 )
 
-__all__ = ["FetchKeyDoorAgent", "FetchKeyDoorEnv", "Frame", "HEAD_CAMERA"]
+__all__ = ["FetchKeyDoorAgent", "FetchKeyDoorEnv", "Frame", "HEAD_CAMERA", "make_env"]
 
 HEAD_CAMERA = "fetch_head"
 # Joint targets of the look-at-the-table pose: torso up, head tilted down, arm tucked to
@@ -293,3 +293,10 @@ class FetchKeyDoorEnv(BaseEnv):
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return torch.zeros(1)
+
+
+def make_env():
+    """A FetchKeyDoor-v1 env (one scene; CPU physics, the head camera rendered on demand)."""
+    import gymnasium as gym
+
+    return gym.make("FetchKeyDoor-v1", num_envs=1)
