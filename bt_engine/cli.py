@@ -116,7 +116,7 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     if args.output:
         p = Path(args.output)
         _write(p, data)
-        sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {args.construction} construction)\n")
+        sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {tree.construction} construction)\n")
     elif isinstance(data, bytes):
         if sys.stdout.isatty():
             raise LtlfbtError(f"refusing to write {args.format.upper()} bytes to a terminal; pass -o FILE")
@@ -177,7 +177,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
             m.action_t_task_max = {k: min(v, 30) for k, v in m.action_t_task_max.items()}
         from .compiler import compile_mission
 
-        compile_mission(m, args.construction)  # refuse early, with the grammar error
+        args.construction = compile_mission(m, args.construction).construction  # refuse early, with the grammar error
         upd, close = _progress(args.episodes, f"verify {m.name}", show)
         try:
             report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd)
@@ -185,6 +185,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
             close()
         out.write(f"{m.name} ({args.construction} construction, time limit {m.time_limit}, T_TaskMax {m.t_task_max}, θ {m.theta})\n")
     if args.random_missions:
+        args.construction = args.construction or "sound"
         per = max(1, args.episodes // args.random_missions) if args.mission is None else args.episodes
         upd, close = _progress(per * args.random_missions, "verify random missions", show)
         try:
@@ -362,8 +363,10 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--construction", choices=("sound", "paper"), default="sound",
-                   help="sound (default): repaired, every success satisfies the formula; paper: the literal tree")
+    p.add_argument("--construction", choices=("sound", "paper", "recover"), default=None,
+                   help="sound: repaired, every success satisfies the formula; paper: the literal tree; recover: "
+                   "sound, and a task that fails for want of an earlier task's postcondition has that task redone "
+                   "(default: the mission file's `construction`, else sound)")
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
     p.add_argument("--theta", type=int, metavar="N", help="max resets of each mission-level F (overrides the file)")
     p.add_argument("--time-limit", type=int, metavar="TICKS", help="mission time limit of δMission")
@@ -418,7 +421,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "  ltlfbt compile missions/keydoor.toml                      # Unicode tree\n"
         "  ltlfbt compile missions/keydoor.toml --format png -o kd.png\n"
         "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # open in Groot2\n"
-        "  ltlfbt compile missions/c2h.toml --construction paper"))
+        "  ltlfbt compile missions/c2h.toml --construction paper\n"
+        "  ltlfbt compile missions/keydoor.toml --construction recover   # ↺: what may be redone"))
     p.add_argument("mission", help=_MISSION_HELP)
     p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "json"), default="ascii",
                    help="output format (default: ascii)")
@@ -436,7 +440,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "examples:\n"
         "  ltlfbt verify missions/keydoor.toml --episodes 10000\n"
         "  ltlfbt verify missions/c2h.toml --episodes 5000 --construction paper --dump cex/\n"
-        "  ltlfbt verify --random-missions 200 --episodes 10000"))
+        "  ltlfbt verify --random-missions 200 --episodes 10000\n"
+        "  ltlfbt verify --random-missions 200 --episodes 10000 --construction recover"))
     p.add_argument("mission", nargs="?", help=_MISSION_HELP + " (optional with --random-missions)")
     p.add_argument("--episodes", type=int, default=1000, metavar="N", help="episodes to run (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")

@@ -1,6 +1,6 @@
 """Mission → behavior tree, per the paper (§4–5) with the repairs of docs/soundness.md.
 
-Two constructions:
+Three constructions:
 
 ``paper``
     The literal tree: δMission over the operator tree (∨ → Selector, ∧ → Parallel,
@@ -13,6 +13,9 @@ Two constructions:
     postcondition branch needs the holding constraint when reached mid-action; the G
     constraints of a finished task stay guarded; and a non-floating right operand of U is
     refused (no tree can keep the formula's promise there).
+``recover``
+    The sound tree whose δF re-open an earlier finished task when a later task fails
+    for want of that task's postcondition (bt_engine/recover.py, docs/soundness.md).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any, Literal
 from .errors import CompileError, MissionGrammarError
 from .formula import And, Atom, Const, Formula, Not, Or
 from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, Task, floating, iter_tasks
-from .mission import Mission
+from .mission import CONSTRUCTIONS, Mission
 from .nodes import (
     Action,
     Condition,
@@ -41,10 +44,11 @@ from .nodes import (
 from .printer import to_infix, to_prefix
 from .tree import BehaviorTree
 from ._deep import deep
+from .recover import RecoverFinally, RecoverTask, RecoveryLog, link
 
-__all__ = ["Construction", "compile_condition", "compile_mission", "condition_source"]
+__all__ = ["CONSTRUCTIONS", "Construction", "compile_condition", "compile_mission", "condition_source"]
 
-Construction = Literal["sound", "paper"]
+Construction = Literal["sound", "paper", "recover"]
 
 
 def condition_source(f: Formula) -> str:
@@ -163,7 +167,8 @@ class _Predicates:
 class _Builder:
     def __init__(self, mission: Mission, construction: Construction) -> None:
         self.m = mission
-        self.sound = construction == "sound"
+        self.sound = construction != "paper"
+        self.recover = construction == "recover"
         self.ctx = Context()
         self.pred = _Predicates()
         self.built_tasks: list[TaskDecorator] = []  # in build order, so a subtree's tasks are a slice
@@ -195,8 +200,11 @@ class _Builder:
         )
         until = Sequence("U", (cond(t.task_constraint, "TC"), Parallel("Action ∧ HC", (action, cond(t.holding, "HC")), ctx)), ctx)
         body = Selector("PPA", (post, Parallel("action branch", (pre, until), ctx)), ctx)
-        deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound,
-                             obligations=[pred(part) for part in g_parts] if sound else ())
+        if self.recover:
+            deco: TaskDecorator = RecoverTask(t.name, body, ctx, task=t, obligations=[pred(part) for part in g_parts])
+        else:
+            deco = TaskDecorator(t.name, body, ctx, task=t, sound=sound,
+                                 obligations=[pred(part) for part in g_parts] if sound else ())
         if guard is not None:
             guard.task = deco
         self.built_tasks.append(deco)
@@ -209,6 +217,8 @@ class _Builder:
         if isinstance(e, MFinally):
             first = len(self.built_tasks)
             child = self.mission(e.child)
+            if self.recover:
+                return RecoverFinally("F", child, ctx, self.m.theta, tasks=self.built_tasks[first:])
             return FinallyDecorator("F", child, ctx, self.m.theta, sound=sound,
                                     tasks=self.built_tasks[first:] if sound else [])
         if isinstance(e, MOr):
@@ -242,13 +252,15 @@ def _unanchored_until(m: Mission, e: MUntil) -> MissionGrammarError:
 
 
 @deep
-def compile_mission(mission: Mission | str, construction: Construction = "sound") -> BehaviorTree:
-    """The behavior tree for a mission (or mission text / file path)."""
+def compile_mission(mission: Mission | str, construction: Construction | None = None) -> BehaviorTree:
+    """The behavior tree for a mission (or mission text / file path); ``construction``
+    defaults to the mission file's ``construction``, else ``sound``."""
     from .mission import load_mission
 
     m = load_mission(mission) if not isinstance(mission, Mission) else mission
-    if construction not in ("sound", "paper"):
-        raise CompileError(f"unknown construction {construction!r}; use 'sound' or 'paper'")
+    construction = construction or m.construction or "sound"  # type: ignore[assignment]
+    if construction not in CONSTRUCTIONS:
+        raise CompileError(f"unknown construction {construction!r}; use 'sound', 'paper' or 'recover'")
     actions: dict[str, Task] = {}
     for t in iter_tasks(m.expr):
         prev = actions.get(t.action)
@@ -261,5 +273,8 @@ def compile_mission(mission: Mission | str, construction: Construction = "sound"
     b = _Builder(m, construction)
     root = MissionDecorator("mission", b.mission(m.expr), b.ctx, m.time_limit)
     tree = BehaviorTree(root, b.ctx, mission=m, construction=construction)
+    if b.recover:
+        tree.recovery = RecoveryLog()
+        link(root, tree.recovery)
     tree.stack_depth += b.pred.depth  # a condition nested n deep is n nested calls below its node
     return tree

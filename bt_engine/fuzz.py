@@ -5,7 +5,9 @@ A world holds the mission's propositions. Each tick, after the tree has ticked o
 current state: every proposition flips with its own probability; each running action
 makes its postcondition true with its own probability; a disturbance may undo the
 postcondition of some task. Random missions come straight from the productions M1–M8
-with random propositional conditions. A violation is a trace on which the root returned
+with random propositional conditions; with ``links`` some preconditions and task
+constraints also need the postcondition of a task ordered before them, which is what the
+``recover`` construction acts on. A violation is a trace on which the root returned
 SUCCESS but the formula does not hold; :func:`shrink` minimises one by replaying the tree.
 """
 
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 from .compiler import Construction, compile_condition, compile_mission
 from .errors import MissionGrammarError
 from .formula import And, Atom, Const, Finally, Formula, Globally, Not, Or, Until, atoms
-from .grammar import iter_tasks, recognise_mission
+from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, Task, iter_tasks, recognise_mission
 from .mission import Mission
 from .planning import Feedback, Goal, PlannerRegistry
 from .semantics import holds
@@ -97,6 +99,8 @@ class Episode:
     states: list[dict[str, bool]]
     trace: list[dict[str, bool]]
     satisfied: bool | None
+    recoveries: int = 0
+    """Re-openings the ``recover`` construction made in this episode."""
 
 
 @dataclass(slots=True)
@@ -110,6 +114,10 @@ class FuzzReport:
     violations: list[tuple[Mission, Episode]] = field(default_factory=list)
     refused: int = 0
     missions: int = 0
+    recoveries: int = 0
+    """Re-openings over all episodes (``recover`` construction)."""
+    recovered: int = 0
+    """Successful episodes with at least one re-opening."""
 
     def merge(self, other: FuzzReport) -> None:
         """Add another report's counts to this one."""
@@ -120,6 +128,8 @@ class FuzzReport:
         self.violations += other.violations
         self.refused += other.refused
         self.missions += other.missions
+        self.recoveries += other.recoveries
+        self.recovered += other.recovered
 
     def summary(self) -> str:
         """One line of counts."""
@@ -131,6 +141,8 @@ class FuzzReport:
             s += f"  unfinished {self.unfinished}"
         if self.missions:
             s += f"  missions {self.missions}  refused {self.refused}"
+        if self.recoveries:
+            s += f"  re-openings {self.recoveries} (in {self.recovered} successes)"
         return s
 
 
@@ -153,7 +165,7 @@ def run_episode(mission: Mission, construction: Construction, seed: int, disturb
         world.step()
     trace = tree.trace or []
     sat = holds(mission.formula, trace) if st is Status.SUCCESS else None
-    return Episode(seed, st, states, trace, sat)
+    return Episode(seed, st, states, trace, sat, len(tree.recovery) if tree.recovery is not None else 0)
 
 
 def fuzz(
@@ -169,8 +181,10 @@ def fuzz(
     for i in range(episodes):
         ep = run_episode(mission, construction, seed * 1_000_003 + i, disturb)
         rep.episodes += 1
+        rep.recoveries += ep.recoveries
         if ep.status is Status.SUCCESS:
             rep.successes += 1
+            rep.recovered += ep.recoveries > 0
             if not ep.satisfied:
                 rep.violations.append((mission, ep))
         elif ep.status is Status.FAILURE:
@@ -215,9 +229,10 @@ def random_task(rng: random.Random, index: int, general: float = 0.4) -> Formula
 
 def random_mission(
     rng: random.Random, max_tasks: int = 4, general: float = 0.4, time_limit: int = 60, t_task_max: int = 25,
-    theta: int | None = None,
+    theta: int | None = None, links: float = 0.0,
 ) -> Mission:
-    """A random mission from productions M1–M8 (and the U-right-U extension)."""
+    """A random mission from productions M1–M8 (and the U-right-U extension); with
+    ``links``, tasks then need earlier tasks' postconditions (:func:`link_tasks`)."""
     counter = itertools.count()
 
     def task() -> Formula:
@@ -248,6 +263,8 @@ def random_mission(
 
     n = rng.randint(1, max_tasks)
     f = mission(n)
+    if links:
+        f = link_tasks(recognise_mission(f), rng, links)
     expr = recognise_mission(f)
     return Mission(
         name="random", formula=f, expr=expr, theta=rng.randint(0, 2) if theta is None else theta,
@@ -262,12 +279,19 @@ def fuzz_random(
     seed: int = 0,
     general: float = 0.4,
     progress: Callable[[int], None] | None = None,
+    links: float | None = None,
+    disturb: float = 0.05,
 ) -> FuzzReport:
-    """Fuzz ``missions`` random missions; missions the construction refuses are counted."""
+    """Fuzz ``missions`` random missions; missions the construction refuses are counted.
+
+    ``links`` (default 0.5 for ``recover``, else 0): see :func:`link_tasks`.
+    """
+    if links is None:
+        links = 0.5 if construction == "recover" else 0.0
     rng = random.Random(seed)
     total = FuzzReport()
     for k in range(missions):
-        m = random_mission(rng, general=general)
+        m = random_mission(rng, general=general, links=links)
         total.missions += 1
         try:
             compile_mission(m, construction)
@@ -276,8 +300,71 @@ def fuzz_random(
             if progress:
                 progress(episodes_per_mission)
             continue
-        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, progress=progress))
+        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, disturb=disturb, progress=progress))
     return total
+
+
+def _before(e: MissionExpr) -> dict[str, list[int]]:
+    """Task name → indices of the tasks in the left operand of a U above it (run before it)."""
+    out: dict[str, list[int]] = {}
+    names = [t.name for t in iter_tasks(e)]
+    where = {n: i for i, n in enumerate(names)}
+    stack: list[tuple[MissionExpr, tuple[int, ...]]] = [(e, ())]
+    while stack:
+        x, before = stack.pop()
+        if isinstance(x, MTask):
+            out[x.task.name] = list(before)
+        elif isinstance(x, MFinally):
+            stack.append((x.child, before))
+        elif isinstance(x, MUntil):
+            left = tuple(where[t.name] for t in iter_tasks(x.left))
+            stack.append((x.left, before))
+            stack.append((x.right, before + left))
+        else:
+            stack.append((x.left, before))  # type: ignore[attr-defined]
+            stack.append((x.right, before))  # type: ignore[attr-defined]
+    return out
+
+
+def _task_formula(t: Task, prc: Formula, tc: Formula, gc: Formula, hc: Formula) -> Formula:
+    """Task ``t`` with the given conditions, its G/F wrappers kept."""
+    gcw = Globally(gc) if t.g_global else gc
+    prcw = Finally(prc) if t.f_precondition else prc
+    hcw = Globally(hc) if t.g_holding else hc
+    return Or(And(gcw, t.postcondition), And(And(gcw, prcw), Until(tc, And(Atom(t.action), hcw))))
+
+
+def link_tasks(e: MissionExpr, rng: random.Random, links: float) -> Formula:
+    """The mission's formula with, per task and with probability ``links`` each, the
+    precondition and the task constraint needing ``g<j>`` of a task j the mission runs
+    before it (left of a U above it; any other task, one time in ten); half of the tasks
+    so linked lose their other constraints, so they fail only when ``g<j>`` is undone."""
+    tasks = list(iter_tasks(e))
+    before = _before(e)
+    new: dict[str, Formula] = {}
+    for i, t in enumerate(tasks):
+        pool = before[t.name] if before[t.name] and rng.random() < 0.9 else [j for j in range(len(tasks)) if j != i]
+        prc, tc, gc, hc = t.precondition, t.task_constraint, t.global_action, t.holding
+        linked = False
+        if pool and rng.random() < links:
+            need = Atom(f"g{rng.choice(pool)}")
+            prc, linked = (need if rng.random() < 0.7 else And(prc, need)), True
+        if pool and rng.random() < links:
+            need = Atom(f"g{rng.choice(pool)}")
+            tc, linked = (need if tc == Const(True) or rng.random() < 0.7 else And(need, tc)), True
+        if linked and rng.random() < 0.5:
+            gc = hc = Const(True)
+        new[t.name] = _task_formula(t, prc, tc, gc, hc) if linked and t.global_post == t.global_action else t.formula
+
+    def build(x: MissionExpr) -> Formula:
+        if isinstance(x, MTask):
+            return new[x.task.name]
+        if isinstance(x, MFinally):
+            return Finally(build(x.child))
+        cls = {MOr: Or, MAnd: And, MUntil: Until}[type(x)]
+        return cls(build(x.left), build(x.right))  # type: ignore[attr-defined]
+
+    return build(e)
 
 
 # ---------------------------------------------------------------- shrinking

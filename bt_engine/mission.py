@@ -8,6 +8,7 @@ file::
     theta = 1              # resets a mission-level F may issue
     time_limit = 200       # ticks before δMission fails
     t_task_max = 100       # default per action, in ticks
+    construction = "sound" # optional: sound (default), paper or recover
     vocabulary = ["Cheese", "Fire", "Home"]   # optional: what perception/planners publish
 
     [tasks.psi_cheese]
@@ -35,7 +36,9 @@ DEFAULT_TIME_LIMIT = 1000
 DEFAULT_T_TASK_MAX = 200
 
 _TOP_KEYS = {"name", "description", "formula", "theta", "time_limit", "t_task_max", "vocabulary", "notes", "tasks",
-             "syntax", "variants", "planners"}
+             "syntax", "variants", "planners", "construction"}
+CONSTRUCTIONS = ("sound", "paper", "recover")
+"""The tree constructions of bt_engine.compiler, which a mission file may name."""
 _TASK_KEYS = {"formula", "t_task_max", "description"}
 
 
@@ -62,6 +65,8 @@ class Mission:
     """Offset in ``source`` of each formula text: ``""`` the mission's, else the task's name."""
     planners: dict[str, str] | None = None
     """``[planners]``: action → the planner service meant to serve it (for lint)."""
+    construction: str | None = None
+    """The file's ``construction`` (sound, paper or recover), used when a caller names none."""
 
     def position(self, name: str, offset: int = 0) -> tuple[int, int]:
         """1-based (line, column) in ``source`` of ``offset`` within formula text ``name``."""
@@ -227,6 +232,10 @@ def _from_file(path: Path) -> Mission:
     planners = data.get("planners")
     if planners is not None and (not isinstance(planners, dict) or not all(isinstance(v, str) for v in planners.values())):
         raise MissionFileError("'planners' must be a table of Action_X = \"planner name\"", origin=origin)
+    construction = data.get("construction")
+    if construction is not None and construction not in CONSTRUCTIONS:
+        raise MissionFileError(f"'construction' must be one of {', '.join(CONSTRUCTIONS)}, got {construction!r}",
+                               origin=origin)
     variants = data.get("variants", {})
     if not isinstance(variants, dict) or not all(isinstance(v, str) for v in variants.values()):
         raise MissionFileError("'variants' must be a table of name = formula strings", origin=origin)
@@ -248,6 +257,7 @@ def _from_file(path: Path) -> Mission:
         variants=dict(variants),
         locations=locations,
         planners=dict(planners) if planners is not None else None,
+        construction=construction,
     )
 
 

@@ -288,6 +288,11 @@ class FinallyDecorator(Node):
         self.resets = 0
         self.done = False
 
+    def _recovered(self, s: State) -> bool:
+        """Hook, on a FAILURE of the child: True when it was handled another way than a
+        reset-and-retry (the ``recover`` construction, bt_engine/recover.py)."""
+        return False
+
     def tick(self, s: State) -> Status:
         if self.status is FAILURE:
             return FAILURE
@@ -299,6 +304,9 @@ class FinallyDecorator(Node):
             st = FAILURE
         else:
             st = self.children[0].tick(s)
+            if st is FAILURE and self._recovered(s):
+                self.status = RUNNING
+                return RUNNING
         if st is SUCCESS:
             self.done = True
         elif st is FAILURE:

@@ -37,6 +37,9 @@ class BehaviorTree:
         self.tasks: list[TaskDecorator] = [n for n in self.nodes if isinstance(n, TaskDecorator)]
         self.ticks = 0
         self.status = Status.IDLE
+        self.recovery: Any = None
+        """The ``recover`` construction's log of re-openings (a RecoveryLog), else None."""
+        self._noted: list[Node] = [n for n in self.nodes if hasattr(type(n), "note")]
         self.trace: list[dict[str, bool]] | None = None
         self._sink: IO[str] | None = None
         self._keys: tuple[str, ...] = ()
@@ -153,12 +156,18 @@ class BehaviorTree:
         self.root.reset()
         self.ticks = 0
         self.status = Status.IDLE
+        if self.recovery is not None:
+            self.recovery.clear()
         if self.trace is not None:
             self.trace = []
 
     def statuses(self) -> dict[str, str]:
         """Node id → last status, for status displays."""
         return {n.id: n.status.value for n in self.nodes}
+
+    def notes(self) -> dict[str, str]:
+        """Node id → what the node is doing beyond its status (a recovery under way), for displays."""
+        return {n.id: note for n in self._noted if (note := n.note)}  # type: ignore[attr-defined]
 
     def __len__(self) -> int:
         return len(self.nodes)

@@ -269,7 +269,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--mu", type=float, metavar="MU", help="Eq. (1) discount μ (default 0.9)")
     q.add_argument("--floor", type=float, metavar="P", help="Eq. (1) clip floor before renormalising (default 0.01)")
     q.add_argument("--mission", metavar="FILE", help="mission file (default missions/c2h.toml)")
-    q.add_argument("--construction", choices=("sound", "paper"), default="sound", help="tree construction (default sound)")
+    q.add_argument("--construction", choices=("sound", "paper", "recover"), default="sound",
+                   help="tree construction (default sound)")
     q.add_argument("--no-memo", action="store_true", help="call holds on every successful trace (no memo; slower)")
     q.add_argument("--replot", action="store_true", help="only redraw the figures from OUT/results.csv")
     q.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from ..nodes import Node
 
-__all__ = ["Label", "STATUS_COLORS", "label", "plain"]
+__all__ = ["Label", "STATUS_COLORS", "label", "note", "plain", "recovery_links", "recovery_text"]
 
 # The paper's Table 1: → sequence, ⇉ parallel, ? selector, ◇ decorator, ▭ action, ○ condition.
 _SYMBOLS = {
@@ -28,6 +28,7 @@ _SYMBOLS = {
 _ASCII = str.maketrans({
     "→": "->", "⇉": "=>", "◇": "<>", "▭": "[]", "○": "()", "¬": "!", "∧": "&", "∨": "|",
     "θ": "theta", "δ": "", "≤": "<=", "≥": ">=", "Ψ": "Psi", "ψ": "psi", "—": "-", "•": "*",
+    "↺": "(R)", "×": "x", "⇐": "<=",
 })
 
 STATUS_COLORS = {"SUCCESS": "#a8e6a1", "FAILURE": "#f4a3a3", "RUNNING": "#ffd27a", "IDLE": "#ffffff"}
@@ -64,7 +65,7 @@ def _parts(node: Node) -> tuple[str, str, str]:
     if kind == "mission":
         return "δMission", f"time limit {node.time_limit}", "  "  # type: ignore[attr-defined]
     if kind == "finally":
-        return "δF", f"θ = {node.theta}", "  "  # type: ignore[attr-defined]
+        return "δF↺" if getattr(node, "recover", False) else "δF", f"θ = {node.theta}", "  "  # type: ignore[attr-defined]
     if kind == "task":
         return "δPPATask", node.name, "  "
     if kind == "precondition":
@@ -87,3 +88,28 @@ def label(node: Node, unicode: bool = True) -> Label:
     if unicode:
         return lab
     return Label(plain(lab.symbol), plain(lab.head), plain(lab.body), lab.joiner)
+
+
+def recovery_links(node: Node) -> list[tuple[Node, list[str]]]:
+    """``recover`` construction: the earlier tasks this task may have redone, each with the
+    needed conditions (infix) it provides; empty for every other node."""
+    from ..printer import to_infix
+
+    out: dict[int, tuple[Node, list[str]]] = {}
+    for cond, task in getattr(node, "links", ()):
+        out.setdefault(id(task), (task, []))[1].append(to_infix(cond))
+    return list(out.values())
+
+
+def recovery_text(node: Node) -> str:
+    """The static recovery links of a task as one phrase (``↺ KeyStacked ⇐ psi_key``), or ``""``."""
+    links = recovery_links(node)
+    return "↺ " + "; ".join(f"{', '.join(conds)} ⇐ {task.name}" for task, conds in links) if links else ""
+
+
+def note(node: Node, notes: dict[str, str] | None = None) -> str:
+    """What ``node`` is doing beyond its status (a recovery under way): from ``notes``
+    (node id → text, as ``bt/status`` carries them) when given, else from the node."""
+    if notes is not None:
+        return notes.get(node.id, "")
+    return getattr(node, "note", "") or ""

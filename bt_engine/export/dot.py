@@ -1,6 +1,9 @@
 """Graphviz pictures of a tree in the paper's notation: composites as small boxes holding
 → ⇉ ?, decorators as diamonds, actions as boxes, conditions as ovals, each task in its
-own labelled cluster; ``render`` runs the ``dot`` binary for SVG or PNG."""
+own labelled cluster; ``render`` runs the ``dot`` binary for SVG or PNG. In the ``recover``
+construction a dashed blue arrow runs from a task to each earlier task it may have
+redone, labelled with the conditions; with statuses, a δF shows what it is doing about a
+recovery under its label, and the arrows of a recovery under way are drawn bold."""
 
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ from typing import Literal
 from ..errors import CompileError
 from ..nodes import Node
 from ..tree import BehaviorTree
-from ._labels import STATUS_COLORS, label
+from ._labels import STATUS_COLORS, label, note, recovery_links
 
 __all__ = ["node_name", "render", "run_dot", "to_dot"]
 
@@ -42,8 +45,12 @@ def _quote(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
-def _html_label(node: Node) -> str:
-    """An HTML-like label: big symbol over name for composites, role over formula for conditions."""
+RECOVERY_COLOR = "#2b6cb0"
+
+
+def _html_label(node: Node, extra: str = "") -> str:
+    """An HTML-like label: big symbol over name for composites, role over formula for
+    conditions; ``extra`` (a recovery note) in small blue type below."""
     lab = label(node)
     if node.kind in ("sequence", "parallel", "selector"):
         rows = [f'<FONT POINT-SIZE="20">{escape(lab.symbol)}</FONT>', f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>']
@@ -51,6 +58,8 @@ def _html_label(node: Node) -> str:
         rows = [f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>', escape(lab.body)]
     else:
         rows = [f"<B>{escape(lab.head)}</B>"] + ([f'<FONT POINT-SIZE="9">{escape(lab.body)}</FONT>'] if lab.body else [])
+    if extra:
+        rows.append(f'<FONT POINT-SIZE="8" COLOR="{RECOVERY_COLOR}">{escape(extra)}</FONT>')
     return "<" + "<BR/>".join(rows) + ">"
 
 
@@ -60,11 +69,12 @@ def _node_line(node: Node, statuses: bool) -> str:
     status = node.status.value
     fill = STATUS_COLORS.get(status, "#ffffff") if statuses else "#ffffff"
     shape = _SHAPES.get(node.kind, "box")
+    extra = note(node) if statuses else ""
     attrs = [
-        f"label={_html_label(node)}",
+        f"label={_html_label(node, extra)}",
         f"shape={shape}",
         f'fillcolor="{fill}"',
-        f"tooltip={_quote(f'{node.id}: {lab.line}' + (f' [{status}]' if statuses else ''))}",
+        f"tooltip={_quote(f'{node.id}: {lab.line}' + (f' [{status}]' if statuses else '') + (f' {extra}' if extra else ''))}",
     ]
     if node.kind in ("sequence", "parallel", "selector"):
         attrs.append('style="filled,rounded"')
@@ -107,8 +117,22 @@ def to_dot(tree: BehaviorTree, statuses: bool = False) -> str:
         weight = " [weight=8]" if len(n.children) == 1 else ""
         for c in n.children:
             out.append(f"  {node_name(n)} -> {node_name(c)}{weight};")
+    out += _recovery_edges(tree, statuses)
     out.append("}")
     return "\n".join(out) + "\n"
+
+
+def _recovery_edges(tree: BehaviorTree, statuses: bool) -> list[str]:
+    """``recover`` construction: task → earlier task it may have redone (no effect on the layout)."""
+    out = []
+    for task in tree.tasks:
+        for other, conds in recovery_links(task):
+            active = statuses and any(note(f) for f in getattr(other, "fins", ()))
+            out.append(
+                f"  {node_name(task)} -> {node_name(other)} [constraint=false, style=dashed, color=\"{RECOVERY_COLOR}\", "
+                f"fontcolor=\"{RECOVERY_COLOR}\", fontsize=9, arrowhead=vee, penwidth={2.4 if active else 1.0}, "
+                f"label={_quote('↺ ' + ', '.join(conds))}, tooltip={_quote(f'{task.name} may have {other.name} redone')}];")
+    return out
 
 
 def render(tree: BehaviorTree, fmt: Literal["svg", "png"] = "svg", statuses: bool = False) -> bytes:

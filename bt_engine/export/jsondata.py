@@ -1,5 +1,8 @@
 """The tree as plain JSON-ready data — every node with its id, kind, label, parameters and
-last status — enough to draw or inspect it in another program."""
+last status — enough to draw or inspect it in another program. In the ``recover``
+construction a task lists the earlier tasks it may have redone (``recovery``), a δF says
+whether and why it re-opened or waits (``recover``), and the tree carries its log of
+re-openings (``recovery``)."""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from typing import Any
 from ..nodes import Node
 from ..printer import to_prefix
 from ..tree import BehaviorTree
-from ._labels import label
+from ._labels import label, note, recovery_links
 
 __all__ = ["FORMAT_VERSION", "to_json"]
 
@@ -21,8 +24,16 @@ def _fields(node: Node) -> dict[str, Any]:
     if kind == "mission":
         return {"time_limit": node.time_limit}  # type: ignore[attr-defined]
     if kind == "finally":
-        return {"theta": node.theta}  # type: ignore[attr-defined]
+        out: dict[str, Any] = {"theta": node.theta}  # type: ignore[attr-defined]
+        if getattr(node, "recover", False):
+            out["recover"] = {"reopens": node.reopens, "reopened_for": node.reopened_for or None,  # type: ignore[attr-defined]
+                              "waiting_for": [f.id for f in node.waiting], "note": note(node) or None}  # type: ignore[attr-defined]
+        return out
     if kind == "task":
+        links = recovery_links(node)
+        if links:
+            return {"task": node.name, "recovery": [
+                {"task": task.name, "id": task.id, "conditions": conds} for task, conds in links]}
         return {"task": node.name}
     if kind == "late_guard":
         task = getattr(node, "task", None)
@@ -52,7 +63,7 @@ def to_json(tree: BehaviorTree) -> dict[str, Any]:
     """``tree`` as a ``json.dumps``-able dict: mission, construction, prefix formula, nested nodes."""
     mission = tree.mission
     formula = getattr(mission, "formula", None)
-    return {
+    out = {
         "format": "ltlfbt-tree",
         "version": FORMAT_VERSION,
         "mission": getattr(mission, "name", None),
@@ -61,3 +72,6 @@ def to_json(tree: BehaviorTree) -> dict[str, Any]:
         "nodes": len(tree.nodes),
         "root": _node(tree.root),
     }
+    if tree.recovery is not None:
+        out["recovery"] = [e.as_dict() for e in tree.recovery.events]
+    return out

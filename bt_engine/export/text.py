@@ -1,11 +1,15 @@
 """The tree as indented text, one node per line with box-drawing branches and, after
-ticking, each node's last status — for terminals and logs."""
+ticking, each node's last status — for terminals and logs. In the ``recover``
+construction a task line says which earlier tasks it may have redone (``↺ KeyStacked ⇐
+psi_key``) and, with statuses, a δF line says what it is doing about a recovery."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from ..nodes import Node
 from ..tree import BehaviorTree
-from ._labels import label
+from ._labels import label, note, plain, recovery_text
 
 __all__ = ["to_ascii"]
 
@@ -15,18 +19,28 @@ _ANSI = {"SUCCESS": "\x1b[32m", "FAILURE": "\x1b[31m", "RUNNING": "\x1b[33m", "I
 _RESET = "\x1b[0m"
 
 
-def to_ascii(tree: BehaviorTree, statuses: bool = True, unicode: bool = True, color: bool = False) -> str:
-    """One line per node, pre-order; ``unicode=False`` for plain ASCII, ``color`` for ANSI statuses."""
+def to_ascii(tree: BehaviorTree, statuses: bool = True, unicode: bool = True, color: bool = False,
+             notes: Mapping[str, str] | None = None) -> str:
+    """One line per node, pre-order; ``unicode=False`` for plain ASCII, ``color`` for ANSI statuses.
+
+    ``notes`` (node id → text, from a ``bt/status`` message) replaces the nodes' own notes:
+    a display that mirrors another process's tree has statuses and notes but no live nodes.
+    """
+    given = dict(notes) if notes is not None else None
     tee, elbow, pipe, blank = _UNICODE_BRANCHES if unicode else _ASCII_BRANCHES
     lines: list[str] = []
 
     def line(node: Node) -> str:
         text = label(node, unicode).line
+        extra = note(node, given) if statuses else recovery_text(node)
+        if extra and not unicode:
+            extra = plain(extra)
         if not statuses:
-            return text
+            return f"{text}  {extra}" if extra else text
         st = node.status.value
         tag = f"[{st}]"
-        return f"{text}  {_ANSI[st]}{tag}{_RESET}" if color and st in _ANSI else f"{text}  {tag}"
+        text = f"{text}  {_ANSI[st]}{tag}{_RESET}" if color and st in _ANSI else f"{text}  {tag}"
+        return f"{text}  {extra}" if extra else text
 
     def walk(node: Node, prefix: str, branch: str, last: bool) -> None:
         lines.append(prefix + branch + line(node))
