@@ -175,6 +175,10 @@ class RecoverTask(TaskDecorator):
             self.cause = self._cause(s) if self.children[0].status is FAILURE else None
         return st
 
+    def can_start(self, s: State) -> bool:
+        """True when the action branch could start in ``s``: its GC and PrC hold."""
+        return self.parts.gc.fn(s) and self.parts.prc.fn(s)
+
     def _cause(self, s: State) -> frozenset[Formula] | None:
         """The false needed conjuncts at a failure, or None when something else failed too."""
         p = self.parts
@@ -246,7 +250,7 @@ class RecoverFinally(FinallyDecorator):
             needs |= task.cause
         chosen: dict[int, tuple[RecoverFinally, RecoverTask, tuple[RecoverFinally, ...]]] = {}
         for c in sorted(needs, key=to_infix):
-            pick = self._target(c)
+            pick = self._target(c, s)
             if pick is None:
                 return False
             chosen.setdefault(id(pick[0]), pick)
@@ -265,14 +269,16 @@ class RecoverFinally(FinallyDecorator):
                 [p[0].id for p in picks], [p[1].name for p in picks]))
         return True
 
-    def _target(self, c: Formula) -> tuple[RecoverFinally, RecoverTask, tuple[RecoverFinally, ...]] | None:
+    def _target(self, c: Formula, s: State) -> tuple[RecoverFinally, RecoverTask, tuple[RecoverFinally, ...]] | None:
         """The δF to re-open so that conjunct ``c`` is made true again, with its provider
         task and the δF from it up to the branch point (if one of them fails for good, the
-        provider will not be redone); the latest-succeeded provider wins."""
+        provider will not be redone); the latest-succeeded provider wins. A provider whose
+        action branch could not start now (GC or PrC false) is passed over: re-running it
+        would only spend a reset."""
         best = None
         mine = self.id + "."
         for task in self.index.get(c, ()):
-            if not task.witnessed or task.id.startswith(mine):
+            if not task.witnessed or task.id.startswith(mine) or not task.can_start(s):
                 continue
             target = -1
             fins = task.fins

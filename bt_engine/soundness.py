@@ -3,7 +3,9 @@
 Each :class:`UnsoundClass` is a mission shape the grammar allows on which the literal
 tree (``--construction paper``) can succeed on a trace that violates the formula. The
 fuzzer finds a violation, :func:`bt_engine.fuzz.shrink` minimises it, and the sound
-construction is run on the same mission to show the repair (or the refusal).
+construction is run on the same mission to show the repair (or the refusal). Each
+:class:`RecoverShape` is a mission shape on which the ``recover`` construction re-opens
+finished tasks, fuzzed to check that re-opening keeps the promise.
 ``python -m bt_engine.soundness`` writes docs/soundness.md from these.
 """
 
@@ -21,7 +23,10 @@ from .printer import to_infix
 from .semantics import evaluate
 from .status import Status
 
-__all__ = ["CLASSES", "UnsoundClass", "find_counterexample", "render_markdown", "sound_result"]
+__all__ = [
+    "CLASSES", "RECOVER_SHAPES", "RecoverShape", "UnsoundClass", "find_counterexample", "knock_key_states",
+    "recover_result", "render_markdown", "sound_result",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +109,65 @@ CLASSES: tuple[UnsoundClass, ...] = (
         theta=1,
     ),
 )
+
+
+@dataclass(frozen=True, slots=True)
+class RecoverShape:
+    """A mission shape on which the ``recover`` construction re-opens finished tasks."""
+
+    key: str
+    title: str
+    text: str
+    theta: int = 1
+
+    def mission(self) -> Mission:
+        """The shape's mission, with short limits for fuzzing."""
+        return load_mission(self.text, theta=self.theta, time_limit=60, t_task_max=20)
+
+
+def _needs(i: int, *earlier: int, tc_only: bool = False, **kw: str) -> str:
+    """Task i whose task constraint (and precondition, unless ``tc_only``) needs g<j> of each earlier j."""
+    need = " ".join(f"g{j}" for j in earlier)
+    cond = f"g{earlier[0]}" if len(earlier) == 1 else "∧ " + need
+    return _t(i, prc=kw.pop("prc", "true" if tc_only else cond), tc=cond, **kw)
+
+
+RECOVER_SHAPES: tuple[RecoverShape, ...] = (
+    RecoverShape("u-left", "U: the later task needs the earlier one's postcondition (Ψ^KD's shape)",
+                 _t(0, prc="p") + _needs(1, 0) + "U (F T0) (F T1)"),
+    RecoverShape("u-chain", "U right-nested: two links, as ψDoor and ψPrize in Ψ^KD",
+                 _t(0, prc="p") + _needs(1, 0) + _needs(2, 0, 1) + "U (F T0) (U (F T1) (F T2))"),
+    RecoverShape("and", "∧: both sides run together, the right one needs the left's postcondition",
+                 _t(0, prc="p") + _needs(1, 0) + "∧ (F T0) (F T1)"),
+    RecoverShape("or-provider", "∨ on the provider's side, under an F: the δF that remembers is re-opened",
+                 _t(0, prc="p") + _t(2, prc="q") + _needs(1, 0, tc_only=True) + "U (F (∨ (F T0) (F T2))) (F T1)"),
+    RecoverShape("or-consumer", "∨ on the consumer's side",
+                 _t(0, prc="p") + _needs(1, 0) + _needs(2, 0, tc_only=True) + "U (F T0) (F (∨ (F T1) (F T2)))"),
+    RecoverShape("nested-f", "nested F: the outer δF remembers the success, so it is the one re-opened",
+                 _t(0, prc="p") + _t(2, prc="q") + _needs(1, 0) + "U (F (∧ (F T0) (F T2))) (F T1)"),
+    RecoverShape("g-provider", "a provider with G GC and G HC: its obligations end with the old witness",
+                 "T0 := ∨ (∧ G h g0) (∧ (∧ G h p) (U true (∧ Action_0 G h)));\n" + _needs(1, 0)
+                 + "U (F T0) (F T1)", theta=2),
+    RecoverShape("bare-consumer", "a bare task inside an F needs an earlier task's postcondition",
+                 _t(0, prc="p") + _needs(1, 0, tc_only=True) + _t(2, prc="q") + "U (F T0) (F (∧ (T1) (F T2)))"),
+    RecoverShape("provider-right-of-u", "the provider is the right side of a U with a bare left side",
+                 _t(2, prc="q") + _t(0, prc="p") + _needs(1, 0) + "∧ (U (T2) (F T0)) (F T1)", theta=2),
+    RecoverShape("bare-provider", "a bare provider: no δF remembers it, the tree re-runs it by itself; no link",
+                 _t(0, prc="p") + _needs(1, 0) + "U (T0) (F T1)"),
+)
+
+
+def recover_result(shape: RecoverShape, episodes: int = 2000, seed: int = 0, construction: str = "recover") -> FuzzReport:
+    """A construction (default ``recover``) fuzzed on the shape's mission."""
+    return fuzz(shape.mission(), episodes, construction, seed=seed, disturb=0.1)  # type: ignore[arg-type]
+
+
+def knock_key_states() -> list[dict[str, bool]]:
+    """Scripted key-door states: ψKey stacks the key, the key is knocked off while ψDoor
+    runs (KeyStacked false, ticks 3–4), ψKey stacks it again, then door and prize."""
+    base = {"NoErr": True, "IsKeyDoor": True, "VisibleKeyDoor": True, "PrizeVisible": True}
+    key, door, prize = {"KeyStacked": True}, {"KeyDoorPassive": True}, {"PrizePassive": True}
+    return [base, base | key, base | key, base, base, base | key, base | key | door, base | key | door | prize]
 
 
 def find_counterexample(cls: UnsoundClass, episodes: int = 5000, seed: int = 0) -> Episode | None:

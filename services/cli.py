@@ -25,7 +25,7 @@ def render_status(tree, msg: dict, color: bool = False) -> str:
     head = f"{msg.get('mission', '?')}  tick {msg['tick']}  {msg['status']}"
     if msg.get("stale"):
         head += f"  STALE: {', '.join(msg['stale'])}"
-    lines = [head, to_ascii(tree, statuses=True, color=color)]
+    lines = [head, to_ascii(tree, statuses=True, color=color, notes=msg.get("notes") or {})]
     for action, p in sorted((msg.get("planners") or {}).items()):
         if isinstance(p, dict):
             lines.append(f"  {action}: {p.get('state')} goal {p.get('goal_id')} by {p.get('by') or '-'}"
@@ -70,9 +70,10 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
                 if msg is None:
                     continue
                 name = args.mission or str(ROOT / "missions" / f"{msg.get('mission', 'keydoor')}.toml")
-                if name not in trees:
-                    trees[name] = compile_mission(load_mission(name))
-                text = render_status(trees[name], msg, color=tty and not args.no_color)
+                key = f"{name}|{msg.get('construction') or ''}"  # the ticker's construction, so the ids match
+                if key not in trees:
+                    trees[key] = compile_mission(load_mission(name), msg.get("construction") or None)
+                text = render_status(trees[key], msg, color=tty and not args.no_color)
                 out.write(("\x1b[H\x1b[2J" if tty else "") + text)
                 out.flush()
                 shown += 1

@@ -156,7 +156,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     "status": {
         "tick": ((int,), _REQ), "t": (_NUM, _REQ), "status": ((str,), _REQ), "statuses": ((dict,), _REQ),
         "stale": ((list,), _REQ), "running": ((list,), _REQ), "mission": ((str,), _OPT),
-        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT),
+        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT), "construction": ((str,), _OPT),
+        "notes": ((dict,), _OPT),
     },
     "trace": {"tick": ((int,), _REQ), "step": ((dict,), _REQ)},
     "result": {
@@ -173,6 +174,7 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
 
 FEEDBACK_STATES = ("accepted", "running", "done", "failed", "cancelled")
 STATUS_VALUES = ("IDLE", "RUNNING", "SUCCESS", "FAILURE")
+CONSTRUCTIONS = ("sound", "paper", "recover")  # bt_engine.mission.CONSTRUCTIONS (kept import-light)
 
 
 class BadMessage(ValueError):
@@ -303,6 +305,11 @@ def _check_status(m: Mapping[str, Any]) -> None:
     for k, v in m["statuses"].items():
         if not isinstance(k, str) or v not in STATUS_VALUES:
             raise BadMessage("status: statuses must map node ids to statuses")
+    if m.get("construction", "sound") not in CONSTRUCTIONS:
+        raise BadMessage(f"status: construction {m['construction']!r} is not one of {', '.join(CONSTRUCTIONS)}")
+    for k, v in m.get("notes", {}).items():
+        if not isinstance(k, str) or not isinstance(v, str):
+            raise BadMessage("status: notes must map node ids to text")
 
 
 def _check_trace(m: Mapping[str, Any]) -> None:

@@ -89,7 +89,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                 running = sorted(a.name for a in tree.actions if a.status.value == "RUNNING")
                 status_pub.put(encode(
                     "status", tick=tree.ticks, t=time.time(), status=tree.status.value, statuses=tree.statuses(),
-                    stale=stale, running=running, mission=m.name,
+                    stale=stale, running=running, mission=m.name, construction=tree.construction, notes=tree.notes(),
                     planners={n: r.describe() for n, r in remotes.items()}, rejected=dict(rejects.counts)))
                 health.sent("status")
                 if vid:

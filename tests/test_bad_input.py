@@ -86,7 +86,7 @@ _DIR = Path(tempfile.mkdtemp(prefix="ltlfbt-fuzz-"))
 
 
 @FUZZ
-@given(st.one_of(mutated(TEXTS), st.text(max_size=200)), st.sampled_from(["sound", "paper"]))
+@given(st.one_of(mutated(TEXTS), st.text(max_size=200)), st.sampled_from(["sound", "paper", "recover"]))
 def test_mission_loader_raises_only_own_errors(text, construction):
     path = _DIR / "m.toml"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")

@@ -17,7 +17,7 @@ from bt_engine.export.dot import node_name
 from bt_engine.export.groot import ID_ATTRIBUTE
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-CASES = [(m, c) for m in ("c2h", "keydoor") for c in ("sound", "paper")]
+CASES = [(m, c) for m in ("c2h", "keydoor") for c in ("sound", "paper", "recover")]
 DECORATORS = {"mission", "finally", "task", "precondition", "late_guard"}
 needs_dot = pytest.mark.skipif(shutil.which("dot") is None, reason="graphviz 'dot' is not installed")
 
@@ -46,7 +46,10 @@ def test_dot_has_one_statement_per_node_and_one_edge_per_child(tree: bt.Behavior
     dot = to_dot(tree)
     for n in tree.nodes:
         assert sum(line.lstrip().startswith(f"{node_name(n)} [") for line in dot.splitlines()) == 1
-    assert dot.count(" -> ") == len(tree.nodes) - 1
+    # plus the recover construction's dashed links, which stay out of the layout
+    links = [ln for ln in dot.splitlines() if " -> " in ln and "constraint=false" in ln]
+    assert dot.count(" -> ") == len(tree.nodes) - 1 + len(links)
+    assert bool(links) == (tree.construction == "recover")  # both shipped missions have a link
     assert "ordering=out" in dot and "rankdir=TB" in dot and "DejaVu Sans" in dot
 
 
@@ -58,7 +61,7 @@ def test_dot_uses_the_papers_symbols_and_shapes(tree: bt.BehaviorTree) -> None:
         assert sym in dot
     assert dot.count("shape=diamond") == sum(kinds[k] for k in DECORATORS)
     assert dot.count("shape=ellipse") == kinds["condition"]
-    assert ("δLateGuard" in dot) == (tree.construction == "sound")
+    assert ("δLateGuard" in dot) == (tree.construction != "paper")
     assert "GC</FONT><BR/>" in dot  # conditions show their role over their formula
 
 
