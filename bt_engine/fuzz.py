@@ -63,7 +63,7 @@ class World:
         for p, q in self.flip.items():
             if q and rng.random() < q:
                 st[p] = not st[p]
-        for a in self.active:
+        for a in sorted(self.active):  # sorted: a set of str iterates by hash, which differs per process
             if self.make_true[a] and rng.random() < self.effect[a]:
                 st.update(rng.choice(self.make_true[a]))
         if self.disturb and rng.random() < self.disturb:
@@ -281,17 +281,19 @@ def fuzz_random(
     progress: Callable[[int], None] | None = None,
     links: float | None = None,
     disturb: float = 0.05,
+    theta: int | None = None,
 ) -> FuzzReport:
     """Fuzz ``missions`` random missions; missions the construction refuses are counted.
 
-    ``links`` (default 0.5 for ``recover``, else 0): see :func:`link_tasks`.
+    ``links`` (default 0.8 for ``recover``, else 0): see :func:`link_tasks`; ``theta``
+    fixes every mission's θ (default: drawn from 0–2).
     """
     if links is None:
-        links = 0.5 if construction == "recover" else 0.0
+        links = 0.8 if construction == "recover" else 0.0
     rng = random.Random(seed)
     total = FuzzReport()
     for k in range(missions):
-        m = random_mission(rng, general=general, links=links)
+        m = random_mission(rng, general=general, links=links, theta=theta)
         total.missions += 1
         try:
             compile_mission(m, construction)
@@ -305,25 +307,31 @@ def fuzz_random(
 
 
 def _before(e: MissionExpr) -> dict[str, list[int]]:
-    """Task name → indices of the tasks in the left operand of a U above it (run before it)."""
+    """Task name → indices of the tasks the mission runs before it and a δF remembers,
+    outside the innermost F above it: the tasks left of a U that stands above that F
+    (empty for a task with no F above it: nothing would retry it)."""
     out: dict[str, list[int]] = {}
     names = [t.name for t in iter_tasks(e)]
     where = {n: i for i, n in enumerate(names)}
-    stack: list[tuple[MissionExpr, tuple[int, ...]]] = [(e, ())]
+    under_f: set[int] = set()
+    # (node, eligible: left of a U above the innermost F so far, pending: left of a U below it, under an F)
+    stack: list[tuple[MissionExpr, tuple[int, ...], tuple[int, ...], bool]] = [(e, (), (), False)]
     while stack:
-        x, before = stack.pop()
+        x, eligible, pending, in_f = stack.pop()
         if isinstance(x, MTask):
-            out[x.task.name] = list(before)
+            out[x.task.name] = list(eligible) if in_f else []
+            if in_f:
+                under_f.add(where[x.task.name])
         elif isinstance(x, MFinally):
-            stack.append((x.child, before))
+            stack.append((x.child, eligible + pending, (), True))
         elif isinstance(x, MUntil):
             left = tuple(where[t.name] for t in iter_tasks(x.left))
-            stack.append((x.left, before))
-            stack.append((x.right, before + left))
+            stack.append((x.left, eligible, pending, in_f))
+            stack.append((x.right, eligible, pending + left, in_f))
         else:
-            stack.append((x.left, before))  # type: ignore[attr-defined]
-            stack.append((x.right, before))  # type: ignore[attr-defined]
-    return out
+            stack.append((x.left, eligible, pending, in_f))  # type: ignore[attr-defined]
+            stack.append((x.right, eligible, pending, in_f))  # type: ignore[attr-defined]
+    return {n: [j for j in js if j in under_f] for n, js in out.items()}
 
 
 def _task_formula(t: Task, prc: Formula, tc: Formula, gc: Formula, hc: Formula) -> Formula:
@@ -337,19 +345,23 @@ def _task_formula(t: Task, prc: Formula, tc: Formula, gc: Formula, hc: Formula) 
 def link_tasks(e: MissionExpr, rng: random.Random, links: float) -> Formula:
     """The mission's formula with, per task and with probability ``links`` each, the
     precondition and the task constraint needing ``g<j>`` of a task j the mission runs
-    before it (left of a U above it; any other task, one time in ten); half of the tasks
-    so linked lose their other constraints, so they fail only when ``g<j>`` is undone."""
+    before it and remembers (:func:`_before`; any other task one time in ten, or when there
+    is none, then with a fifth of the probability); half of the tasks so linked lose their
+    other constraints, so they fail only when ``g<j>`` is undone."""
     tasks = list(iter_tasks(e))
     before = _before(e)
     new: dict[str, Formula] = {}
     for i, t in enumerate(tasks):
-        pool = before[t.name] if before[t.name] and rng.random() < 0.9 else [j for j in range(len(tasks)) if j != i]
+        if before[t.name] and rng.random() < 0.9:
+            pool, p = before[t.name], links
+        else:  # a task not run before this one: the recover construction must leave it alone
+            pool, p = [j for j in range(len(tasks)) if j != i], links / 5
         prc, tc, gc, hc = t.precondition, t.task_constraint, t.global_action, t.holding
         linked = False
-        if pool and rng.random() < links:
+        if pool and rng.random() < p:
             need = Atom(f"g{rng.choice(pool)}")
             prc, linked = (need if rng.random() < 0.7 else And(prc, need)), True
-        if pool and rng.random() < links:
+        if pool and rng.random() < p:
             need = Atom(f"g{rng.choice(pool)}")
             tc, linked = (need if tc == Const(True) or rng.random() < 0.7 else And(need, tc)), True
         if linked and rng.random() < 0.5:

@@ -201,7 +201,7 @@ class RecoverFinally(FinallyDecorator):
 
     def __init__(self, name: str, child: Node, ctx: Context, theta: int,
                  tasks: Iterable[TaskDecorator] | None = None) -> None:
-        FinallyDecorator.__init__(self, name, child, ctx, theta, sound=True, tasks=list(tasks or ()))
+        FinallyDecorator.__init__(self, name, child, ctx, theta, sound=True, tasks=list(tasks) if tasks is not None else None)
         self.subtasks: tuple[RecoverTask, ...] = ()
         self.index: dict[Formula, tuple[RecoverTask, ...]] = {}
         self.log: RecoveryLog | None = None

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from .compiler import compile_mission
 from .errors import MissionGrammarError
-from .fuzz import Episode, FuzzReport, fuzz, shrink
+from .fuzz import Episode, FuzzReport, fuzz, fuzz_random, shrink
 from .mission import Mission, load_mission
 from .printer import to_infix
 from .semantics import evaluate
@@ -256,6 +256,135 @@ test suite does the same for ≥ 10⁴ episodes.
 """
 
 
+_RECOVER = """\
+## recover: re-opening a finished task, and why a success still satisfies the formula
+
+`--construction recover` (or `construction = "recover"` in a mission file, or
+`bt.compile_mission(m, construction="recover")`) is the sound construction plus
+mission-level back-chaining, in the spirit of the PPA and implicit-sequence practice of
+Colledanchise & Ögren (*Behavior Trees in Robotics and AI*, §3.2, §3.5): an action whose
+postcondition a disturbance has undone is run again. Where the paper stops — a key
+knocked off during the door task is unrecoverable, because ψKey's δF remembers its
+success and "an important check is lost" — recover re-runs ψKey, with its precondition
+checked afresh, and then retries ψDoor.
+
+**The rule.** When the child of a δF (call it *D*) fails at tick t:
+
+1. every task below D that failed at t must have failed only for want of a *needed
+   condition*: its precondition (not yet remembered by its δF PrC) or its task
+   constraint was false, while its global constraint, holding constraint, action and G
+   obligations were fine — otherwise re-running an earlier task cannot help, and nothing
+   is re-opened;
+2. each false conjunct of those conditions must be a conjunct of the postcondition of a
+   *provider*: a task outside D that has succeeded since its last reset and whose action
+   branch could start now (its GC and PrC hold: re-running it otherwise only spends a
+   reset); of several, the one that succeeded last;
+3. the *target* is the outermost δF above the provider, and below the branch point of
+   the provider and D, that remembers its success; it must have a reset left.
+
+If all hold, each target is **re-opened**: its memory is cleared, its child reset, one of
+its θ resets spent, and it returns RUNNING (so the provider runs again within its own
+θ). D resets its child without spending a reset of its own, waits (RUNNING, ticking
+nothing below) until every target has succeeded again, then runs its child anew — the
+failed task is retried. If a target, or a δF between it and the branch point, fails for
+good, D stops waiting and goes on as the sound δF does. In every other case the δF *is*
+the sound δF. With θ = 0 recover is the sound tree. Matching is syntactic, per conjunct
+(`KeyStacked` in ψDoor's `TC` is ψKey's `PoC`); `ltlfbt compile --construction recover`
+shows each task's links (`↺ KeyStacked ⇐ psi_key`).
+
+**Why every success still satisfies the formula.** The sound argument above is about
+statuses and memories; recover adds one transition and one retry, and neither gives a
+subtree a success its formula does not back.
+
+- *A re-open is a transition the sound δF already makes.* When a finished task's G
+  obligation breaks, the sound δF clears its memory, resets its child, spends a reset
+  and returns RUNNING. A re-open is the same transition with another trigger, and the
+  argument for δF never used the trigger: every SUCCESS the δF returns afterwards comes
+  from a new success of its child, whose anchor is later than the δF's own anchor, and
+  F ψ holding at a later step holds at every earlier one (F floats). So F ψ still holds
+  at the δF's anchor whenever it says SUCCESS. Its parents see a child go from SUCCESS
+  back to RUNNING, which reactive composites already meet (a sequence halts and later
+  restarts what is right of it; a selector keeps the child that does not fail; a
+  parallel waits), each with its own argument unchanged.
+- *No memory keeps a claim on the old witness.* The only memories in a mission tree are
+  the δF memories (and, inside tasks, the PrC memory and the witness, which the reset
+  clears). The target is the outermost remembering δF below the branch point; every δF
+  above the branch point is an ancestor of D, which is being ticked, so none of them
+  remembers anything. After the re-open nothing in the tree rests on the provider's old
+  success — in particular not its G obligations (G GC, G HC registered at that
+  success): the formula no longer needs them, because any later success of the target
+  rests on a new witness whose obligations are guarded from the new success on.
+- *The tick of the re-open.* The target said SUCCESS earlier in the same tick, but D
+  returns RUNNING, and a RUNNING child never lets its parent succeed (a sequence or
+  selector returns the status of the child that decides, a parallel needs every child's
+  SUCCESS, a δF passes RUNNING), so the root cannot succeed on the stale status; from
+  the next tick every status is computed anew.
+- *The retry is an F retry.* D's reset of its child and the later fresh start are what
+  the sound δF does on any failure; F floats, so a later anchor of D's child is fine. It
+  spends none of D's resets, but every recovery spends a reset of a target, so the
+  number of recoveries stays bounded by θ per δF (and everything by the time limit).
+
+**Shapes.** Nothing beyond the sound construction's refusal (U with a bare right
+operand) has to be refused. A re-opened node is always a δF, whose formula floats; a bare
+task (anchored) is never re-opened — no δF remembers it, and its reactive parent re-ticks
+it anyway — and a failed bare task is retried only through a δF above it, which
+re-anchors that whole child exactly as the sound δF's retry does; a bare task with no δF
+above it keeps its sticky failure. For U: its right operand floats (sound refuses the
+rest), and U L R then holds at its anchor as soon as R does, so re-running a task of L
+(the sequence halts R and restarts it afterwards) owes L nothing; the U-right-U extension
+is the same. For ∧ both sides keep their anchors; for ∨ the sound selector still never
+starts a non-floating alternative late, also after a re-opened alternative fails.
+
+The check of this argument is the fuzzer, on the shapes below (each re-opens in a
+different context), on the shipped missions, and on random missions from M1–M8 whose
+tasks need the postconditions of tasks the mission orders before them
+(`bt_engine.fuzz.link_tasks`; `ltlfbt verify --random-missions K --construction
+recover` links them by default). `make chaos` runs ≥ 10⁵ such episodes and 10⁴ per
+shape (`tests/test_recover.py`); the normal suite runs a few thousand.
+"""
+
+
+def _knock_table() -> str:
+    """The scripted knocked-key run, sound and recover side by side."""
+    m = load_mission("missions/keydoor.toml")
+    sound, rec = compile_mission(m, "sound"), compile_mission(m, "recover")
+    props = ("KeyStacked", "KeyDoorPassive", "PrizePassive")
+    rows = ["| tick | " + " | ".join(props) + " | root (sound) | root (recover) | recover: what the δF do |",
+            "|---:|" + ":-:|" * len(props) + ":-:|:-:|:--|"]
+    for i, st in enumerate(knock_key_states()):
+        a = sound.tick(st).value if not sound.done or i == 0 else f"({sound.status.value})"
+        b = rec.tick(st).value
+        notes = "; ".join(f"{rec.by_id[k].children[0].name}: {v.removeprefix('↺ ')}" for k, v in rec.notes().items())
+        rows.append(f"| {i} | " + " | ".join("1" if st.get(p) else "·" for p in props) + f" | {a} | {b} | {notes} |")
+    return "\n".join(rows)
+
+
+def render_recover(episodes: int = 5000) -> str:
+    """The recover section of docs/soundness.md."""
+    out = [_RECOVER]
+    out.append("### The knocked key, scripted\n")
+    out.append(
+        "`missions/keydoor.toml`, every other proposition true (NoErr, IsKeyDoor, VisibleKeyDoor, "
+        "PrizeVisible); the key is stacked at tick 1 and knocked off at tick 3, while ψDoor runs "
+        "(`bt_engine.soundness.knock_key_states`, the unit test's sequence). The sound tree retries "
+        "ψDoor, whose precondition then finds no key, and fails; recover re-opens ψKey's δF (its one "
+        "reset), ψKey stacks the key again, ψDoor starts over:\n")
+    out.append(_knock_table() + "\n")
+    out.append(f"### The shapes, fuzzed ({episodes} episodes each, disturbance 0.1 per tick)\n")
+    out.append("| shape | mission | recover | sound (for comparison) |\n|---|---|---|---|")
+    for sh in RECOVER_SHAPES:
+        formula = sh.text.rsplit(";", 1)[-1].strip()
+        r, q = recover_result(sh, episodes), recover_result(sh, episodes, construction="sound")
+        out.append(f"| `{sh.key}`: {sh.title} (θ = {sh.theta}) | `{formula}` | {r.summary()} | "
+                   f"successes {q.successes}, violations {len(q.violations)} |")
+    out.append("\nTasks are `T<i> := ∨ (∧ GC g<i>) (∧ (∧ GC PrC) (U TC (∧ Action_<i> HC)))`; a task that "
+               "needs g<j> has it as TC and (mostly) PrC; the full texts are `RECOVER_SHAPES` in "
+               "`bt_engine/soundness.py`.\n")
+    rnd = fuzz_random(max(1, episodes // 25), 25, "recover", seed=1, general=0.5)
+    out.append(f"Random linked missions from M1–M8 (recover): {rnd.summary()}.\n")
+    return "\n".join(out)
+
+
 def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.soundness") -> str:
     """docs/soundness.md."""
     out = [_INTRO.format(command=command)]
@@ -278,15 +407,17 @@ def render_markdown(episodes: int = 5000, command: str = "python -m bt_engine.so
             out.append(f"Sound construction: refused —\n\n```\n{first}\n```\n")
         else:
             out.append(f"Sound construction on the same mission: {res.summary()}.\n")
+    out.append(render_recover(episodes))
     out.append("## The shipped missions\n")
     for path in ("missions/c2h.toml", "missions/keydoor.toml"):
         m = load_mission(path, time_limit=80, t_task_max=30)
-        for c in ("sound", "paper"):
+        for c in ("sound", "paper", "recover"):
             rep = fuzz(m, episodes, c)
             out.append(f"- `{path}`, {c}: {rep.summary()}")
     out.append(
-        "\nNeither shipped mission has a bare task or a G constraint, so both constructions are "
-        "sound on them; the differences show on the wider grammar.\n"
+        "\nNeither shipped mission has a bare task or a G constraint, so all three constructions are "
+        "sound on them; the differences show on the wider grammar. Both have a link (ψHome's PrC "
+        "needs Cheese; ψDoor needs KeyStacked, ψPrize KeyDoorPassive), so recover re-opens on both.\n"
     )
     return "\n".join(out) + "\n"
 

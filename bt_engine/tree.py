@@ -39,7 +39,6 @@ class BehaviorTree:
         self.status = Status.IDLE
         self.recovery: Any = None
         """The ``recover`` construction's log of re-openings (a RecoveryLog), else None."""
-        self._noted: list[Node] = [n for n in self.nodes if hasattr(type(n), "note")]
         self.trace: list[dict[str, bool]] | None = None
         self._sink: IO[str] | None = None
         self._keys: tuple[str, ...] = ()
@@ -164,6 +163,11 @@ class BehaviorTree:
     def statuses(self) -> dict[str, str]:
         """Node id → last status, for status displays."""
         return {n.id: n.status.value for n in self.nodes}
+
+    @functools.cached_property
+    def _noted(self) -> list[Node]:
+        """The nodes that can say more than their status (the recover construction's δF)."""
+        return [n for n in self.nodes if hasattr(type(n), "note")] if self.recovery is not None else []
 
     def notes(self) -> dict[str, str]:
         """Node id → what the node is doing beyond its status (a recovery under way), for displays."""

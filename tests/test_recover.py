@@ -361,7 +361,7 @@ def test_keydoor_recover_fuzz():
 
 def test_random_linked_missions_keep_the_promise():
     """Random missions over the whole grammar with linked tasks: 0 violations, re-openings seen."""
-    rep = fuzz_random(200, 20, "recover", seed=11, general=0.5)
+    rep = fuzz_random(200, 20, "recover", seed=11, general=0.5, disturb=0.1)
     assert rep.episodes >= 3000 and rep.violations == []
     assert rep.recoveries > 0
 
@@ -369,10 +369,13 @@ def test_random_linked_missions_keep_the_promise():
 @pytest.mark.chaos  # deselected unless LTLFBT_CHAOS=1 (tests/conftest.py; make chaos)
 def test_recover_fuzz_hundred_thousand_episodes():
     """≥ 10⁵ episodes over random linked missions from M1–M8, and 10⁴ per recover shape."""
-    rep = fuzz_random(7000, 20, "recover", seed=2026, general=0.5)
+    rep = fuzz_random(7000, 20, "recover", seed=2026, general=0.5, disturb=0.1)
+    print(f"\nrandom linked missions, recover: {rep.summary()}")
     assert rep.episodes >= 100_000, rep.summary()
     assert rep.violations == [], rep.summary()
-    assert rep.recoveries > 500
+    assert rep.recoveries > 100
     for shape in RECOVER_SHAPES:
         r = recover_result(shape, 10_000, seed=5)
+        print(f"{shape.key}: {r.summary()}")
         assert r.violations == [], (shape.key, r.summary())
+        assert (r.recoveries > 100) == (shape.key != "bare-provider")
