@@ -340,7 +340,13 @@ different context), on the shipped missions, and on random missions from M1–M8
 tasks need the postconditions of tasks the mission orders before them
 (`bt_engine.fuzz.link_tasks`; `ltlfbt verify --random-missions K --construction
 recover` links them by default). `make chaos` runs ≥ 10⁵ such episodes and 10⁴ per
-shape (`tests/test_recover.py`); the normal suite runs a few thousand.
+shape (`tests/test_recover.py`); the normal suite runs a few thousand. Random missions
+re-open rarely — most of their random conditions are nothing an earlier task makes true,
+or the earlier task has not run yet — so the shapes carry most of the re-openings. The
+last chaos run (2026-12-15, `LTLFBT_CHAOS=1 pytest tests/test_recover.py -m chaos`, 8
+minutes on 2 shared cores): 110 560 episodes over 7000 random linked missions (1472
+refused), 0 violations, 351 re-openings; 10⁴ episodes per shape, 0 violations, 274 to
+1592 re-openings per shape (none for `bare-provider`, as it must be).
 """
 
 

@@ -111,7 +111,9 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
                          outcome, tree.ticks, skipped, sat)
                 if outdir:
                     summary = {**result, "skipped_ticks": skipped, "rejected": dict(rejects.counts),
-                               "planners": {n: r.describe() for n, r in remotes.items()}}
+                               "planners": {n: r.describe() for n, r in remotes.items()},
+                               "construction": tree.construction,
+                               "recoveries": [e.as_dict() for e in tree.recovery.events] if tree.recovery else []}
                     (outdir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
                 payload = encode("result", **result)
                 end = time.monotonic() + linger
