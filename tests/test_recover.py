@@ -379,3 +379,34 @@ def test_recover_fuzz_hundred_thousand_episodes():
         print(f"{shape.key}: {r.summary()}")
         assert r.violations == [], (shape.key, r.summary())
         assert (r.recoveries > 100) == (shape.key != "bare-provider")
+
+
+def test_recover_is_the_sound_tree_until_it_reopens():
+    """On the same states, recover and sound tick alike, node for node, up to the first
+    re-opening (random linked missions, states from fuzz episodes, actions passive)."""
+    import random
+
+    from bt_engine.fuzz import random_mission, run_episode
+
+    rng = random.Random(5)
+    compared = reopened = 0
+    for k in range(120):
+        m = random_mission(rng, general=0.5, links=0.8)
+        try:
+            bt.compile_mission(m, "sound")
+        except bt.MissionGrammarError:
+            continue
+        for seed in range(3):
+            states = run_episode(m, "sound", 1000 * k + seed, disturb=0.1).states
+            a, b = bt.compile_mission(m, "recover"), bt.compile_mission(m, "sound")
+            for s in states:
+                a.tick(s)
+                b.tick(s)
+                if len(a.recovery):
+                    reopened += 1
+                    break
+                assert a.statuses() == b.statuses()
+                if a.done:
+                    break
+            compared += 1
+    assert compared > 200 and reopened > 0
