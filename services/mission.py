@@ -64,6 +64,7 @@ class MissionIO:
         self.status_pub = session.declare_publisher(keys.bt_status)
         self.trace_pub = session.declare_publisher(keys.bt_trace)
         self.planners: Callable[[], dict[str, Any]] = dict
+        self.status_extra: Callable[[], dict[str, Any]] = dict  # more bt/status fields (the ticker's construction)
 
     def report(self, runner: Runner, r: TickReport) -> None:
         """``bt/trace`` for a tick taken, and ``bt/status`` for every turn."""
@@ -73,7 +74,7 @@ class MissionIO:
         self.status_pub.put(encode(
             "status", tick=runner.ticks, t=time.time(), sim_t=r.at, status=runner.status,
             statuses=runner.statuses(), stale=r.stale, running=runner.running, mission=self.mission.name,
-            planners=self.planners(), rejected=dict(self.rejects.counts)))
+            planners=self.planners(), rejected=dict(self.rejects.counts), **self.status_extra()))
         self.health.sent("status")
 
     def run(self, runner: Runner, period: float, limit: int, stop, wait_for: tuple[str, ...], wait_timeout: float,

@@ -41,7 +41,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     zenoh.init_log_from_env_or("error")
     keys, stop = Keys(ns), Stop()
     m = load_mission(mission)
-    tree = compile_mission(m, construction or getattr(m, "construction", None) or "sound")
+    tree = compile_mission(m, construction)  # None: the mission file's construction, else sound
     outdir = Path(out) if out else None
     sink = open_trace(outdir, log)
     tree.record(sink)
@@ -50,6 +50,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         io = MissionIO(session, keys, "ticker", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS, hold=hold), log, outdir)
         remotes = {a.name: RemotePlanner(session, keys, a.name, io.rejects, defer=True) for a in tree.actions}
         io.planners = lambda: {n: r.describe() for n, r in remotes.items()}
+        io.status_extra = lambda: {"construction": tree.construction, "notes": tree.notes()}
         reg = PlannerRegistry()
         for name, rp in remotes.items():
             reg.register(name, rp)
@@ -61,7 +62,8 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
             result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
                             on_tick=(lambda r: vid.add(tree, r.stale)) if vid else (lambda _r: None), wake=wake)
             if result is not None:
-                rc = io.finish(result, linger, stop)
+                rc = io.finish(result, linger, stop, construction=tree.construction,
+                               recoveries=[e.as_dict() for e in tree.recovery.events] if tree.recovery else [])
         finally:
             runner.stop_actions()
             for r in remotes.values():
