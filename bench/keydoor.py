@@ -85,7 +85,7 @@ def jobs(n: int, perturbed: int, moves: int, skills: int) -> list[Job]:
     return [c[i] for i in range(longest) for c in cells if i < len(c)]
 
 
-def _skill_alone(env, job: Job) -> dict:
+def skill_alone(env, job: Job) -> dict:
     """One skill on a scene set up for it; success by ground truth."""
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics
@@ -141,7 +141,7 @@ def _run(env, job: Job, out: Path) -> dict:
 
     t0 = time.perf_counter()
     if job.group == "skill":
-        res = _skill_alone(env, job)
+        res = skill_alone(env, job)
     else:
         dist = parse_disturbance(job.disturb, seed=job.seed) if job.disturb else None
         pert = Perturbation.draw(job.perturb) if job.perturb else None

@@ -209,7 +209,6 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     import zenoh
 
     from .mission import MissionIO, open_trace
-    from .remote import RemotePlanner
 
     log = setup_logging("baseline")
     zenoh.init_log_from_env_or("error")
@@ -223,8 +222,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     rc = 3
     with zenoh.open(conf) as session:
         io = MissionIO(session, keys, "baseline", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS), log, outdir)
-        remotes = {t.action: RemotePlanner(session, keys, t.action, io.rejects) for t in m.tasks}
-        io.planners = lambda: {n: r.describe() for n, r in remotes.items()}
+        remotes = io.remote_planners([t.action for t in m.tasks])
         runner = BaselineRunner(_chain(m, remotes, settle, retries), sink)
         vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
         try:
@@ -238,10 +236,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         finally:
             if runner.chain.current is not None:
                 remotes[runner.chain.current.action].cancel()
-            for closable in (*remotes.values(), vid, sink):
-                if closable:
-                    closable.close()
-            io.close()
+            io.close(vid, sink)
     return rc
 
 

@@ -27,8 +27,6 @@ def main(conf, ns: str, stage: str, kind: str, delay: float = 2.0, seed: int = 0
 
     from sim.keydoor.disturb import STAGES
 
-    from .clock import SimClock
-
     log = setup_logging("disturber")
     zenoh.init_log_from_env_or("error")
     keys, stop, rejects = Keys(ns), Stop(), Rejects()
@@ -39,35 +37,46 @@ def main(conf, ns: str, stage: str, kind: str, delay: float = 2.0, seed: int = 0
         log.error("no router answered within %.0f s", timeout)
         return 1
     with session:
-        status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
-        clock = SimClock(session, keys, rejects, stall=timeout)
-        started: float | None = None
         try:
-            while not stop and time.monotonic() < end:
-                s = status.try_recv()
-                msg = rejects.decode("status", s.payload, "status") if s is not None else None
-                if msg is not None:
-                    if msg["status"] != "RUNNING":
-                        log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
-                        return 1
-                    if started is None and action in msg["running"]:
-                        started = clock.now() or 0.0
-                        log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
-                if started is not None and (clock.now() or 0.0) >= started + delay:
-                    req = encode("control", op="disturb", kind=kind, seed=seed)
-                    for reply in session.get(keys.sim_control, payload=req, timeout=10.0):
-                        if reply.ok is not None:
-                            ans = rejects.decode("control_reply", reply.ok.payload, "control reply")
-                            if ans is not None:
-                                log.info("sim: %s", ans["msg"])
-                                return 0 if ans["ok"] else 1
-                    log.error("no answer from the sim")
-                    return 1
-                stop.wait(0.01)
-        finally:
-            clock.close()
-    log.error("gave up after %.0f s: %s never ran", timeout, action)
-    return 1
+            return _disturb_when_due(session, keys, rejects, stop, log, action, kind, delay, seed, end)
+        except TimeoutError:
+            log.error("gave up after %.0f s: %s never ran", timeout, action)
+            return 1
+
+
+def _disturb_when_due(session, keys: Keys, rejects: Rejects, stop, log, action: str, kind: str, delay: float,
+                      seed: int, end: float) -> int:
+    """Watch bt/status and the sim clock; disturb at the stage's start + ``delay`` sim seconds."""
+    import zenoh
+
+    from .clock import SimClock
+
+    status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
+    clock = SimClock(session, keys, rejects, stall=end - time.monotonic())
+    started: float | None = None
+    try:
+        while not stop and time.monotonic() < end:
+            s = status.try_recv()
+            msg = rejects.decode("status", s.payload, "status") if s is not None else None
+            if msg is not None and msg["status"] != "RUNNING":
+                log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
+                return 1
+            if msg is not None and started is None and action in msg["running"]:
+                started = clock.now() or 0.0
+                log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
+            if started is not None and (clock.now() or 0.0) >= started + delay:
+                for reply in session.get(keys.sim_control, payload=encode("control", op="disturb", kind=kind, seed=seed),
+                                         timeout=10.0):
+                    ans = rejects.decode("control_reply", reply.ok.payload, "control reply") if reply.ok else None
+                    if ans is not None:
+                        log.info("sim: %s", ans["msg"])
+                        return 0 if ans["ok"] else 1
+                log.error("no answer from the sim")
+                return 1
+            stop.wait(0.01)
+    finally:
+        clock.close()
+    raise TimeoutError
 
 
 if __name__ == "__main__":

@@ -54,13 +54,25 @@ class Runner(Protocol):
 
 
 class TreeRunner:
-    """A compiled BehaviorTree as a :class:`Runner`; ``after_tick`` runs after every tick
-    (the ticker flushes the goals the tick decided onto the wire there)."""
+    """A compiled BehaviorTree as a :class:`Runner`, its action nodes bound to ``planners``
+    (action → planner-protocol object). After every tick the planners that have a ``flush``
+    (the ticker's deferred RemotePlanners) send what the tick decided."""
 
-    def __init__(self, tree, after_tick: Callable[[], None] = lambda: None) -> None:
+    def __init__(self, tree, planners: Mapping[str, Any] | None = None) -> None:
+        from bt_engine import PlannerRegistry
+
         self.tree = tree
-        self.after_tick = after_tick
         self.timed_out = False
+        self._flush = [p.flush for p in (planners or {}).values() if hasattr(p, "flush")]
+        if planners is not None:
+            reg = PlannerRegistry()
+            for name, p in planners.items():
+                reg.register(name, p)
+            tree.bind(reg)
+
+    def after_tick(self) -> None:
+        for f in self._flush:
+            f()
 
     @property
     def ticks(self) -> int:

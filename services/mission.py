@@ -63,8 +63,17 @@ class MissionIO:
         self.clock = SimClock(session, keys, self.rejects, stall=stall) if sim_time else WallClock()
         self.status_pub = session.declare_publisher(keys.bt_status)
         self.trace_pub = session.declare_publisher(keys.bt_trace)
-        self.planners: Callable[[], dict[str, Any]] = dict
+        self.remotes: dict[str, Any] = {}
+        self.planners: Callable[[], dict[str, Any]] = lambda: {n: r.describe() for n, r in self.remotes.items()}
         self.status_extra: Callable[[], dict[str, Any]] = dict  # more bt/status fields (the ticker's construction)
+
+    def remote_planners(self, actions, defer: bool = False) -> dict[str, Any]:
+        """A RemotePlanner for each action (services/remote.py), closed with this IO; bt/status
+        and summary.json describe them."""
+        from .remote import RemotePlanner
+
+        self.remotes = {a: RemotePlanner(self.session, self.keys, a, self.rejects, defer=defer) for a in actions}
+        return self.remotes
 
     def report(self, runner: Runner, r: TickReport) -> None:
         """``bt/trace`` for a tick taken, and ``bt/status`` for every turn."""
@@ -114,7 +123,11 @@ class MissionIO:
                 break
         return 0 if result.outcome == "SUCCESS" else 1
 
-    def close(self) -> None:
+    def close(self, *more) -> None:
+        """Close the remote planners, then ``more`` (the video, the trace file…), then the rest."""
+        for c in (*self.remotes.values(), *more):
+            if c is not None:
+                c.close()
         self.health.close()
         self.clock.close()
         self.token.undeclare()

@@ -33,9 +33,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
          linger: float = 1.0, react: bool = False, hold: float = 30.0, construction: str | None = None) -> int:
     import zenoh
 
-    from bt_engine import PlannerRegistry, compile_mission, load_mission
-
-    from .remote import RemotePlanner
+    from bt_engine import compile_mission, load_mission
 
     log = setup_logging("ticker")
     zenoh.init_log_from_env_or("error")
@@ -48,30 +46,19 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     rc = 3
     with zenoh.open(conf) as session:
         io = MissionIO(session, keys, "ticker", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS, hold=hold), log, outdir)
-        remotes = {a.name: RemotePlanner(session, keys, a.name, io.rejects, defer=True) for a in tree.actions}
-        io.planners = lambda: {n: r.describe() for n, r in remotes.items()}
         io.status_extra = lambda: {"construction": tree.construction, "notes": tree.notes()}
-        reg = PlannerRegistry()
-        for name, rp in remotes.items():
-            reg.register(name, rp)
-        tree.bind(reg)
-        runner = TreeRunner(tree, after_tick=lambda: [r.flush() for r in remotes.values()])
+        runner = TreeRunner(tree, io.remote_planners([a.name for a in tree.actions], defer=True))
         vid = _VideoTap(session, keys, outdir / "video.mp4", tree) if video and outdir else None
-        wake = _wake_on_props(session, keys) if react else None
         try:
             result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
-                            on_tick=(lambda r: vid.add(tree, r.stale)) if vid else (lambda _r: None), wake=wake)
+                            on_tick=(lambda r: vid.add(tree, r.stale)) if vid else (lambda _r: None),
+                            wake=_wake_on_props(session, keys) if react else None)
             if result is not None:
                 rc = io.finish(result, linger, stop, construction=tree.construction,
                                recoveries=[e.as_dict() for e in tree.recovery.events] if tree.recovery else [])
         finally:
             runner.stop_actions()
-            for r in remotes.values():
-                r.close()
-            for closable in (vid, sink):
-                if closable:
-                    closable.close()
-            io.close()
+            io.close(vid, sink)
     return rc
 
 

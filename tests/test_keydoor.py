@@ -208,3 +208,19 @@ def test_baseline_is_if_else_without_retry():
     seen = {"KeyStacked": True}
     assert list(baseline_plan(lambda: seen)) == ["MoveKeyDoorPassive", "MovePrizePassive"]
     assert list(baseline_plan(lambda: {})) == ["StackKey", "MoveKeyDoorPassive", "MovePrizePassive"]
+
+
+@pytest.mark.parametrize("perturb", [3, 8, 13])
+def test_the_stack_is_carried_as_one_piece_on_perturbed_scenes(env, perturb):
+    """MoveKeyDoorPassive on perturbed scenes (friction, mass, sizes, base, head), the key up to 8 mm
+    off the door's centre: both blocks arrive in the passive region, the key still on the door."""
+    from bench.keydoor import Job, skill_alone
+    from sim.keydoor.perturb import Perturbation
+
+    try:
+        r = skill_alone(env, Job("skill", "MoveKeyDoorPassive", 40000 + perturb, perturb))
+        ev = {k: bool(v[0]) for k, v in env.unwrapped.evaluate().items()}
+    finally:
+        env.unwrapped.perturb(Perturbation())  # the module's other tests use the nominal scene
+    assert r["ok"], r["why"]
+    assert ev["KeyDoorPassive"] and ev["KeyStacked"]

@@ -5,7 +5,7 @@ A disturbance is ``STAGE:KIND``:
 - STAGE is ``key``, ``door`` or ``prize`` (fires ``delay`` ticks after that task's action
   first runs, i.e. while the robot is busy with it) or ``@N`` (fires at tick N);
 - KIND is ``move-key``, ``move-door``, ``move-prize`` (the block is put at a random free
-  spot of the active region), ``remove-key``, ``remove-door``, ``remove-prize`` (the block
+  spot of the active region at least 8 cm from where it was), ``remove-key``, ``remove-door``, ``remove-prize`` (the block
   is taken off the table), or ``knock-key`` (the key is knocked off the door onto the
   table beside it).
 
@@ -23,6 +23,7 @@ from .layout import ACTIVE, BLOCKS
 __all__ = ["KINDS", "STAGES", "Disturbance", "parse_disturbance"]
 
 STAGES = {"key": "Action_KeyStacked", "door": "Action_KeyDoorPassive", "prize": "Action_PrizePassive"}
+MIN_MOVE = 0.08  # m: a moved block lands at least this far from where it was
 KINDS = ("move-key", "move-door", "move-prize", "remove-key", "remove-door", "remove-prize", "knock-key")
 
 
@@ -67,10 +68,11 @@ class Disturbance:
             env.set_block("key", float(d[0] + r * np.cos(ang)), float(d[1] + r * np.sin(ang)), float(rng.uniform(-0.5, 0.5)))
             return f"tick {tick}: knocked the key off the door"
         others = [p for n, p in poses.items() if n != block]
-        for _ in range(500):
+        here = poses[block]
+        for _ in range(2000):  # a free spot, and a real move: at least MIN_MOVE from where it was
             x = rng.uniform(ACTIVE.x0 + 0.05, ACTIVE.x1 - 0.05)
             y = rng.uniform(ACTIVE.y0 + 0.05, ACTIVE.y1 - 0.05)
-            if all(np.hypot(x - p[0], y - p[1]) > 0.11 for p in others):
+            if np.hypot(x - here[0], y - here[1]) >= MIN_MOVE and all(np.hypot(x - p[0], y - p[1]) > 0.11 for p in others):
                 break
         # Moving the door slides it out from under a key on it: the key drops where it was.
         env.set_block(block, float(x), float(y), float(rng.uniform(-0.6, 0.6)))
