@@ -28,6 +28,8 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import shlex
+import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -246,7 +248,7 @@ def tables(results: list[dict]) -> str:
     lines.append(f"| undisturbed, nominal (seeds 1…) | {cell('undisturbed', 'bt')} | {cell('undisturbed', 'baseline')} |")
     lines.append(f"| undisturbed, perturbed | {cell('perturbed', 'bt')} | {cell('perturbed', 'baseline')} |")
     for kind in ("move-key", "move-door"):
-        lines.append(f"| key:{kind} (block moved ≥ 8 cm… see note) | {cell('moves', 'bt', f'key:{kind}')} | "
+        lines.append(f"| `key:{kind}`: moved ≥ 8 cm, 2 ticks into the key task | {cell('moves', 'bt', f'key:{kind}')} | "
                      f"{cell('moves', 'baseline', f'key:{kind}')} |")
     bt_ok = [r for r in results if r["mode"] == "bt" and r["ok"]]
     sat = sum(bool(r.get("satisfies")) for r in bt_ok)
@@ -277,7 +279,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="simulator processes")
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "bench-keydoor")
     ap.add_argument("--no-speed", action="store_true", help="skip the speed rows")
+    ap.add_argument("--report", action="store_true",
+                    help="run nothing: write the tables from what OUT/results.jsonl holds (an interrupted run)")
+    argv = sys.argv[1:] if argv is None else argv
     a = ap.parse_args(argv)
+    command = "python -m bench keydoor" + (" " + shlex.join(a_ for a_ in argv if a_ != "--report") if argv else "")
     if a.quick:
         a.n = a.perturbed = a.moves = a.skills = 3
     a.out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                 done[r["key"]] = r
             except (json.JSONDecodeError, KeyError):
                 continue  # a line cut short by an interruption
-    todo = [j for j in jobs(a.n, a.perturbed, a.moves, a.skills) if j.key not in done]
+    todo = [] if a.report else [j for j in jobs(a.n, a.perturbed, a.moves, a.skills) if j.key not in done]
     wanted = {j.key for j in jobs(a.n, a.perturbed, a.moves, a.skills)}
     t0 = time.perf_counter()
     print(f"# python -m bench keydoor: {len(wanted)} runs, {len(wanted) - len(todo)} already in {store}", flush=True)
@@ -311,13 +317,16 @@ def main(argv: list[str] | None = None) -> int:
     if bar:
         bar.close()
     results = [done[k] for k in sorted(wanted) if k in done]
+    missing = len(wanted) - len(results)
     body = tables(results)
     speed = [] if a.no_speed else speed_rows()
     info = machine_info()
     md = ["## Key-door robot benchmark (`python -m bench keydoor`)", "",
-          f"- command: `python -m bench keydoor {' '.join(argv or [])}`".rstrip() + "`" * 0,
+          f"- command: `{command}` (from the repository root, in the project's venv)",
           f"- machine: {info.get('cpu', '?')}, {info.get('nproc', '?')} cores; {a.jobs} simulator processes; "
-          f"{(time.perf_counter() - t0) / 60:.0f} min for the runs not already stored", "", body, ""]
+          f"{(time.perf_counter() - t0) / 60:.0f} min for the runs not already stored",
+          *([f"- **incomplete**: {len(results)} of the {len(wanted)} runs asked for are done ({missing} not run); "
+             "each cell shows its own N"] if missing else []), "", body, ""]
     if speed:
         md += ["| speed | value |", "| --- | --- |"] + [f"| {k} | {v} |" for k, v in speed] + [""]
     text = "\n".join(md)
