@@ -62,11 +62,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "Writes DIR/trace.jsonl (one line per tick), DIR/summary.json and DIR/video.mp4.\n"
         "Exit code 0 when the mission succeeds, 1 when it fails, 2 on bad input."), epilog=(
         "disturbances (STAGE:KIND): STAGE key|door|prize (a few ticks into that task) or @TICK;\n"
-        "KIND move-key|move-door|move-prize|remove-key|remove-door|remove-prize|knock-key\n\n"
+        "KIND move-key|move-door|move-prize|move-stack|snatch|knock-key|remove-key|remove-door|remove-prize\n"
+        "perturbed scenes (--perturb SEED): friction, mass, sizes, base and head pose varied, seeded\n\n"
         "examples:\n"
         "  ltlfbt run keydoor --seed 1 --out runs/kd1\n"
         "  ltlfbt run keydoor --mode baseline --disturb key:move-door\n"
-        "  ltlfbt run keydoor --disturb door:knock-key --seed 3"))
+        "  ltlfbt run keydoor --disturb door:knock-key --seed 3\n"
+        "  ltlfbt run keydoor --perturb 7 --speed 1   # a perturbed scene, at real time"))
     rs = p.add_subparsers(dest="world", required=True, metavar="WORLD")
     k = rs.add_parser("keydoor", help="the Fetch key-door task (the paper's Ψ^KD)")
     k.add_argument("--mode", choices=("bt", "baseline"), default="bt", help="the mission tree (default) or the if-else baseline")

@@ -271,6 +271,21 @@ class FetchKeyDoorEnv(BaseEnv):
         b.set_linear_velocity(torch.zeros((1, 3)))
         b.set_angular_velocity(torch.zeros((1, 3)))
 
+    def held_block(self, reach: float = 0.035) -> str | None:
+        """The block between the fingers (ground truth, for disturbances): the one nearest the
+        gripper link within ``reach``, while the gripper is closed or closing."""
+        links = self.agent.robot.links_map
+        tcp = links["gripper_link"].pose.p[0].cpu().numpy()
+        fingers = self.agent.robot.get_qpos()[0].cpu().numpy()[-2:]
+        if float(np.mean(fingers)) > 0.045:  # wide open: holding nothing
+            return None
+        best, dist = None, reach
+        for n, p in self.block_poses().items():
+            d = float(np.linalg.norm(p[:3] - tcp))
+            if d < dist:
+                best, dist = n, d
+        return best
+
     def remove_block(self, name: str) -> None:
         """Take a block off the table (parked far below it, out of every view)."""
         self.set_block(name, 3.0 + list(BLOCKS).index(name), 3.0, 0.0, z=REMOVED_Z)
