@@ -233,6 +233,65 @@ def speed_rows() -> list[tuple[str, str]]:
             ("perception", f"{np.median(ms):.1f} ms/frame (median), p95 {np.percentile(ms, 95):.1f} ms")]
 
 
+def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
+    """One undisturbed key-door mission on the stack at ``--speed max`` (router, sim,
+    perception, planner, ticker as processes): sim seconds per wall second, steps/s,
+    frames/s, perception ms/frame, ticks/s, from summary.json and the health beats."""
+    import json as _json
+    import tempfile
+
+    import zenoh
+
+    from services.common import make_config
+    from services.keys import Keys, decode
+    from services.launch import Stack
+
+    tmp = Path(tempfile.mkdtemp(prefix="kd-speed-"))
+    st = Stack(tmp)
+    beats: dict[str, dict] = {}
+    try:
+        st.start("router", "router")
+        st.wait_log("router", "up:", 30)
+        st.start("sim", "sim", "--seed", str(seed), "--speed", "max")
+        st.start("perception", "perception")
+        st.start("planner", "planner", "--instance", "bench")
+        if not (st.wait_log("sim", "steps/s", 300) and st.wait_log("planner", "serving", 180)):
+            return [("stack at --speed max", "the stack did not come up")]
+        with zenoh.open(make_config("client", [st.endpoint])) as s:
+            def on(sample) -> None:
+                m = decode("health", sample.payload)
+                beats[m["service"]] = m
+
+            sub = s.declare_subscriber(Keys(st.ns).health_all, on)
+            time.sleep(3)
+            start = {k: dict(v) for k, v in beats.items()}
+            out = tmp / "run"
+            st.start("ticker", "ticker", str(REPO / "missions" / "keydoor.toml"), "--out", str(out))
+            st.procs["ticker"].wait(1800)
+            time.sleep(1.5)
+            end = {k: dict(v) for k, v in beats.items()}
+            sub.undeclare()
+        summ = _json.loads((out / "summary.json").read_text())
+    finally:
+        st.close()
+    sim0, sim1 = start.get("sim"), end.get("sim")
+    per0, per1 = start.get("perception"), end.get("perception")
+    wall = summ["wall_time"]
+    rows = [("stack, undisturbed mission at --speed max", f"{summ['outcome']}, {summ['ticks']} ticks, "
+             f"{summ['sim_time']:.0f} sim s in {wall:.0f} wall s = **{summ['sim_time'] / wall:.1f} sim s per wall s**"),
+            ("ticks/s (wall)", f"{summ['ticks'] / wall:.1f}")]
+    if sim0 and sim1:
+        dt = sim1["uptime"] - sim0["uptime"]
+        rows.append(("sim control steps/s, head-camera frames/s (wall)",
+                     f"{(sim1['tx'].get('joints', 0) - sim0['tx'].get('joints', 0)) / dt:.0f}, "
+                     f"{(sim1['tx'].get('camera', 0) - sim0['tx'].get('camera', 0)) / dt:.1f}"))
+    if per0 and per1:
+        frames = per1["rx"].get("camera", 0) - per0["rx"].get("camera", 0)
+        cpu = per1["cpu"] - per0["cpu"]
+        rows.append(("perception: frames taken, CPU ms/frame", f"{frames}, {1000 * cpu / max(frames, 1):.1f}"))
+    return rows
+
+
 def tables(results: list[dict]) -> str:
     """The Markdown tables of the results."""
     lines = []
@@ -319,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [done[k] for k in sorted(wanted) if k in done]
     missing = len(wanted) - len(results)
     body = tables(results)
-    speed = [] if a.no_speed else speed_rows()
+    speed = [] if a.no_speed else speed_rows() + stack_speed()
     info = machine_info()
     md = ["## Key-door robot benchmark (`python -m bench keydoor`)", "",
           f"- command: `{command}` (from the repository root, in the project's venv)",
