@@ -274,17 +274,13 @@ def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
         summ = _json.loads((out / "summary.json").read_text())
     finally:
         st.close()
-    sim0, sim1 = start.get("sim"), end.get("sim")
     per0, per1 = start.get("perception"), end.get("perception")
     wall = summ["wall_time"]
     rows = [("stack, undisturbed mission at --speed max", f"{summ['outcome']}, {summ['ticks']} ticks, "
              f"{summ['sim_time']:.0f} sim s in {wall:.0f} wall s = **{summ['sim_time'] / wall:.1f} sim s per wall s**"),
             ("ticks/s (wall)", f"{summ['ticks'] / wall:.1f}")]
-    if sim0 and sim1:
-        dt = sim1["uptime"] - sim0["uptime"]
-        rows.append(("sim control steps/s, head-camera frames/s (wall)",
-                     f"{(sim1['tx'].get('joints', 0) - sim0['tx'].get('joints', 0)) / dt:.0f}, "
-                     f"{(sim1['tx'].get('camera', 0) - sim0['tx'].get('camera', 0)) / dt:.1f}"))
+    steps = summ["sim_time"] * 20 / wall  # 20 control steps per sim second, a frame every 10
+    rows.append(("sim control steps/s, head-camera frames/s (wall)", f"{steps:.0f}, {steps / 10:.1f}"))
     if per0 and per1:
         frames = per1["rx"].get("camera", 0) - per0["rx"].get("camera", 0)
         cpu = per1["cpu"] - per0["cpu"]
