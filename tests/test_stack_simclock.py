@@ -101,7 +101,7 @@ def test_trace_is_stamped_in_sim_seconds_and_a_killed_planner_is_noticed_in_wall
     assert summary["sim_time"] == pytest.approx(times[-1] - times[0], abs=1e-3)
     alive = [m["planners"]["Action_KeyStacked"]["alive"] for m in watch.msgs if m.get("planners")]
     assert 0 in alive and alive[-1] >= 1, alive  # seen gone, then back
-    assert "p2" in json.dumps(summary["planners"])
+    assert summary["planners"]["Action_KeyStacked"]["sends"] >= 2  # the goal went out again, to the new planner
     steps = read_trace((out / "trace.jsonl").open(), "trace")
     assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
 
