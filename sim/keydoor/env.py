@@ -272,19 +272,15 @@ class FetchKeyDoorEnv(BaseEnv):
         b.set_angular_velocity(torch.zeros((1, 3)))
 
     def held_block(self, reach: float = 0.035) -> str | None:
-        """The block between the fingers (ground truth, for disturbances): the one nearest the
-        gripper link within ``reach``, while the gripper is closed or closing."""
+        """The block between the fingers (ground truth, for disturbances): of the blocks within
+        ``reach`` of the gripper link, the lowest, while the gripper is closed or closing."""
         links = self.agent.robot.links_map
         tcp = links["gripper_link"].pose.p[0].cpu().numpy()
         fingers = self.agent.robot.get_qpos()[0].cpu().numpy()[-2:]
         if float(np.mean(fingers)) > 0.045:  # wide open: holding nothing
             return None
-        best, dist = None, reach
-        for n, p in self.block_poses().items():
-            d = float(np.linalg.norm(p[:3] - tcp))
-            if d < dist:
-                best, dist = n, d
-        return best
+        near = [(float(p[2]), n) for n, p in self.block_poses().items() if float(np.linalg.norm(p[:3] - tcp)) < reach]
+        return min(near)[1] if near else None  # of a key on the door, the door is what the pads grip
 
     def remove_block(self, name: str) -> None:
         """Take a block off the table (parked far below it, out of every view)."""
