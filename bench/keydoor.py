@@ -250,13 +250,10 @@ def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
     st = Stack(tmp)
     beats: dict[str, dict] = {}
     try:
-        st.start("router", "router")
-        st.wait_log("router", "up:", 30)
-        st.start("sim", "sim", "--seed", str(seed), "--speed", "max")
-        st.start("perception", "perception")
-        st.start("planner", "planner", "--instance", "bench")
-        if not (st.wait_log("sim", "steps/s", 300) and st.wait_log("planner", "serving", 180)):
-            return [("stack at --speed max", "the stack did not come up")]
+        try:
+            st.start_keydoor(seed=seed, speed="max", planner="bench")
+        except RuntimeError as exc:
+            return [("stack at --speed max", str(exc).splitlines()[0])]
         with zenoh.open(make_config("client", [st.endpoint])) as s:
             def on(sample) -> None:
                 m = decode("health", sample.payload)

@@ -58,6 +58,19 @@ class Stack:
         path = self.logdir / f"{label}.log"
         return path.read_text(errors="replace") if path.exists() else ""
 
+    def start_keydoor(self, seed: int = 1, speed: str = "1", planner: str = "p1", timeout: float = 300.0) -> None:
+        """Router, sim (``--seed``, ``--speed``), perception and one Fetch planner (instance
+        ``planner``), each waited for; RuntimeError with the log of one that did not come up."""
+        self.start("router", "router")
+        if not self.wait_log("router", "up:", 30):
+            raise RuntimeError("the router did not come up:\n" + self.log("router")[-2000:])
+        self.start("sim", "sim", "--seed", str(seed), "--speed", speed)
+        self.start("perception", "perception")
+        self.start("planner", "planner", "--instance", planner)
+        for label, text in (("sim", "steps/s"), ("perception", "perception up"), ("planner", "serving")):
+            if not self.wait_log(label, text, timeout):
+                raise RuntimeError(f"the {label} service did not come up:\n" + self.log(label)[-3000:])
+
     def wait_log(self, label: str, text: str, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:

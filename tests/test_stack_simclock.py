@@ -31,13 +31,7 @@ pytestmark = pytest.mark.sim
 def stack(tmp_path_factory):
     st = Stack(tmp_path_factory.mktemp("simclock"))
     try:
-        st.start("router", "router")
-        assert st.wait_log("router", "up:", 20), st.log("router")
-        st.start("sim", "sim", "--seed", "4", "--speed", "max")
-        st.start("perception", "perception")
-        st.start("planner", "planner", "--instance", "p1")
-        assert st.wait_log("sim", "steps/s", 120), st.log("sim")
-        assert st.wait_log("planner", "serving", 60), st.log("planner")
+        st.start_keydoor(seed=4, speed="max")
         yield st
     finally:
         st.close()
