@@ -417,11 +417,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "examples:\n"
         "  ltlfbt compile missions/keydoor.toml                      # Unicode tree\n"
         "  ltlfbt compile missions/keydoor.toml --format png -o kd.png\n"
-        "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # open in Groot2\n"
+        "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # BehaviorTree.CPP 4 / Groot2\n"
         "  ltlfbt compile missions/c2h.toml --construction paper"))
     p.add_argument("mission", help=_MISSION_HELP)
-    p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "json"), default="ascii",
-                   help="output format (default: ascii)")
+    p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "btcpp", "json"), default="ascii",
+                   help="output format (default: ascii); groot (alias btcpp) is BehaviorTree.CPP 4 XML that "
+                   "BT.CPP ticks exactly like ltlfbt (docs/btcpp.md)")
     p.add_argument("-o", "--output", metavar="OUT", help="write to OUT instead of stdout")
     _add_mission_options(p)
     p.set_defaults(func=cmd_compile)

@@ -14,7 +14,7 @@ import bt_engine as bt
 from bt_engine.errors import CompileError
 from bt_engine.export import FORMATS, export, label, render, to_ascii, to_dot, to_groot, to_json
 from bt_engine.export.dot import node_name
-from bt_engine.export.groot import ID_ATTRIBUTE
+from bt_engine.export.btcpp import to_btcpp
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 CASES = [(m, c) for m in ("c2h", "keydoor") for c in ("sound", "paper")]
@@ -129,54 +129,17 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
 # ---------------------------------------------------------------- Groot2
 
 
-def test_groot_is_btcpp4_xml_with_one_element_per_node(tree: bt.BehaviorTree) -> None:
-    """The XML parses, declares BTCPP_format 4, and its BehaviorTree holds exactly the tree's nodes in order."""
-    root = ET.fromstring(to_groot(tree))
+def test_groot_is_the_btcpp_export(tree: bt.BehaviorTree) -> None:
+    """``groot`` is BehaviorTree.CPP 4 XML with one named element per node (tests/test_btcpp.py ticks it)."""
+    ex = to_btcpp(tree)
+    assert to_groot(tree) == ex.xml
+    root = ET.fromstring(ex.xml)
     assert root.tag == "root" and root.get("BTCPP_format") == "4"
     (bt_el,) = root.findall("BehaviorTree")
     assert root.get("main_tree_to_execute") == bt_el.get("ID") == tree.mission.name
     elements = list(bt_el.iter())[1:]
-    assert len(elements) == len(tree.nodes)
-    assert [el.get(ID_ATTRIBUTE) for el in elements] == [n.id for n in tree.nodes]
-    assert [el.get("name") for el in elements] == [label(n).text for n in tree.nodes]
-
-
-def test_groot_maps_composites_to_builtins(tree: bt.BehaviorTree) -> None:
-    """σ → ReactiveSequence, λ → ReactiveFallback, π → Parallel with all-succeed/one-fails counts."""
-    bt_el = ET.fromstring(to_groot(tree)).find("BehaviorTree")
-    assert bt_el is not None
-    by_id = {el.get(ID_ATTRIBUTE): el for el in bt_el.iter() if el.get(ID_ATTRIBUTE)}
-    builtin = {"sequence": "ReactiveSequence", "selector": "ReactiveFallback", "parallel": "Parallel"}
-    for n in tree.nodes:
-        el = by_id[n.id]
-        if n.kind in builtin:
-            assert el.tag == builtin[n.kind] and el.get("ID") is None
-        if n.kind == "parallel":
-            assert el.get("success_count") == str(len(n.children)) and el.get("failure_count") == "1"
-        if n.kind == "finally":
-            assert (el.tag, el.get("ID"), el.get("theta")) == ("Decorator", "FinallyDecorator", str(n.theta))
-        if n.kind == "action":
-            assert (el.tag, el.get("ID"), el.get("t_task_max")) == ("Action", n.name, str(n.t_max))
-        if n.kind == "condition":
-            assert (el.tag, el.get("ID"), el.get("expr")) == ("Condition", "Condition", n.text)
-
-
-def test_groot_models_every_custom_node_type_with_its_ports(tree: bt.BehaviorTree) -> None:
-    """TreeNodesModel declares each custom ID used, once, with every attribute used as a port."""
-    root = ET.fromstring(to_groot(tree))
-    model = root.find("TreeNodesModel")
-    assert model is not None
-    declared = {(m.tag, m.get("ID")): {p.get("name") for p in m.iter("input_port")} for m in model}
-    assert len(declared) == len(model)
-    bt_el = root.find("BehaviorTree")
-    assert bt_el is not None
-    used = [el for el in list(bt_el.iter())[1:] if el.get("ID") is not None]
-    assert {(el.tag, el.get("ID")) for el in used} == set(declared)
-    for el in used:
-        ports = set(el.attrib) - {"ID", "name", ID_ATTRIBUTE}
-        assert ports <= declared[(el.tag, el.get("ID"))]
-    actions = {a.name for a in tree.actions}
-    assert actions <= {type_id for _, type_id in declared}
+    names = [elements[ex.uids[n.id] - 1].get("name") for n in tree.nodes]
+    assert names == [label(n).text for n in tree.nodes]
 
 
 # ---------------------------------------------------------------- text

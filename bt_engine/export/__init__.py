@@ -1,6 +1,6 @@
 """Exporters: pure functions from a compiled :class:`~bt_engine.tree.BehaviorTree` to text
 or bytes — Graphviz DOT/SVG/PNG in the paper's notation, BehaviorTree.CPP v4 XML for
-Groot2, an indented text tree, and JSON. Every exporter names nodes through one labelling
+Groot2 (the tree itself: BT.CPP ticks it exactly like ltlfbt), an indented text tree, and JSON. Every exporter names nodes through one labelling
 helper, so all formats agree.
 
 >>> import bt_engine as bt
@@ -19,15 +19,17 @@ from ..errors import CompileError
 from ..tree import BehaviorTree
 from ._labels import Label, label, plain
 from .dot import render, to_dot
+from .btcpp import BtcppExport, ExportError, to_btcpp
 from .groot import to_groot
 from .jsondata import to_json
 from .text import to_ascii
 
-__all__ = ["FORMATS", "Format", "Label", "export", "label", "plain", "render", "to_ascii", "to_dot", "to_groot", "to_json"]
+__all__ = ["FORMATS", "BtcppExport", "ExportError", "Format", "Label", "export", "label", "plain", "render", "to_ascii",
+           "to_btcpp", "to_dot", "to_groot", "to_json"]
 
-Format = Literal["ascii", "dot", "svg", "png", "groot", "json"]
-FORMATS: tuple[str, ...] = ("ascii", "dot", "svg", "png", "groot", "json")
-"""The formats :func:`export` writes; ``png`` is bytes, the others text."""
+Format = Literal["ascii", "dot", "svg", "png", "groot", "btcpp", "json"]
+FORMATS: tuple[str, ...] = ("ascii", "dot", "svg", "png", "groot", "btcpp", "json")
+"""The formats :func:`export` writes; ``png`` is bytes, the others text; ``btcpp`` is ``groot``."""
 
 
 def export(tree: BehaviorTree, fmt: Format, statuses: bool = False) -> str | bytes:
@@ -40,7 +42,7 @@ def export(tree: BehaviorTree, fmt: Format, statuses: bool = False) -> str | byt
         return render(tree, "svg", statuses=statuses).decode("utf-8")
     if fmt == "png":
         return render(tree, "png", statuses=statuses)
-    if fmt == "groot":
+    if fmt == "groot" or fmt == "btcpp":
         return to_groot(tree)
     if fmt == "json":
         return json.dumps(to_json(tree), ensure_ascii=False, indent=2) + "\n"

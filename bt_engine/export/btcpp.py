@@ -1,0 +1,427 @@
+"""BehaviorTree.CPP v4 XML that *is* ltlfbt's tree: stock BT.CPP (4.7 and later, and the
+4.8.2 inside the PyPI package ``behaviortreepy``) loads it and, ticked on the same
+propositions, returns the root status ltlfbt's tree returns, tick for tick.
+
+Only the mission's actions are custom nodes; everything else is BT.CPP's built-in nodes
+and its scripting language. ltlfbt's nodes keep memory across ticks (a δF's resets, a
+precondition's latch, an action's start tick, a task's witness, sticky failures) and an
+ltlfbt Parallel ticks every child every tick — BT.CPP's nodes forget their state when a
+parent halts them and its ``Parallel`` does not re-tick a child that has succeeded. So
+the export keeps every ltlfbt node's status and memory in blackboard variables and
+re-computes the whole tick each tick with nodes that complete within the tick:
+
+* ``_t`` is the tick number; ``_s<id>`` the ltlfbt status of node ``<id>`` (0 IDLE,
+  1 RUNNING, 2 SUCCESS, 3 FAILURE; ``<id>`` is the ltlfbt node id with ``_`` for ``.``),
+  ``_t<id>`` a start tick, ``_w<id>`` a task's witness, ``_l<id>`` a precondition's latch,
+  ``_d<id>``/``_r<id>`` a δF's success memory and reset count (all numbers, 0/1 for flags).
+* The element of node ``n`` returns SUCCESS exactly when ``n`` returns SUCCESS, FAILURE
+  otherwise (RUNNING included), and leaves ``n``'s status in ``_s<id>``; the parent's
+  bookkeeping rides on the child's ``_onSuccess``/``_onFailure`` scripts.
+* The mission's action nodes hang in a ``Parallel`` after the tree: each is ticked while
+  its α is RUNNING and halted when α stops, so ``onStart``/``onHalted`` fall exactly
+  where ltlfbt starts and cancels the action's planner. Their own return status is not
+  read: α succeeds when its postcondition holds and fails at T_TaskMax, as in ltlfbt.
+
+Docs: docs/btcpp.md (the node-by-node mapping, a C++ ``main``, Groot2).
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from ..errors import CompileError
+from ..formula import And, Atom, Const, Formula, Not, Or, atoms
+from ..nodes import (
+    Action,
+    Condition,
+    FinallyDecorator,
+    LateGuard,
+    MissionDecorator,
+    Node,
+    Parallel,
+    PreconditionMemory,
+    Selector,
+    Sequence,
+    TaskDecorator,
+)
+from ..printer import to_infix
+from ..tree import BehaviorTree
+from ._labels import label
+
+__all__ = ["BtcppExport", "ExportError", "STATUS_CODES", "TICK", "status_var", "to_btcpp"]
+
+TICK = "_t"
+"""The blackboard entry that counts ticks (0 on the first)."""
+
+STATUS_CODES = {"IDLE": 0, "RUNNING": 1, "SUCCESS": 2, "FAILURE": 3}
+"""ltlfbt status → the number kept in ``_s<id>`` (BT.CPP's own NodeStatus numbering)."""
+
+_KNOWN = (Condition, Action, Sequence, Selector, Parallel, MissionDecorator, TaskDecorator,
+          FinallyDecorator, PreconditionMemory, LateGuard)
+
+# Node IDs of BT.CPP 4.8's built-in nodes: an action may not take one of these names.
+_BUILTIN_IDS = frozenset(
+    "AlwaysFailure AlwaysSuccess Script ScriptCondition SetBlackboard Sleep UnsetBlackboard "
+    "WasEntryUpdated SkipUnlessUpdated WaitValueUpdate Fallback AsyncFallback Sequence AsyncSequence "
+    "SequenceWithMemory Parallel ParallelAll ReactiveSequence ReactiveFallback IfThenElse WhileDoElse "
+    "Inverter RetryUntilSuccessful KeepRunningUntilFailure Repeat Timeout Delay ForceSuccess ForceFailure "
+    "SubTree Precondition Switch2 Switch3 Switch4 Switch5 Switch6 LoopInt LoopBool LoopDouble LoopString "
+    "RunOnce TryCatch EntryUpdated".split())
+
+
+class ExportError(CompileError):
+    """The tree holds something BT.CPP's built-in nodes cannot express exactly."""
+
+
+@dataclass(slots=True)
+class BtcppExport:
+    """The XML and what a runtime or monitor needs beside it."""
+
+    xml: str
+    tree_id: str
+    actions: list[str]
+    """The custom action IDs to register (sorted, each once)."""
+    propositions: list[str]
+    """The bool blackboard entries to write before every tick (sorted)."""
+    uids: dict[str, int]
+    """ltlfbt node id → the BT.CPP UID of the element that stands for it."""
+    drive_uids: dict[str, int] = field(default_factory=dict)
+    """ltlfbt action-node id → the UID of its custom action node (in the actions Parallel)."""
+    root_uid: int = 1
+    """The UID of the top element, whose status is the tree's."""
+    elements: int = 0
+    """How many nodes BT.CPP builds from the file."""
+
+
+def status_var(node: Node) -> str:
+    """The blackboard entry holding ``node``'s status (when the export keeps it)."""
+    return "_s" + node.id.replace(".", "_")
+
+
+def _var(prefix: str, node: Node) -> str:
+    return prefix + node.id.replace(".", "_")
+
+
+def _join(*parts: str) -> str:
+    return "; ".join(p for p in parts if p)
+
+
+def _expr(f: Formula) -> str:
+    """``f`` in BT.CPP's script language, fully parenthesised (its ``&&`` and ``||`` share a
+    precedence level and associate left)."""
+    if isinstance(f, Atom):
+        return f.name
+    if isinstance(f, Const):
+        return "true" if f.value else "false"
+    if isinstance(f, Not):
+        return f"!{_expr(f.arg)}" if isinstance(f.arg, (Atom, Const)) else f"!({_expr(f.arg)})"
+    if isinstance(f, And):
+        return f"({_expr(f.left)} && {_expr(f.right)})"
+    if isinstance(f, Or):
+        return f"({_expr(f.left)} || {_expr(f.right)})"
+    raise ExportError(f"not a propositional condition: {to_infix(f)}; BT.CPP scripts check one state")
+
+
+def _bare(code: str) -> str:
+    """An expression without its outermost parentheses (readability only)."""
+    if code.startswith("(") and code.endswith(")"):
+        depth = 0
+        for i, ch in enumerate(code):
+            depth += ch == "("
+            depth -= ch == ")"
+            if depth == 0 and i < len(code) - 1:
+                return code
+        return code[1:-1]
+    return code
+
+
+def _identifier(name: str) -> str:
+    """A tree ID BT.CPP accepts: letters, digits, ``_`` and ``-``, never ``root``."""
+    tid = re.sub(r"[^A-Za-z0-9_-]", "_", name) or "Mission"
+    return f"{tid}_mission" if tid.lower() == "root" else tid
+
+
+class _Emitter:
+    """One export: walks the tree once, writes elements, collects variables."""
+
+    def __init__(self, tree: BehaviorTree) -> None:
+        self.tree = tree
+        self.sound = tree.construction == "sound"
+        self.init: list[str] = []  # the variables set to 0 before the first tick
+        self.props: set[str] = set()
+        self.rep: dict[int, ET.Element] = {}  # id(node) → its element
+        self.late_tasks: set[int] = set()  # tasks whose start tick a LateGuard reads
+        self.nonfloating: set[int] = set()  # nodes whose IDLE-ness a selector reads
+        self._pure: dict[int, bool] = {}
+        self._check()
+
+    # ------------------------------------------------------------ what can be expressed
+
+    def _check(self) -> None:
+        for n in self.tree.nodes:
+            if type(n) not in _KNOWN:
+                raise ExportError(
+                    f"node {n.id} ({n.kind!r}, {type(n).__name__}) has no BehaviorTree.CPP mapping yet: the "
+                    "exporter writes only nodes whose every tick it can express exactly with BT.CPP's built-in "
+                    "nodes and scripts; known kinds: " + ", ".join(sorted({k.kind for k in _KNOWN})))
+            if isinstance(n, Condition):
+                if n.formula is None:
+                    raise ExportError(f"condition {n.id} ({n.name}) carries no formula to write as a script")
+                self.props |= atoms(n.formula)
+            elif isinstance(n, Action):
+                if n.post_formula is None:
+                    raise ExportError(f"action {n.id} ({n.name}) carries no postcondition formula")
+                self.props |= atoms(n.post_formula)
+                if n.name in _BUILTIN_IDS or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n.name):
+                    raise ExportError(f"action name {n.name!r} is not usable as a BT.CPP node ID (built-in or not an XML name)")
+            elif isinstance(n, Selector):
+                for c, fl in zip(n.children, n.floating):
+                    if not fl:
+                        if self.pure(c) or self.two_valued(c):
+                            raise ExportError(f"selector {n.id}: non-floating child {c.id} keeps no status to test")
+                        self.nonfloating.add(id(c))
+            elif isinstance(n, TaskDecorator):
+                if n.obligations:
+                    self.obligations(n)  # refuses when they cannot be told from the task
+            elif isinstance(n, LateGuard) and n.task is not None:
+                self.late_tasks.add(id(n.task))
+            elif isinstance(n, FinallyDecorator):
+                for t in n.tasks:
+                    if t not in self.tree.nodes:
+                        raise ExportError(f"δF {n.id} guards a task outside the tree")
+        for p in sorted(self.props):
+            # BT.CPP's script lexer reads a leading `true`/`false` as the literal (4.8: `false_alarm`
+            # is `false` then an error), and `_`-names could meet the export's own variables.
+            if re.match(r"(true|false)", p):
+                raise ExportError(f"proposition {p!r} begins with {re.match(r'(true|false)', p).group(1)!r}: "
+                                  "BehaviorTree.CPP's script parser reads that as the literal and rejects the name; "
+                                  "rename the proposition")
+            if p.startswith("_") and re.fullmatch(r"_[stwldr][0-9_]*", p):
+                raise ExportError(f"proposition {p!r} has the form of one of the export's own blackboard "
+                                  "variables (_t, _s<id>, …); rename it")
+
+    def obligations(self, task: TaskDecorator) -> list[Formula]:
+        """The G constraints a finished task guards, as formulas (the compiler keeps closures)."""
+        t = task.task
+        parts = ([t.global_post, t.global_action] if t is not None and t.g_global else []) + (
+            [t.holding] if t is not None and t.g_holding else [])
+        if t is None or len(parts) != len(task.obligations):
+            raise ExportError(f"task {task.id} ({task.name}) guards obligations whose formulas are unknown")
+        return parts
+
+    def pure(self, n: Node) -> bool:
+        """No memory in the subtree: ticking it has no effect but its status (conditions, and
+        non-sticky σ/π over them)."""
+        k = id(n)
+        if k not in self._pure:
+            if type(n) is Condition:
+                v = True
+            elif type(n) in (Sequence, Parallel) and not n.sticky:  # type: ignore[attr-defined]
+                v = all(self.pure(c) for c in n.children)
+            else:
+                v = False
+            self._pure[k] = v
+        return self._pure[k]
+
+    def two_valued(self, n: Node) -> bool:
+        """Never RUNNING, and its status is read by nobody: it needs no ``_s`` variable."""
+        if id(n) in self.nonfloating:
+            return False
+        if self.pure(n):
+            return True
+        if type(n) in (PreconditionMemory, LateGuard):
+            return self.two_valued(n.children[0])
+        return False
+
+    def st(self, n: Node) -> str:
+        """``n``'s status as a script expression, read after its element returned FAILURE."""
+        return "3" if self.two_valued(n) else status_var(n)
+
+    # ------------------------------------------------------------ resets
+
+    def reset(self, nodes: Iterable[Node]) -> str:
+        """Script that forgets everything in the subtrees of ``nodes`` (ltlfbt's reset())."""
+        out: list[str] = []
+        for top in nodes:
+            for n in top.walk():
+                for v in self.memory(n):
+                    out.append(f"{v} := 0")
+        return "; ".join(out)
+
+    def memory(self, n: Node) -> list[str]:
+        """The variables of ``n`` that a reset sets back to 0."""
+        out = [] if self.two_valued(n) else [status_var(n)]
+        if isinstance(n, TaskDecorator):
+            out.append(_var("_w", n))
+        elif isinstance(n, PreconditionMemory):
+            out.append(_var("_l", n))
+        elif isinstance(n, FinallyDecorator):
+            out += [_var("_d", n), _var("_r", n)]
+        return out
+
+    # ------------------------------------------------------------ elements
+
+    def el(self, parent: ET.Element, tag: str, name: str = "", on_s: str = "", on_f: str = "", **attrs: str) -> ET.Element:
+        a = {"name": name} if name else {}
+        a |= {k: v for k, v in attrs.items() if v}
+        if on_s:
+            a["_onSuccess"] = on_s
+        if on_f:
+            a["_onFailure"] = on_f
+        return ET.SubElement(parent, tag, a)
+
+    def emit(self, n: Node, parent: ET.Element, on_s: str = "", on_f: str = "") -> None:
+        """Append the element of ``n``: SUCCESS iff ``n`` succeeds; runs ``on_s``/``on_f`` after."""
+        lab = label(n).text
+        V = status_var(n)
+        if self.pure(n):
+            if isinstance(n, Condition):
+                e = self.el(parent, "ScriptCondition", lab, on_s, on_f, code=_bare(_expr(n.formula)))
+            else:  # σ/π over conditions only: their conjunction (no child has effects)
+                e = self.el(parent, "ReactiveSequence", lab, on_s, on_f)
+                for c in n.children:
+                    self.emit(c, e)
+            self.rep[id(n)] = e
+            return
+        if isinstance(n, Action):
+            T, tmax, poc = _var("_t", n), n.t_max, _bare(_expr(n.post_formula))
+            code = (f"{T} := ({V} == 0 || {V} == 2) ? {TICK} : {T}; "
+                    f"{V} := ({poc}) ? (({TICK} - {T} <= {tmax}) ? 2 : 3) : (({TICK} - {T} < {tmax}) ? 1 : 3); "
+                    f"{V} == 2")
+            self.rep[id(n)] = self.el(parent, "ScriptCondition", f"{lab}  ({n.name})" if n.name not in lab else lab,
+                                      on_s, on_f, code=code)
+            return
+        sticky = getattr(n, "sticky", False)
+        fail_if = f"{V} == 3" if sticky else ""
+        if isinstance(n, Sequence):
+            e = self.el(parent, "ReactiveSequence", lab, _join(f"{V} := 2", on_s), on_f, _failureIf=fail_if)
+            kids = n.children
+            for i, c in enumerate(kids):
+                self.emit(c, e, "", _join(f"{V} := {self.st(c)}", self.reset(kids[i + 1:])))
+        elif isinstance(n, Parallel):
+            e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
+            self.el(e, "Script", code=f"{V} := 2")
+            for c in n.children:
+                fs = self.el(e, "ForceSuccess")
+                s = self.st(c)
+                self.emit(c, fs, "", f"{V} := 3" if s == "3" else f"{V} := ({V} == 3 || {s} == 3) ? 3 : 1")
+            self.el(e, "ScriptCondition", code=f"{V} == 2")
+        elif isinstance(n, Selector):
+            T = _var("_t", n)
+            e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
+            self.el(e, "Script", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+            cur = self.el(e, "ReactiveFallback", on_f=f"{V} := 3")
+            kids = n.children
+            for i, c in enumerate(kids):
+                later = self.reset(kids[i + 1:])
+                if not n.floating[i]:
+                    cur = self.el(cur, "ReactiveFallback", _failureIf=f"{status_var(c)} == 0 && {TICK} != {T}")
+                if self.two_valued(c):
+                    self.emit(c, cur, _join(f"{V} := 2", later))
+                else:
+                    w = self.el(cur, "Sequence")
+                    self.emit(c, self.el(w, "ForceSuccess"))
+                    Vc = status_var(c)
+                    self.el(w, "ScriptCondition", code=f"{Vc} != 3", on_s=_join(f"{V} := {Vc}", later))
+            self.el(e, "ScriptCondition", code=f"{V} == 2")
+        elif isinstance(n, MissionDecorator):
+            c = n.children[0]
+            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", on_s), on_f)
+            fb = self.el(e, "Fallback")
+            self.el(fb, "ScriptCondition", code=f"{TICK} < {n.time_limit}")
+            self.el(self.el(fb, "ForceFailure"), "Script", code=_join(self.reset([c]), f"{V} := 3"))
+            self.emit(c, e, "", f"{V} := {self.st(c)}")
+        elif isinstance(n, TaskDecorator):
+            c, W = n.children[0], _var("_w", n)
+            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", f"{W} := 1", on_s), on_f,
+                        _failureIf=f"{V} == 3" if n.sound else "")
+            if id(n) in self.late_tasks:
+                T = _var("_t", n)
+                self.el(e, "Script", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+            if n.sound and n.obligations:
+                obs = " && ".join(_expr(f) for f in self.obligations(n))
+                fb = self.el(e, "Fallback")
+                self.el(fb, "ScriptCondition", code=f"{W} == 0 || ({obs})")
+                self.el(self.el(fb, "ForceFailure"), "Script", code=_join(self.reset([c]), f"{V} := 3"))
+            self.emit(c, e, "", f"{V} := {self.st(c)}")
+        elif isinstance(n, FinallyDecorator):
+            c, D, R = n.children[0], _var("_d", n), _var("_r", n)
+            broken = " || ".join(f"({_var('_w', t)} == 1 && !({' && '.join(_expr(f) for f in self.obligations(t))}))"
+                                 for t in n.tasks) if n.sound else ""
+            e = self.el(parent, "Fallback", lab, on_s, on_f, _failureIf=f"{V} == 3")
+            self.el(e, "ScriptCondition", code=f"{D} == 1" + (f" && !({broken})" if broken else ""), on_s=f"{V} := 2")
+            seq = self.el(e, "Sequence")
+            fb1 = self.el(seq, "Fallback")
+            if broken:
+                self.el(fb1, "ScriptCondition", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
+            self.emit(c, self.el(fb1, "ForceSuccess"), f"{V} := 2", f"{V} := {self.st(c)}")
+            fb2 = self.el(seq, "Fallback")
+            self.el(fb2, "ScriptCondition", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
+            self.el(fb2, "Script", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
+                                              f"{R} := ({V} == 1) ? {R} + 1 : {R}"))
+            self.el(seq, "ScriptCondition", code=f"{V} == 2")
+        elif isinstance(n, (PreconditionMemory, LateGuard)):
+            c = n.children[0]
+            mine = not self.two_valued(n)
+            if isinstance(n, PreconditionMemory):
+                L = _var("_l", n)
+                test, child_s = f"{L} == 1", f"{L} := 1"
+            else:
+                task = n.task
+                test = "true" if task is None else f"{_var('_w', task)} == 1 || {_var('_t', task)} == {TICK}"
+                child_s = ""
+            e = self.el(parent, "Fallback", lab, _join(f"{V} := 2" if mine else "", on_s), on_f)
+            self.el(e, "ScriptCondition", code=test)
+            self.emit(c, e, child_s, f"{V} := {self.st(c)}" if mine else "")
+        else:  # pragma: no cover - _check refused it
+            raise ExportError(f"node {n.id}: {n.kind}")
+        self.rep[id(n)] = e
+
+
+def to_btcpp(tree: BehaviorTree) -> BtcppExport:
+    """``tree`` as BehaviorTree.CPP v4 XML that ticks exactly like it (see the module docs).
+
+    Raises :class:`ExportError` when some node cannot be written exactly.
+    """
+    em = _Emitter(tree)
+    tid = _identifier(getattr(tree.mission, "name", "") or "Mission")
+    root_el = ET.Element("root", {"BTCPP_format": "4", "main_tree_to_execute": tid})
+    props = sorted(em.props)
+    root_el.append(ET.Comment(
+        f" ltlfbt: mission {tid}, {tree.construction} construction, {len(tree.nodes)} ltlfbt nodes. "
+        f"Register the action IDs ({', '.join(sorted({a.name for a in tree.actions}))}) as stateful actions; "
+        f"before every tick set the bool blackboard entries {', '.join(props)}. docs/btcpp.md "))
+    bt_el = ET.SubElement(root_el, "BehaviorTree", {"ID": tid})
+    V = status_var(tree.root)
+    top = em.el(bt_el, "ReactiveSequence", f"ltlfbt {tid}")
+    for n in tree.nodes:
+        em.init += em.memory(n)
+    init = _join(f"{TICK} := 0", *(f"{v} := 0" for v in em.init))
+    em.el(em.el(top, "RunOnce", then_skip="true"), "Script", "initial blackboard", code=init)
+    body = em.el(top, "ForceSuccess", "tick", on_s=f"{TICK} := {TICK} + 1", _skipIf=f"{V} == 2 || {V} == 3")
+    em.emit(tree.root, body)
+    acts = em.el(top, "ReactiveFallback", "actions")
+    em.el(acts, "ScriptCondition", "mission over", code=f"{V} == 2 || {V} == 3")
+    par = em.el(acts, "Parallel", "running actions", success_count="-1", failure_count="1")
+    drive: dict[int, ET.Element] = {}
+    for a in tree.actions:
+        k = em.el(par, "KeepRunningUntilFailure", f"{a.name} while running")
+        rs = em.el(em.el(k, "ForceSuccess"), "ReactiveSequence")
+        em.el(rs, "ScriptCondition", f"{label(a).text} RUNNING", code=f"{status_var(a)} == 1")
+        drive[id(a)] = em.el(rs, a.name, a.name)
+    em.el(top, "ScriptCondition", "mission status", code=f"{V} == 2")
+    model = ET.SubElement(root_el, "TreeNodesModel")
+    for name in sorted({a.name for a in tree.actions}):
+        ET.SubElement(model, "Action", {"ID": name})
+    # UIDs: BT.CPP numbers the nodes of a tree from 1 in document order (pre-order).
+    order = {id(e): i for i, e in enumerate(bt_el.iter()) if e is not bt_el}
+    uids = {n.id: order[id(em.rep[id(n)])] for n in tree.nodes}
+    ET.indent(root_el, space="  ")
+    xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root_el, encoding="unicode") + "\n"
+    return BtcppExport(
+        xml=xml, tree_id=tid, actions=sorted({a.name for a in tree.actions}), propositions=props, uids=uids,
+        drive_uids={a.id: order[id(drive[id(a)])] for a in tree.actions}, root_uid=order[id(top)],
+        elements=len(order))

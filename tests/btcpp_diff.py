@@ -1,0 +1,163 @@
+"""The differential harness of tests/test_btcpp.py: ltlfbt's tree and its BehaviorTree.CPP
+export (loaded with ``behaviortreepy``, BT.CPP 4.8.2) ticked side by side on the same
+random states.
+
+Each episode draws a world (:class:`DiffWorld`), ticks ltlfbt's tree on its state, writes
+the same propositions to the BT.CPP blackboard and ticks the BT.CPP tree, and compares the
+root statuses — and which actions are running: ltlfbt's planners against the BT.CPP action
+nodes between ``onStart`` and ``onHalted``. The world then moves on (running actions make
+their postconditions true now and then), so both trees always see the same states.
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+from dataclasses import dataclass
+
+import behaviortreepy as btpy
+
+import bt_engine as bt
+from bt_engine.compiler import compile_condition
+from bt_engine.export.btcpp import BtcppExport, to_btcpp
+from bt_engine.formula import atoms
+from bt_engine.fuzz import World
+from bt_engine.grammar import iter_tasks
+from bt_engine.mission import Mission
+from bt_engine.planning import Feedback, Goal, PlannerRegistry
+from bt_engine.status import Status
+
+__all__ = ["DiffWorld", "Mismatch", "load", "run_episode"]
+
+
+class DiffWorld(World):
+    """A fuzz world with two temperaments, so that episodes both end early and run long.
+
+    *calm* (60 %): postcondition atoms start false and change only by actions and
+    disturbances; the other atoms mostly keep values under which every task's global and
+    holding constraints hold (one such assignment, drawn at random) — tasks get done, and δF retries, T_TaskMax and the mission time
+    limit are reached. *noisy*: every atom has a random bias and flip rate.
+    """
+
+    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.02) -> None:
+        World.__init__(self, mission, rng, disturb)
+        tasks = list(iter_tasks(mission.expr))
+        posts = set().union(*(atoms(t.postcondition) for t in tasks))
+        calm = rng.random() < 0.6
+        good = _good_assignment(tasks, posts, rng) if calm else None
+        if good is not None:
+            self.bias = {p: 0.0 if p in posts else (0.97 if good.get(p, True) else 0.03) for p in self.props}
+            self.flip = {p: 0.0 if p in posts else rng.choice((0.0, 0.01, 0.03)) for p in self.props}
+        else:
+            self.bias = {p: rng.choice((0.0, 0.3, 0.8, 0.95, 1.0)) for p in self.props}
+            self.flip = {p: rng.choice((0.0, 0.01, 0.05, 0.3)) for p in self.props}
+        self.state = {p: rng.random() < self.bias[p] for p in self.props}
+        self.effect = {a: rng.choice((0.005, 0.03, 0.1, 0.5)) for a in self.effect}
+
+    def step(self) -> None:
+        """Flips redraw an atom from its bias; running actions and disturbances as in World."""
+        rng, st = self.rng, self.state
+        for p, q in self.flip.items():
+            if q and rng.random() < q:
+                st[p] = rng.random() < self.bias[p]
+        for a in sorted(self.active):
+            if self.make_true[a] and rng.random() < self.effect[a]:
+                st.update(rng.choice(self.make_true[a]))
+        if self.disturb and rng.random() < self.disturb:
+            a = rng.choice(sorted(self.make_false))
+            if self.make_false[a]:
+                st.update(rng.choice(self.make_false[a]))
+
+
+def _good_assignment(tasks: list, posts: set[str], rng: random.Random) -> dict[str, bool] | None:
+    """A random assignment of the non-postcondition atoms under which every task's global and
+    holding constraints hold; None when there is none (or too many atoms to try)."""
+    fs = [f for t in tasks for f in (t.global_post, t.global_action, t.holding)]
+    names = sorted(set().union(*(atoms(f) for f in fs)) - posts)
+    if len(names) > 12:
+        return None
+    fns = [compile_condition(f) for f in fs]
+    ok = []
+    for bits in itertools.product((False, True), repeat=len(names)):
+        a = dict(zip(names, bits))
+        s = {**a, **{p: False for p in posts}}
+        if all(fn(s) for fn in fns):
+            ok.append(a)
+    return rng.choice(ok) if ok else None
+
+
+class _Planner:
+    """ltlfbt's side of an action: running in the world from start to cancel; never fails
+    (a BT.CPP action's own status is not read, see docs/btcpp.md)."""
+
+    def __init__(self, world: World, action: str) -> None:
+        self.world, self.action = world, action
+
+    def start(self, goal: Goal, state: dict) -> None:
+        self.world.active.add(self.action)
+
+    def poll(self, state: dict) -> Feedback:
+        return Feedback.RUNNING
+
+    def cancel(self) -> None:
+        self.world.active.discard(self.action)
+
+
+@dataclass(slots=True)
+class Mismatch:
+    """Where the two trees first disagreed."""
+
+    seed: int
+    tick: int
+    what: str
+
+
+def load(export: BtcppExport, active: set[str] | None = None) -> tuple[object, object]:
+    """The BT.CPP tree of ``export`` (every proposition false) and its blackboard; each action
+    is a stateful node that stays RUNNING and keeps its name in ``active`` while running."""
+    factory = btpy.BehaviorTreeFactory()
+    run = active if active is not None else set()
+
+    def on_start(node) -> object:
+        run.add(node.name())
+        return btpy.NodeStatus.RUNNING
+
+    for name in export.actions:
+        factory.register_simple_stateful_action(name, on_start, lambda node: btpy.NodeStatus.RUNNING,
+                                                lambda node: run.discard(node.name()))
+    board = btpy.Blackboard.create()
+    for p in export.propositions:
+        board.set_bool(p, False)
+    return factory.create_tree_from_text(export.xml, board), board
+
+
+def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExport | None = None) -> tuple[Status, int, Mismatch | None]:
+    """One lockstep episode; (ltlfbt's final status, ticks, the first mismatch or None)."""
+    rng = random.Random(seed)
+    world = DiffWorld(mission, rng)
+    tree = bt.compile_mission(mission, construction)  # type: ignore[arg-type]
+    reg = PlannerRegistry()
+    reg.register("*", lambda a: _Planner(world, a))
+    tree.bind(reg)
+    export = export or to_btcpp(tree)
+    active: set[str] = set()
+    cpp, board = load(export, active)
+    props = export.propositions
+    st = Status.RUNNING
+    for k in range(mission.time_limit + 2):
+        s = dict(world.state)
+        for p in props:
+            board.set_bool(p, bool(s.get(p, False)))  # type: ignore[attr-defined]
+        st = tree.tick(s)
+        got = cpp.tick_once().name  # type: ignore[attr-defined]
+        if got != st.value:
+            return st, k + 1, Mismatch(seed, k, f"root: ltlfbt {st.value}, BT.CPP {got}")
+        if active != world.active:
+            return st, k + 1, Mismatch(seed, k, f"running actions: ltlfbt {sorted(world.active)}, BT.CPP {sorted(active)}")
+        if st is not Status.RUNNING:  # once more: both stay where they halted
+            again = cpp.tick_once().name  # type: ignore[attr-defined]
+            if again != st.value or active:
+                return st, k + 1, Mismatch(seed, k + 1, f"after the end: BT.CPP {again}, running {sorted(active)}")
+            return st, k + 1, None
+        world.step()
+    return st, mission.time_limit + 2, None

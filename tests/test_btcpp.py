@@ -1,0 +1,281 @@
+"""The BehaviorTree.CPP export is the tree: loaded with ``behaviortreepy`` (BT.CPP 4.8.2) it
+returns ltlfbt's root status at every tick, both constructions, shipped and random
+missions; it refuses what it cannot express; it validates against BT.CPP's own XSD.
+
+Sizes: ``make test`` runs a few hundred episodes per case; ``make chaos`` (LTLFBT_CHAOS=1)
+runs 10⁴ episodes per shipped mission, variant and construction and 10⁴ per construction
+on random missions. The XSD and C++ checks need a BT.CPP build (``LTLFBT_BTCPP_PREFIX``:
+an install prefix with ``include/behaviortree_cpp`` and ``lib/libbehaviortree_cpp.so``)
+and skip only when there is none.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from collections import Counter
+from pathlib import Path
+
+import behaviortreepy as btpy
+import pytest
+
+import bt_engine as bt
+from bt_engine.errors import MissionGrammarError
+from bt_engine.export import export
+from bt_engine.export.btcpp import ExportError, to_btcpp
+from bt_engine.fuzz import random_mission
+from bt_engine.nodes import Node, Sequence
+from bt_engine.status import Status
+from bt_engine.tree import BehaviorTree
+
+from .btcpp_diff import load, run_episode
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = ROOT / "missions"
+CONSTRUCTIONS = ("sound", "paper")
+CHAOS = os.environ.get("LTLFBT_CHAOS") == "1"
+
+
+def shipped(name: str, variant: str) -> bt.Mission:
+    """A shipped mission; ``short``: the same formula with T_TaskMax 6 and time limit 40, so
+    that time-outs and the mission time limit come up often."""
+    m = bt.load_mission(str(MISSIONS / f"{name}.toml"))
+    return dataclasses.replace(m, t_task_max=6, time_limit=40) if variant == "short" else m
+
+
+def differential(mission: bt.Mission, construction: str, episodes: int, seed: int = 0) -> Counter:
+    """Run ``episodes`` lockstep episodes; fail on the first mismatch; count outcomes."""
+    ex = to_btcpp(bt.compile_mission(mission, construction))  # type: ignore[arg-type]
+    seen: Counter = Counter()
+    for i in range(episodes):
+        st, ticks, bad = run_episode(mission, construction, seed * 1_000_003 + i, ex)
+        assert bad is None, f"{mission.name} ({construction}) episode seed {bad.seed}, tick {bad.tick}: {bad.what}"
+        seen[st] += 1
+        seen["ticks"] += ticks
+        seen["long"] += ticks >= 20
+    return seen
+
+
+SHIPPED = [(m, v, c) for m in ("keydoor", "c2h") for v in ("shipped", "short") for c in CONSTRUCTIONS]
+
+
+@pytest.mark.parametrize("name,variant,construction", SHIPPED, ids=["-".join(x) for x in SHIPPED])
+def test_shipped_missions_tick_alike(name: str, variant: str, construction: str) -> None:
+    """Root status (and running actions) equal at every tick, on 150 episodes per case."""
+    seen = differential(shipped(name, variant), construction, 150)
+    assert seen[Status.SUCCESS] and seen[Status.FAILURE] and seen["long"], seen  # the episodes are not all trivial
+
+
+@pytest.mark.chaos
+@pytest.mark.parametrize("name,variant,construction", SHIPPED, ids=["-".join(x) for x in SHIPPED])
+def test_shipped_missions_tick_alike_long(name: str, variant: str, construction: str) -> None:
+    """The same on 10⁴ episodes per case."""
+    differential(shipped(name, variant), construction, 10_000, seed=1)
+
+
+def random_missions(count: int, construction: str, seed: int, **kw: object) -> list[bt.Mission]:
+    """``count`` random missions from the grammar that ``construction`` compiles."""
+    rng = random.Random(seed)
+    out: list[bt.Mission] = []
+    while len(out) < count:
+        m = random_mission(rng, **kw)  # type: ignore[arg-type]
+        try:
+            bt.compile_mission(m, construction)  # type: ignore[arg-type]
+        except MissionGrammarError:
+            continue
+        out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("construction", CONSTRUCTIONS)
+def test_random_missions_tick_alike(construction: str) -> None:
+    """Random missions across the grammar (general-form tasks, ∨ ∧ U F nestings, θ 0–2): equal at every tick."""
+    seen: Counter = Counter()
+    for k, m in enumerate(random_missions(40, construction, seed=3, time_limit=30, t_task_max=8)):
+        seen += differential(m, construction, 6, seed=k)
+    assert seen[Status.SUCCESS] and seen[Status.FAILURE] and seen["long"]
+
+
+@pytest.mark.chaos
+@pytest.mark.parametrize("construction", CONSTRUCTIONS)
+def test_random_missions_tick_alike_long(construction: str) -> None:
+    """10⁴ episodes on 500 random missions per construction."""
+    for k, m in enumerate(random_missions(500, construction, seed=11, time_limit=40, t_task_max=10)):
+        differential(m, construction, 20, seed=k)
+
+
+@pytest.mark.parametrize("construction", CONSTRUCTIONS)
+def test_200_random_missions_load_in_behaviortreepy(construction: str) -> None:
+    """200 random missions (up to 6 tasks) load in BT.CPP 4.8.2 without error and tick once."""
+    for m in random_missions(200, construction, seed=5, max_tasks=6):
+        ex = to_btcpp(bt.compile_mission(m, construction))  # type: ignore[arg-type]
+        cpp, _ = load(ex)
+        assert cpp.tick_once() in (btpy.NodeStatus.RUNNING, btpy.NodeStatus.SUCCESS, btpy.NodeStatus.FAILURE)
+
+
+def test_harness_catches_a_wrong_tree() -> None:
+    """The differential test has teeth: an export with δF's θ raised by one disagrees."""
+    m = shipped("keydoor", "short")
+    ex = to_btcpp(bt.compile_mission(m, "sound"))
+    wrong = dataclasses.replace(ex, xml=ex.xml.replace(f"&lt; {m.theta}) ? 1 : 3", f"&lt; {m.theta + 1}) ? 1 : 3"))
+    assert wrong.xml != ex.xml
+    assert any(run_episode(m, "sound", i, wrong)[2] is not None for i in range(300))
+
+
+# ---------------------------------------------------------------- what the file holds
+
+
+@pytest.mark.parametrize("name", ["keydoor", "c2h"])
+def test_only_the_actions_are_custom_nodes(name: str) -> None:
+    """Every element but the actions is a BT.CPP built-in; TreeNodesModel declares the actions, without ports."""
+    tree = bt.compile_mission(str(MISSIONS / f"{name}.toml"))
+    ex = to_btcpp(tree)
+    root = ET.fromstring(ex.xml)
+    assert root.get("BTCPP_format") == "4" and root.get("main_tree_to_execute") == ex.tree_id == name
+    builtin = {"ReactiveSequence", "ReactiveFallback", "Sequence", "Fallback", "Parallel", "Script",
+               "ScriptCondition", "ForceSuccess", "ForceFailure", "KeepRunningUntilFailure", "RunOnce"}
+    tags = Counter(el.tag for el in root.find("BehaviorTree").iter())  # type: ignore[union-attr]
+    assert set(tags) - builtin - {"BehaviorTree"} == set(ex.actions) == {a.name for a in tree.actions}
+    model = root.find("TreeNodesModel")
+    assert model is not None and [(m.tag, m.get("ID"), len(m)) for m in model] == [("Action", a, 0) for a in ex.actions]
+    assert ex.elements == sum(tags.values()) - 1
+    assert "Decorator" not in tags and "Condition" not in tags  # the forms BT.CPP ≥ 4.7 refuses
+
+
+def test_every_node_has_its_element_and_uid() -> None:
+    """Each ltlfbt node maps to a distinct element UID whose element is named by its label."""
+    tree = bt.compile_mission(str(MISSIONS / "keydoor.toml"))
+    ex = to_btcpp(tree)
+    elements = list(ET.fromstring(ex.xml).find("BehaviorTree").iter())[1:]  # type: ignore[union-attr]
+    assert len(set(ex.uids.values())) == len(tree.nodes)
+    for n in tree.nodes:
+        assert elements[ex.uids[n.id] - 1].get("name") == bt.export.label(n).text or n.kind == "action"
+    for a in tree.actions:
+        assert elements[ex.drive_uids[a.id] - 1].tag == a.name
+
+
+def test_format_btcpp_is_groot() -> None:
+    """``--format btcpp`` is an alias of ``groot``."""
+    tree = bt.compile_mission(str(MISSIONS / "c2h.toml"))
+    assert export(tree, "btcpp") == export(tree, "groot") == to_btcpp(tree).xml
+
+
+# ---------------------------------------------------------------- refusals
+
+
+class _Monitor(Node):
+    """A node kind the exporter has no mapping for (like a runtime-verification monitor)."""
+
+    __slots__ = ()
+    kind = "monitor"
+
+    def tick(self, s):  # pragma: no cover - never ticked here
+        return self.children[0].tick(s)
+
+
+def test_refuses_a_node_kind_it_does_not_know() -> None:
+    """An unknown node class is refused with its id, kind and why — never written approximately."""
+    tree = bt.compile_mission(str(MISSIONS / "c2h.toml"))
+    task = tree.tasks[0]
+    parent = next(n for n in tree.nodes if task in n.children)
+    mon = _Monitor("monitor", (task,), tree.ctx)
+    parent.children = tuple(mon if c is task else c for c in parent.children)
+    with pytest.raises(ExportError, match=r"'monitor'.*no BehaviorTree.CPP mapping"):
+        to_btcpp(BehaviorTree(tree.root, tree.ctx, tree.mission, tree.construction))
+
+
+def test_refuses_a_subclass_of_a_known_node() -> None:
+    """A subclass may tick differently: only the exact node classes are written."""
+
+    class Tweaked(Sequence):
+        __slots__ = ()
+
+    tree = bt.compile_mission(str(MISSIONS / "c2h.toml"))
+    seq = next(n for n in tree.nodes if type(n) is Sequence)
+    seq.__class__ = Tweaked
+    with pytest.raises(ExportError, match="Tweaked"):
+        to_btcpp(tree)
+
+
+def test_refuses_propositions_that_bt_cpp_cannot_name() -> None:
+    """``false_alarm`` is refused with the reason, because BT.CPP 4.8's script parser indeed rejects it."""
+    m = bt.load_mission("F (∨ (∧ true done) (∧ (∧ true false_alarm) (U true (∧ Action_done true))))")
+    with pytest.raises(ExportError, match="false_alarm.*literal"):
+        to_btcpp(bt.compile_mission(m))
+    xml = '<root BTCPP_format="4"><BehaviorTree ID="M"><ScriptCondition code="!false_alarm"/></BehaviorTree></root>'
+    board = btpy.Blackboard.create()
+    board.set_bool("false_alarm", False)
+    with pytest.raises(Exception, match="expected"):
+        btpy.BehaviorTreeFactory().create_tree_from_text(xml, board).tick_once()
+
+
+def test_cli_refuses_with_exit_2(tmp_path: Path) -> None:
+    """``ltlfbt compile --format btcpp`` on such a mission: the reason on stderr, exit 2, no file."""
+    out = tmp_path / "t.xml"
+    p = subprocess.run([sys.executable, "-m", "ltlfbt",
+                        "compile", "F (∨ (∧ true done) (∧ (∧ true false_alarm) (U true (∧ Action_done true))))",
+                        "--format", "btcpp", "-o", str(out)], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.returncode == 2 and "false_alarm" in p.stderr and not out.exists(), p.stderr
+
+
+# ---------------------------------------------------------------- BT.CPP built from source
+
+
+def _btcpp_prefix() -> Path | None:
+    for cand in (os.environ.get("LTLFBT_BTCPP_PREFIX"), "/usr/local", "/usr"):
+        if cand and (Path(cand) / "include" / "behaviortree_cpp" / "bt_factory.h").exists() and any(
+                (Path(cand) / d / "libbehaviortree_cpp.so").exists() for d in ("lib", "lib64")):
+            return Path(cand)
+    return None
+
+
+@pytest.fixture(scope="module")
+def btcpp_main(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """docs/btcpp_main.cpp built against the BT.CPP build (skip when there is none)."""
+    prefix = _btcpp_prefix()
+    if prefix is None or shutil.which("g++") is None:
+        pytest.skip("no BehaviorTree.CPP build (set LTLFBT_BTCPP_PREFIX to its install prefix) or no g++")
+    lib = next(prefix / d for d in ("lib", "lib64") if (prefix / d / "libbehaviortree_cpp.so").exists())
+    exe = tmp_path_factory.mktemp("btcpp") / "btcpp_main"
+    subprocess.run(["g++", "-std=c++17", "-O1", f"-I{prefix / 'include'}", str(ROOT / "docs" / "btcpp_main.cpp"),
+                    f"-L{lib}", "-lbehaviortree_cpp", f"-Wl,-rpath,{lib}", "-o", str(exe)], check=True)
+    return exe
+
+
+def test_exports_validate_against_the_xsd_of_writeTreeXSD(btcpp_main: Path) -> None:
+    """Shipped and 20 random missions, both constructions, validate against BT.CPP's own XSD."""
+    from lxml import etree
+
+    trees = [bt.compile_mission(str(MISSIONS / f"{n}.toml"), c) for n in ("keydoor", "c2h") for c in CONSTRUCTIONS]
+    trees += [bt.compile_mission(m, c) for c in CONSTRUCTIONS for m in random_missions(10, c, seed=9)]
+    for tree in trees:
+        ex = to_btcpp(tree)
+        xsd = subprocess.run([str(btcpp_main), "--xsd", *ex.actions], capture_output=True, check=True).stdout
+        schema = etree.XMLSchema(etree.fromstring(xsd))
+        assert schema.validate(etree.fromstring(ex.xml.encode())), schema.error_log
+
+
+def test_the_docs_main_ticks_like_ltlfbt(btcpp_main: Path, tmp_path: Path) -> None:
+    """The C++ main of docs/btcpp.md, fed one episode's states, prints ltlfbt's root status per tick."""
+    m = shipped("keydoor", "short")
+    tree = bt.compile_mission(m)
+    ex = to_btcpp(tree)
+    (tmp_path / "kd.xml").write_text(ex.xml, encoding="utf-8")
+    rng = random.Random(4)
+    states = [{p: rng.random() < 0.9 for p in ex.propositions} for _ in range(m.time_limit + 1)]
+    want = []
+    for s in states:
+        want.append(tree.tick(s).value)
+        if tree.done:
+            break
+    lines = "".join(" ".join(f"{p}={int(v)}" for p, v in s.items()) + "\n" for s in states[: len(want)])
+    p = subprocess.run([str(btcpp_main), str(tmp_path / "kd.xml"), *ex.actions], input=lines, capture_output=True,
+                       text=True, check=True)
+    got = [ln for ln in p.stdout.splitlines() if ln in ("RUNNING", "SUCCESS", "FAILURE")]
+    assert got == want
