@@ -13,6 +13,8 @@ from typing import IO
 __all__ = ["add_commands", "render_status"]
 
 ROOT = Path(__file__).resolve().parent.parent
+GROOT2_LINGER = 2.0
+"""Seconds ``watch --groot2`` keeps serving after the mission's result."""
 
 
 def render_status(tree, msg: dict, color: bool = False) -> str:
@@ -49,6 +51,7 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
     tty = out.isatty() if hasattr(out, "isatty") else False
     deadline = time.monotonic() + args.timeout if args.timeout else None
     shown = 0
+    groot = None  # the Groot2 monitor protocol (services/groot2.py), with --groot2 PORT
     conf = make_config("client", args.connect or None)
     with zenoh.open(conf) as session:
         status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
@@ -61,6 +64,9 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
                     if msg:
                         out.write(f"result: {msg['outcome']} after {msg['ticks']} ticks; trace satisfies the formula: "
                                   f"{msg['trace_satisfies']}\n")
+                        if groot is not None:
+                            out.flush()
+                            time.sleep(GROOT2_LINGER)  # monitors attached over Groot2 see the final statuses
                         return 0 if msg["outcome"] == "SUCCESS" else 1
                 s = status.try_recv()
                 if s is None:
@@ -72,6 +78,9 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
                 name = args.mission or str(ROOT / "missions" / f"{msg.get('mission', 'keydoor')}.toml")
                 if name not in trees:
                     trees[name] = compile_mission(load_mission(name))
+                if args.groot2 and groot is None:
+                    groot = _serve_groot2(trees[name], args.groot2, session, keys, rejects, out)
+                    groot.update_status(msg)
                 text = render_status(trees[name], msg, color=tty and not args.no_color)
                 out.write(("\x1b[H\x1b[2J" if tty else "") + text)
                 out.flush()
@@ -80,9 +89,30 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
                     return 0
         except KeyboardInterrupt:
             return 0
+        finally:
+            if groot is not None:
+                groot.close()
     if shown == 0:
         out.write(f"no status on {keys.bt_status} (is a ticker running?)\n")
     return 3
+
+
+def _serve_groot2(tree, port: int, session, keys, rejects, out: IO[str]):
+    """Start the Groot2 monitor protocol on ``port``, fed from bt/status and bt/trace."""
+    import zmq
+
+    from bt_engine.errors import LtlfbtError
+
+    from .groot2 import Groot2Server, attach
+
+    try:
+        server = Groot2Server(tree, port)
+    except zmq.ZMQError as exc:
+        raise LtlfbtError(f"--groot2 {port}: cannot listen on tcp ports {port} and {port + 1}: {exc}") from exc
+    attach(session, keys, server, rejects)
+    out.write(f"Groot2 monitor protocol on tcp port {port}: attach Groot2, or `btview --port {port}`\n")
+    out.flush()
+    return server
 
 
 def cmd_stack(args: argparse.Namespace, out: IO[str]) -> int:
@@ -98,7 +128,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter, description=(
         "Draw the behavior tree of the stack's ticker with each node's status, redrawn every tick,\n"
         "until the mission ends (exit 0 on SUCCESS, 1 on FAILURE, 3 when nothing was heard)."),
-        epilog="examples:\n  ltlfbt watch\n  ltlfbt watch --connect tcp/127.0.0.1:7447 --once")
+        epilog="examples:\n  ltlfbt watch\n  ltlfbt watch --connect tcp/127.0.0.1:7447 --once\n"
+        "  ltlfbt watch --groot2 1667          # and: btview --port 1667")
     w.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
                    help="router endpoint (default tcp/127.0.0.1:7447 or $LTLFBT_ZENOH_CONNECT)")
     w.add_argument("--ns", default=os.environ.get("LTLFBT_NS", "ltlfbt/fetch"), help="namespace (default ltlfbt/fetch)")
@@ -106,6 +137,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--once", action="store_true", help="print one status and exit")
     w.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (default: never)")
     w.add_argument("--no-color", action="store_true")
+    w.add_argument("--groot2", type=int, metavar="PORT", default=0,
+                   help="also serve the Groot2 monitor protocol of BehaviorTree.CPP on PORT (and PORT+1), so "
+                   "Groot2 or btview attach to the mission; it serves the final statuses 2 s more (docs/btcpp.md)")
     w.set_defaults(func=cmd_watch)
     s = sub.add_parser("stack", help="start or stop the Zenoh stack under supervisord (deploy/up, deploy/down)")
     s.add_argument("action", choices=("up", "down"))

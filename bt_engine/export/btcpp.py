@@ -265,7 +265,7 @@ class _Emitter:
     # ------------------------------------------------------------ elements
 
     def el(self, parent: ET.Element, tag: str, name: str = "", on_s: str = "", on_f: str = "", **attrs: str) -> ET.Element:
-        a = {"name": name} if name else {}
+        a = {"name": name or tag}
         a |= {k: v for k, v in attrs.items() if v}
         if on_s:
             a["_onSuccess"] = on_s
