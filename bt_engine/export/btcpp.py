@@ -291,8 +291,7 @@ class _Emitter:
             code = (f"{T} := ({V} == 0 || {V} == 2) ? {TICK} : {T}; "
                     f"{V} := ({poc}) ? (({TICK} - {T} <= {tmax}) ? 2 : 3) : (({TICK} - {T} < {tmax}) ? 1 : 3); "
                     f"{V} == 2")
-            self.rep[id(n)] = self.el(parent, "ScriptCondition", f"{lab}  ({n.name})" if n.name not in lab else lab,
-                                      on_s, on_f, code=code)
+            self.rep[id(n)] = self.el(parent, "ScriptCondition", lab, on_s, on_f, code=code)
             return
         sticky = getattr(n, "sticky", False)
         fail_if = f"{V} == 3" if sticky else ""
@@ -303,36 +302,36 @@ class _Emitter:
                 self.emit(c, e, "", _join(f"{V} := {self.st(c)}", self.reset(kids[i + 1:])))
         elif isinstance(n, Parallel):
             e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
-            self.el(e, "Script", code=f"{V} := 2")
+            self.el(e, "Script", "π: all succeeded so far", code=f"{V} := 2")
             for c in n.children:
-                fs = self.el(e, "ForceSuccess")
+                fs = self.el(e, "ForceSuccess", "tick every child")
                 s = self.st(c)
                 self.emit(c, fs, "", f"{V} := 3" if s == "3" else f"{V} := ({V} == 3 || {s} == 3) ? 3 : 1")
-            self.el(e, "ScriptCondition", code=f"{V} == 2")
+            self.el(e, "ScriptCondition", "π succeeded", code=f"{V} == 2")
         elif isinstance(n, Selector):
             T = _var("_t", n)
             e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
-            self.el(e, "Script", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
-            cur = self.el(e, "ReactiveFallback", on_f=f"{V} := 3")
+            self.el(e, "Script", "λ: start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+            cur = self.el(e, "ReactiveFallback", "first child that does not fail", on_f=f"{V} := 3")
             kids = n.children
             for i, c in enumerate(kids):
                 later = self.reset(kids[i + 1:])
                 if not n.floating[i]:
-                    cur = self.el(cur, "ReactiveFallback", _failureIf=f"{status_var(c)} == 0 && {TICK} != {T}")
+                    cur = self.el(cur, "ReactiveFallback", "no late start", _failureIf=f"{status_var(c)} == 0 && {TICK} != {T}")
                 if self.two_valued(c):
                     self.emit(c, cur, _join(f"{V} := 2", later))
                 else:
-                    w = self.el(cur, "Sequence")
-                    self.emit(c, self.el(w, "ForceSuccess"))
+                    w = self.el(cur, "Sequence", f"child {i}")
+                    self.emit(c, self.el(w, "ForceSuccess", "tick"))
                     Vc = status_var(c)
-                    self.el(w, "ScriptCondition", code=f"{Vc} != 3", on_s=_join(f"{V} := {Vc}", later))
-            self.el(e, "ScriptCondition", code=f"{V} == 2")
+                    self.el(w, "ScriptCondition", "did not fail", code=f"{Vc} != 3", on_s=_join(f"{V} := {Vc}", later))
+            self.el(e, "ScriptCondition", "λ succeeded", code=f"{V} == 2")
         elif isinstance(n, MissionDecorator):
             c = n.children[0]
             e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", on_s), on_f)
-            fb = self.el(e, "Fallback")
-            self.el(fb, "ScriptCondition", code=f"{TICK} < {n.time_limit}")
-            self.el(self.el(fb, "ForceFailure"), "Script", code=_join(self.reset([c]), f"{V} := 3"))
+            fb = self.el(e, "Fallback", "time left")
+            self.el(fb, "ScriptCondition", "before the time limit", code=f"{TICK} < {n.time_limit}")
+            self.el(self.el(fb, "ForceFailure", "time is up"), "Script", "reset, FAILURE", code=_join(self.reset([c]), f"{V} := 3"))
             self.emit(c, e, "", f"{V} := {self.st(c)}")
         elif isinstance(n, TaskDecorator):
             c, W = n.children[0], _var("_w", n)
@@ -340,29 +339,30 @@ class _Emitter:
                         _failureIf=f"{V} == 3" if n.sound else "")
             if id(n) in self.late_tasks:
                 T = _var("_t", n)
-                self.el(e, "Script", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+                self.el(e, "Script", "task start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
             if n.sound and n.obligations:
                 obs = " && ".join(_expr(f) for f in self.obligations(n))
-                fb = self.el(e, "Fallback")
-                self.el(fb, "ScriptCondition", code=f"{W} == 0 || ({obs})")
-                self.el(self.el(fb, "ForceFailure"), "Script", code=_join(self.reset([c]), f"{V} := 3"))
+                fb = self.el(e, "Fallback", "G constraints kept")
+                self.el(fb, "ScriptCondition", "not done, or they hold", code=f"{W} == 0 || ({obs})")
+                self.el(self.el(fb, "ForceFailure", "broken"), "Script", "reset, FAILURE", code=_join(self.reset([c]), f"{V} := 3"))
             self.emit(c, e, "", f"{V} := {self.st(c)}")
         elif isinstance(n, FinallyDecorator):
             c, D, R = n.children[0], _var("_d", n), _var("_r", n)
             broken = " || ".join(f"({_var('_w', t)} == 1 && !({' && '.join(_expr(f) for f in self.obligations(t))}))"
                                  for t in n.tasks) if n.sound else ""
             e = self.el(parent, "Fallback", lab, on_s, on_f, _failureIf=f"{V} == 3")
-            self.el(e, "ScriptCondition", code=f"{D} == 1" + (f" && !({broken})" if broken else ""), on_s=f"{V} := 2")
-            seq = self.el(e, "Sequence")
-            fb1 = self.el(seq, "Fallback")
+            self.el(e, "ScriptCondition", "succeeded before", code=f"{D} == 1" + (f" && !({broken})" if broken else ""),
+                    on_s=f"{V} := 2")
+            seq = self.el(e, "Sequence", "tick the child")
+            fb1 = self.el(seq, "Fallback", "child status")
             if broken:
-                self.el(fb1, "ScriptCondition", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
-            self.emit(c, self.el(fb1, "ForceSuccess"), f"{V} := 2", f"{V} := {self.st(c)}")
-            fb2 = self.el(seq, "Fallback")
-            self.el(fb2, "ScriptCondition", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
-            self.el(fb2, "Script", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
+                self.el(fb1, "ScriptCondition", "a G constraint broke", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
+            self.emit(c, self.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", f"{V} := {self.st(c)}")
+            fb2 = self.el(seq, "Fallback", "on FAILURE")
+            self.el(fb2, "ScriptCondition", "did not fail", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
+            self.el(fb2, "Script", "reset the child; retry or FAILURE", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
                                               f"{R} := ({V} == 1) ? {R} + 1 : {R}"))
-            self.el(seq, "ScriptCondition", code=f"{V} == 2")
+            self.el(seq, "ScriptCondition", "δF succeeded", code=f"{V} == 2")
         elif isinstance(n, (PreconditionMemory, LateGuard)):
             c = n.children[0]
             mine = not self.two_valued(n)
@@ -374,7 +374,7 @@ class _Emitter:
                 test = "true" if task is None else f"{_var('_w', task)} == 1 || {_var('_t', task)} == {TICK}"
                 child_s = ""
             e = self.el(parent, "Fallback", lab, _join(f"{V} := 2" if mine else "", on_s), on_f)
-            self.el(e, "ScriptCondition", code=test)
+            self.el(e, "ScriptCondition", "held before" if isinstance(n, PreconditionMemory) else "not late", code=test)
             self.emit(c, e, child_s, f"{V} := {self.st(c)}" if mine else "")
         else:  # pragma: no cover - _check refused it
             raise ExportError(f"node {n.id}: {n.kind}")
@@ -400,7 +400,7 @@ def to_btcpp(tree: BehaviorTree) -> BtcppExport:
     for n in tree.nodes:
         em.init += em.memory(n)
     init = _join(f"{TICK} := 0", *(f"{v} := 0" for v in em.init))
-    em.el(em.el(top, "RunOnce", then_skip="true"), "Script", "initial blackboard", code=init)
+    em.el(em.el(top, "RunOnce", "first tick", then_skip="true"), "Script", "initial blackboard", code=init)
     body = em.el(top, "ForceSuccess", "tick", on_s=f"{TICK} := {TICK} + 1", _skipIf=f"{V} == 2 || {V} == 3")
     em.emit(tree.root, body)
     acts = em.el(top, "ReactiveFallback", "actions")
@@ -409,7 +409,7 @@ def to_btcpp(tree: BehaviorTree) -> BtcppExport:
     drive: dict[int, ET.Element] = {}
     for a in tree.actions:
         k = em.el(par, "KeepRunningUntilFailure", f"{a.name} while running")
-        rs = em.el(em.el(k, "ForceSuccess"), "ReactiveSequence")
+        rs = em.el(em.el(k, "ForceSuccess", "its status is not read"), "ReactiveSequence", "while α runs")
         em.el(rs, "ScriptCondition", f"{label(a).text} RUNNING", code=f"{status_var(a)} == 1")
         drive[id(a)] = em.el(rs, a.name, a.name)
     em.el(top, "ScriptCondition", "mission status", code=f"{V} == 2")
