@@ -279,3 +279,13 @@ def test_the_docs_main_ticks_like_ltlfbt(btcpp_main: Path, tmp_path: Path) -> No
                        text=True, check=True)
     got = [ln for ln in p.stdout.splitlines() if ln in ("RUNNING", "SUCCESS", "FAILURE")]
     assert got == want
+
+
+def test_refuses_when_a_node_class_grows_new_state(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A known class with state the mapping does not know (a new flag) is refused, not guessed."""
+    from bt_engine.export import btcpp
+
+    tree = bt.compile_mission(str(MISSIONS / "c2h.toml"))
+    monkeypatch.setitem(btcpp._KNOWN, Sequence, btcpp._KNOWN[Sequence] - {"sticky"})
+    with pytest.raises(ExportError, match=r"Sequence has changed.*'sticky'"):
+        to_btcpp(tree)

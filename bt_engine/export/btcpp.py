@@ -59,8 +59,26 @@ TICK = "_t"
 STATUS_CODES = {"IDLE": 0, "RUNNING": 1, "SUCCESS": 2, "FAILURE": 3}
 """ltlfbt status → the number kept in ``_s<id>`` (BT.CPP's own NodeStatus numbering)."""
 
-_KNOWN = (Condition, Action, Sequence, Selector, Parallel, MissionDecorator, TaskDecorator,
-          FinallyDecorator, PreconditionMemory, LateGuard)
+_BASE = {"children", "ctx", "id", "name", "status"}
+_KNOWN: dict[type, frozenset[str]] = {
+    # node class → the state it had when its mapping was written: a class that grows new
+    # state (a new flag or memory) may tick differently, so it is refused until mapped.
+    Condition: frozenset(_BASE | {"_text", "fn", "formula", "role"}),
+    Action: frozenset(_BASE | {"_post_text", "active", "goal", "planner", "poc", "post_formula", "start", "t_max",
+                               "task_name"}),
+    Sequence: frozenset(_BASE | {"sticky"}),
+    Selector: frozenset(_BASE | {"floating", "start", "sticky"}),
+    Parallel: frozenset(_BASE | {"sticky"}),
+    MissionDecorator: frozenset(_BASE | {"time_limit"}),
+    TaskDecorator: frozenset(_BASE | {"obligations", "sound", "start", "task", "witnessed"}),
+    FinallyDecorator: frozenset(_BASE | {"done", "resets", "sound", "tasks", "theta"}),
+    PreconditionMemory: frozenset(_BASE | {"latched"}),
+    LateGuard: frozenset(_BASE | {"task"}),
+}
+
+
+def _slots(cls: type) -> frozenset[str]:
+    return frozenset(s for k in cls.__mro__ for s in getattr(k, "__slots__", ()))
 
 # Node IDs of BT.CPP 4.8's built-in nodes: an action may not take one of these names.
 _BUILTIN_IDS = frozenset(
@@ -149,7 +167,6 @@ class _Emitter:
 
     def __init__(self, tree: BehaviorTree) -> None:
         self.tree = tree
-        self.sound = tree.construction == "sound"
         self.init: list[str] = []  # the variables set to 0 before the first tick
         self.props: set[str] = set()
         self.rep: dict[int, ET.Element] = {}  # id(node) → its element
@@ -161,6 +178,11 @@ class _Emitter:
     # ------------------------------------------------------------ what can be expressed
 
     def _check(self) -> None:
+        for cls, known in _KNOWN.items():
+            if _slots(cls) != known:
+                raise ExportError(
+                    f"{cls.__name__} has changed since its BehaviorTree.CPP mapping was written (state now "
+                    f"{sorted(_slots(cls) ^ known)} differs): refusing to write a tree that may tick differently")
         for n in self.tree.nodes:
             if type(n) not in _KNOWN:
                 raise ExportError(
@@ -189,9 +211,10 @@ class _Emitter:
             elif isinstance(n, LateGuard) and n.task is not None:
                 self.late_tasks.add(id(n.task))
             elif isinstance(n, FinallyDecorator):
+                inside = {id(m) for m in n.walk()}
                 for t in n.tasks:
-                    if t not in self.tree.nodes:
-                        raise ExportError(f"δF {n.id} guards a task outside the tree")
+                    if id(t) not in inside:
+                        raise ExportError(f"δF {n.id} guards a task outside its subtree")
         for p in sorted(self.props):
             # BT.CPP's script lexer reads a leading `true`/`false` as the literal (4.8: `false_alarm`
             # is `false` then an error), and `_`-names could meet the export's own variables.
