@@ -116,10 +116,11 @@ class BtcppExport:
 
 def status_var(node: Node) -> str:
     """The blackboard entry holding ``node``'s status (when the export keeps it)."""
-    return "_s" + node.id.replace(".", "_")
+    return _var("_s", node)
 
 
 def _var(prefix: str, node: Node) -> str:
+    """The export's blackboard entry ``prefix`` of ``node``: ``_s0_1_0`` for status of ``0.1.0``."""
     return prefix + node.id.replace(".", "_")
 
 
