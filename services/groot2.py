@@ -11,8 +11,9 @@ and the 16-byte tree UUID:
   a ``_uid`` on every element, numbered as BT.CPP numbers the nodes of that file;
 * ``S`` statuses: 3 bytes per element (uint16 UID little-endian, status byte: 0 IDLE,
   1 RUNNING, 2 SUCCESS, 3 FAILURE, 10+s IDLE after s). An ltlfbt node's status is shown on
-  the element that stands for it, an action's RUNNING also on its action node, the tree's
-  on the top element; the export's bookkeeping elements stay IDLE;
+  the element that stands for it and on the elements that only wrap it, an action's
+  RUNNING also on its action node, the tree's on the top element; the export's checks and
+  scripts stay IDLE (:func:`status_codes`);
 * ``B`` blackboard: MessagePack ``{tree ID: {proposition: bool, "_t": tick}}``, the state
   of the last tick (``Action_X`` entries included, as in the trace);
 * ``D`` hooks: ``[]``; ``A``/``X`` (remove/disable all hooks): done, there are none;
@@ -59,14 +60,20 @@ def tree_xml(export: BtcppExport) -> str:
 
 def status_codes(export: BtcppExport, msg: dict) -> dict[int, int]:
     """UID → status byte (0–3) that a ``bt/status`` message gives the export's elements:
-    each ltlfbt node's status on its element, RUNNING on a running action's action node
-    while the mission runs, the tree's status on the top element (the rest is absent: IDLE)."""
+    each ltlfbt node's status on its element and on the elements that only wrap it, RUNNING
+    on a running action's action node (and its wrappers) while the mission runs, the tree's
+    status on the top element; the export's checks and scripts are absent: IDLE."""
     statuses: dict[str, str] = msg.get("statuses") or {}
     tree_st = STATUS_CODES.get(str(msg.get("status", "IDLE")), 0)
     out = {uid: STATUS_CODES.get(statuses.get(nid, "IDLE"), 0) for nid, uid in export.uids.items()}
     for nid, uid in export.drive_uids.items():
         out[uid] = 1 if statuses.get(nid) == "RUNNING" and tree_st == 1 else 0
     out[export.root_uid] = tree_st
+    for uid, shows in export.wrappers.items():  # a wrapper shows the node it wraps
+        if shows[0].startswith("α"):
+            out[uid] = 1 if any(out[export.drive_uids[a[1:]]] for a in shows) else 0
+        else:
+            out[uid] = out[export.uids[shows[0]]] if shows[0] else tree_st
     return out
 
 

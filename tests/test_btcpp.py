@@ -157,6 +157,11 @@ def test_every_node_has_its_element_and_uid() -> None:
         assert elements[ex.uids[n.id] - 1].get("name") == bt.export.label(n).text or n.kind == "action"
     for a in tree.actions:
         assert elements[ex.drive_uids[a.id] - 1].tag == a.name
+    for uid, shows in ex.wrappers.items():  # a wrapper holds the element of the node it shows
+        inside = {id(e) for e in elements[uid - 1].iter()}
+        for k in shows:
+            want = ex.drive_uids[k[1:]] if k.startswith("α") else ex.uids[k] if k else ex.root_uid
+            assert id(elements[want - 1]) in inside or want < uid
 
 
 def test_format_btcpp_is_groot() -> None:

@@ -104,6 +104,12 @@ def test_statuses_and_blackboard_follow_the_messages() -> None:
                     seen_running |= running
                     assert (got[server.export.drive_uids[a.id]].raw == 1) == running
                 assert got[server.export.root_uid].raw == code[tree.status.value]
+                for uid, shows in server.export.wrappers.items():  # an element that only wraps a node shows it
+                    if shows[0].startswith("α"):
+                        assert got[uid].raw in (0, 1, 11)
+                    else:
+                        shown = server.export.uids[shows[0]] if shows[0] else server.export.root_uid
+                        assert got[uid].raw == got[shown].raw
                 board = c.fetch_blackboard(["keydoor"])
                 assert board == {"keydoor": {**{p: bool(v) for p, v in s.items()},
                                              "Action_KeyStacked": bool(s.get("KeyStacked")), "_t": k}}

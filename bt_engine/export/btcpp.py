@@ -112,6 +112,9 @@ class BtcppExport:
     """The UID of the top element, whose status is the tree's."""
     elements: int = 0
     """How many nodes BT.CPP builds from the file."""
+    wrappers: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    """UID of a bookkeeping element on the way to ltlfbt nodes' elements → the ltlfbt node id
+    whose status a monitor shows on it (``""``: the tree's), or ``α<id>`` action ids."""
 
 
 def status_var(node: Node) -> str:
@@ -443,9 +446,34 @@ def to_btcpp(tree: BehaviorTree) -> BtcppExport:
     # UIDs: BT.CPP numbers the nodes of a tree from 1 in document order (pre-order).
     order = {id(e): i for i, e in enumerate(bt_el.iter()) if e is not bt_el}
     uids = {n.id: order[id(em.rep[id(n)])] for n in tree.nodes}
+    keys = {id(em.rep[id(n)]): n.id for n in tree.nodes} | {id(drive[id(a)]): "α" + a.id for a in tree.actions}
     ET.indent(root_el, space="  ")
     xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root_el, encoding="unicode") + "\n"
     return BtcppExport(
         xml=xml, tree_id=tid, actions=sorted({a.name for a in tree.actions}), propositions=props, uids=uids,
         drive_uids={a.id: order[id(drive[id(a)])] for a in tree.actions}, root_uid=order[id(top)],
-        elements=len(order))
+        elements=len(order), wrappers=_wrappers(top, keys, order))
+
+
+def _wrappers(top: ET.Element, keys: dict[int, str], order: dict[int, int]) -> dict[int, tuple[str, ...]]:
+    """UID of each element that wraps ltlfbt nodes' elements (not itself one) → what it
+    shows: one wrapped node ``(id,)``; several under one ltlfbt node, that node's id; action
+    nodes of the actions branch, ``("α<id>", …)`` (RUNNING while any runs)."""
+    out: dict[int, tuple[str, ...]] = {}
+
+    def walk(el: ET.Element, owner: str) -> list[str]:
+        key = keys.get(id(el))
+        if key is not None:
+            for c in el:
+                walk(c, key if not key.startswith("α") else owner)
+            return [key]
+        below = [k for c in el for k in walk(c, owner)]
+        if len(below) == 1 or (below and all(k.startswith("α") for k in below)):
+            out[order[id(el)]] = tuple(below)
+        elif below:
+            out[order[id(el)]] = (owner,)
+        return below
+
+    for c in top:
+        walk(c, "")
+    return out
