@@ -161,3 +161,25 @@ def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExp
             return st, k + 1, None
         world.step()
     return st, mission.time_limit + 2, None
+
+
+def ltlfbt_episode(mission: Mission, construction: str, seed: int) -> tuple[list[dict], list[str], list[set[str]]]:
+    """ltlfbt alone on the world of ``seed`` (as :func:`run_episode` draws it): the states,
+    the root status after each tick, and the running actions after each tick."""
+    rng = random.Random(seed)
+    world = DiffWorld(mission, rng)
+    tree = bt.compile_mission(mission, construction)  # type: ignore[arg-type]
+    reg = PlannerRegistry()
+    reg.register("*", lambda a: _Planner(world, a))
+    tree.bind(reg)
+    states: list[dict] = []
+    statuses: list[str] = []
+    actives: list[set[str]] = []
+    for _ in range(mission.time_limit + 2):
+        states.append(dict(world.state))
+        statuses.append(tree.tick(states[-1]).value)
+        actives.append(set(world.active))
+        if tree.done:
+            break
+        world.step()
+    return states, statuses, actives

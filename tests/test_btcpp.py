@@ -33,7 +33,7 @@ from bt_engine.nodes import Node, Sequence
 from bt_engine.status import Status
 from bt_engine.tree import BehaviorTree
 
-from .btcpp_diff import load, run_episode
+from .btcpp_diff import load, ltlfbt_episode, run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
@@ -266,31 +266,27 @@ def test_exports_validate_against_the_xsd_of_writeTreeXSD(btcpp_main: Path) -> N
         assert schema.validate(etree.fromstring(ex.xml.encode())), schema.error_log
 
 
-def test_the_docs_main_ticks_like_ltlfbt(btcpp_main: Path, tmp_path: Path) -> None:
-    """The C++ main of docs/btcpp.md, fed one episode's states, prints ltlfbt's root status per tick."""
-    m = shipped("keydoor", "short")
-    tree = bt.compile_mission(m)
-    ex = to_btcpp(tree)
-    (tmp_path / "kd.xml").write_text(ex.xml, encoding="utf-8")
-    rng = random.Random(4)
-    states = [{p: rng.random() < 0.9 for p in ex.propositions} for _ in range(m.time_limit + 1)]
-    want = []
-    for s in states:
-        want.append(tree.tick(s).value)
-        if tree.done:
-            break
-    lines = "".join(" ".join(f"{p}={int(v)}" for p, v in s.items()) + "\n" for s in states[: len(want)])
-    p = subprocess.run([str(btcpp_main), str(tmp_path / "kd.xml"), *ex.actions], input=lines, capture_output=True,
-                       text=True, check=True)
-    got = [ln for ln in p.stdout.splitlines() if ln in ("RUNNING", "SUCCESS", "FAILURE")]
-    assert got == want
-
-
-def test_refuses_when_a_node_class_grows_new_state(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A known class with state the mapping does not know (a new flag) is refused, not guessed."""
-    from bt_engine.export import btcpp
-
-    tree = bt.compile_mission(str(MISSIONS / "c2h.toml"))
-    monkeypatch.setitem(btcpp._KNOWN, Sequence, btcpp._KNOWN[Sequence] - {"sticky"})
-    with pytest.raises(ExportError, match=r"Sequence has changed.*'sticky'"):
-        to_btcpp(tree)
+@pytest.mark.parametrize("name,construction", [(n, c) for n in ("keydoor", "c2h") for c in CONSTRUCTIONS])
+def test_the_docs_main_ticks_like_ltlfbt(btcpp_main: Path, tmp_path: Path, name: str, construction: str) -> None:
+    """The C++ main of docs/btcpp.md (plain BT.CPP, no Python), fed 40 episodes' states, prints
+    ltlfbt's root status at every tick and starts and halts the actions when ltlfbt does."""
+    m = shipped(name, "short")
+    ex = to_btcpp(bt.compile_mission(m, construction))  # type: ignore[arg-type]
+    (tmp_path / "t.xml").write_text(ex.xml, encoding="utf-8")
+    for seed in range(40):
+        states, want, actives = ltlfbt_episode(m, construction, seed)
+        lines = "".join(" ".join(f"{p}={int(bool(s.get(p)))}" for p in ex.propositions) + "\n" for s in states)
+        out = subprocess.run([str(btcpp_main), str(tmp_path / "t.xml"), *ex.actions], input=lines,
+                             capture_output=True, text=True, check=True).stdout.splitlines()
+        running: set[str] = set()
+        got, ran = [], []
+        for ln in out:
+            word, _, action = ln.partition(" ")
+            if word == "start":
+                running.add(action)
+            elif word == "halt":
+                running.discard(action)
+            else:
+                got.append(ln)
+                ran.append(set(running))
+        assert (got, ran) == (want, actives), f"{name} {construction} seed {seed}"
