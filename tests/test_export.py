@@ -124,8 +124,14 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
     tree.nodes[1].name = nasty
     svg_text = "".join(ET.fromstring(render(tree, "svg")).itertext())
     assert nasty in svg_text
-    xml = ET.fromstring(to_groot(tree))
-    assert any(el.get("name") == nasty for el in xml.iter())
+    if tree.construction == "recover":  # no BT.CPP mapping for re-opening yet: refused, never approximated
+        from bt_engine.export.btcpp import ExportError
+
+        with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
+            to_groot(tree)
+    else:
+        xml = ET.fromstring(to_groot(tree))
+        assert any(el.get("name") == nasty for el in xml.iter())
     assert json.loads(export(tree, "json"))["root"]["children"][0]["name"] == nasty
 
 
@@ -134,6 +140,12 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
 
 def test_groot_is_the_btcpp_export(tree: bt.BehaviorTree) -> None:
     """``groot`` is BehaviorTree.CPP 4 XML with one named element per node (tests/test_btcpp.py ticks it)."""
+    if tree.construction == "recover":  # no mapping for re-opening yet: a refusal with the reason
+        from bt_engine.export.btcpp import ExportError
+
+        with pytest.raises(ExportError, match="RecoverFinally"):
+            to_btcpp(tree)
+        return
     ex = to_btcpp(tree)
     assert to_groot(tree) == ex.xml
     root = ET.fromstring(ex.xml)
@@ -220,12 +232,21 @@ def test_json_carries_kind_specific_fields(tree: bt.BehaviorTree) -> None:
 
 @needs_dot
 def test_export_dispatches_every_format(tree: bt.BehaviorTree) -> None:
-    """export() gives bytes for png and text for every other format, and refuses unknown ones."""
+    """export() gives bytes for png and text for every other format, and refuses unknown ones
+    (and the BT.CPP formats for a tree they cannot express: recover's re-opening)."""
+    from bt_engine.export.btcpp import ExportError
+
+    btcpp = tree.construction != "recover"
     for fmt in FORMATS:
+        if fmt in ("groot", "btcpp") and not btcpp:
+            with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
+                export(tree, fmt)  # type: ignore[arg-type]
+            continue
         out = export(tree, fmt)  # type: ignore[arg-type]
         assert isinstance(out, bytes if fmt == "png" else str) and out
     assert export(tree, "dot") == to_dot(tree)
-    assert export(tree, "groot") == to_groot(tree)
+    if btcpp:
+        assert export(tree, "groot") == to_groot(tree)
     assert json.loads(export(tree, "json")) == to_json(tree)
     with pytest.raises(CompileError, match="unknown export format"):
         export(tree, "pdf")  # type: ignore[arg-type]
