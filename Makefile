@@ -1,6 +1,6 @@
 # ltlfbt: set-up and everyday targets.
 #
-#   make setup   system packages + .venv with '.[dev,bench]' (quick when done)
+#   make setup   system packages + .venv with '.[all]': every extra (quick when done)
 #   make test    run the test suite (PYTEST_ARGS='-k foo -x' passes through)
 #   make demo    run `ltlfbt demo`
 #   make bench   run the benchmarks (python -m bench)
@@ -9,21 +9,23 @@
 #                (each fault 3 times; the table for docs/reliability.md in runs/chaos/)
 #   make clean   remove .venv and caches
 #
-# `setup` is keyed on the contents of pyproject.toml, deploy/install-system.sh
-# and the peer pins below: the stamp .venv/.setup-<hash> says that setup ran for
-# exactly those; change any and the next `make` redoes setup (pip then only
-# installs what changed).
+# `setup` is keyed on the contents of pyproject.toml, deploy/install-system.sh,
+# deploy/constraints.txt (the torch pin) and the peer pins below: the stamp
+# .venv/.setup-<hash> says that setup ran for exactly those; change any and the
+# next `make` redoes setup (pip then only installs what changed).
 
 SHELL       := /bin/bash
 PYTHON      ?= python3
 VENV        := .venv
 VENV_PY     := $(VENV)/bin/python
 SYSTEM_SH   := deploy/install-system.sh
+# The torch pin (the CPU build mani-skill pulls in) lives here, not in pyproject.toml.
+CONSTRAINTS := deploy/constraints.txt
 # The LTLf peer flloat 0.3.0 declares the abandoned `lark-parser`, whose `lark`
 # module overwrites lark 1.x, yet runs on lark 1.x: it goes in with --no-deps after
 # the bench extra has brought its real dependencies (sympy, pythomata).
 PEERS_NODEPS ?= flloat==0.3.0
-SETUP_KEY   := $(shell { cat pyproject.toml $(SYSTEM_SH); echo '$(PEERS_NODEPS)'; } 2>/dev/null | sha256sum | cut -c1-16)
+SETUP_KEY   := $(shell { cat pyproject.toml $(SYSTEM_SH) $(CONSTRAINTS); echo '$(PEERS_NODEPS)'; } 2>/dev/null | sha256sum | cut -c1-16)
 STAMP       := $(VENV)/.setup-$(SETUP_KEY)
 PYTEST_ARGS ?=
 
@@ -31,17 +33,17 @@ PYTEST_ARGS ?=
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml $(SYSTEM_SH)
+$(STAMP): pyproject.toml $(SYSTEM_SH) $(CONSTRAINTS)
 	@echo "==> installing system packages"
 	@bash $(SYSTEM_SH)
 	@echo "==> creating virtual environment $(VENV)"
 	@$(VENV_PY) -c 'import sys' 2>/dev/null || { rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
 	@echo "==> upgrading pip"
 	@$(VENV_PY) -m pip install -q --upgrade pip
-	@echo "==> installing torch 2.13.0 (the CPU build on this machine's disk, before mani-skill asks for torch)"
-	@$(VENV_PY) -m pip install -q torch==2.13.0
-	@echo "==> installing ltlfbt[dev,bench] (editable)"
-	@$(VENV_PY) -m pip install -q -e '.[dev,bench]'
+	@echo "==> installing torch ($(CONSTRAINTS): the CPU build on this machine's disk, before mani-skill asks for torch)"
+	@$(VENV_PY) -m pip install -q -c $(CONSTRAINTS) torch
+	@echo "==> installing ltlfbt[all] (editable: core, sim, stack, experiments, bench, dev)"
+	@$(VENV_PY) -m pip install -q -c $(CONSTRAINTS) -e '.[all]'
 	@echo "==> installing benchmark peer $(PEERS_NODEPS) (--no-deps)"
 	@$(VENV_PY) -m pip install -q --no-deps $(PEERS_NODEPS)
 	@# Safety net: if anything still pulled lark-parser, drop it and restore lark.
@@ -50,6 +52,15 @@ $(STAMP): pyproject.toml $(SYSTEM_SH)
 	  v=$$($(VENV_PY) -c 'import importlib.metadata as m; print(m.version("lark"))') && \
 	  $(VENV_PY) -m pip uninstall -q -y lark-parser && \
 	  $(VENV_PY) -m pip install -q --no-deps --force-reinstall "lark==$$v"; \
+	fi
+	@# One OpenCV: sapien requires opencv-python, the sim extra names the same wheel; a venv
+	@# made before that also holds opencv-python-headless, whose cv2/ overlaps: removing it
+	@# deletes shared files, so opencv-python is reinstalled over them.
+	@if $(VENV_PY) -m pip show opencv-python-headless >/dev/null 2>&1; then \
+	  echo "==> removing opencv-python-headless (sapien's opencv-python provides cv2)"; \
+	  v=$$($(VENV_PY) -c 'import importlib.metadata as m; print(m.version("opencv-python"))') && \
+	  $(VENV_PY) -m pip uninstall -q -y opencv-python-headless && \
+	  $(VENV_PY) -m pip install -q --no-deps --force-reinstall "opencv-python==$$v"; \
 	fi
 	@rm -f $(VENV)/.setup-*
 	@touch $@

@@ -20,7 +20,8 @@ __all__ = ["add_commands", "main"]
 
 EXIT_OK, EXIT_FALSE, EXIT_BAD = 0, 1, 2
 
-_MISSION_HELP = "a mission file (missions/*.toml) or a formula in prefix or infix notation"
+_MISSION_HELP = ("a mission file (missions/*.toml), a shipped mission by name (keydoor, c2h), "
+                 "or a formula in prefix or infix notation")
 
 
 def _read_formula_arg(text: str) -> str:
@@ -37,10 +38,10 @@ def _read_formula_arg(text: str) -> str:
 
 
 def _mission_arg(args: argparse.Namespace):
-    from .mission import load_mission
+    from .mission import is_mission_ref, load_mission
 
     spec = args.mission
-    if not spec.endswith(".toml"):
+    if not is_mission_ref(spec):
         spec = _read_formula_arg(spec)
     return load_mission(spec, syntax=getattr(args, "syntax", "auto"), theta=getattr(args, "theta", None),
                         time_limit=getattr(args, "time_limit", None), t_task_max=getattr(args, "t_task_max", None))
@@ -80,12 +81,12 @@ def _formula_json(f) -> dict:
 
 
 def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
-    from .mission import load_mission
+    from .mission import is_mission_ref, load_mission
     from .parser import parse
     from .semantics import holds
 
     spec = args.formula
-    if spec.endswith(".toml"):
+    if is_mission_ref(spec):
         formula = load_mission(spec).formula
     else:
         formula = parse(_read_formula_arg(spec), args.syntax)
@@ -100,11 +101,18 @@ def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def _write(path: Path, data: str | bytes) -> None:
-    """Write an exporter's output: bytes as they are, text with a final newline."""
-    if isinstance(data, bytes):
-        path.write_bytes(data)
-    else:
-        path.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+    """Write an exporter's output: bytes as they are, text with a final newline. A missing
+    directory is made; a path that cannot be written is a bad-input error (exit 2)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(data, bytes):
+            path.write_bytes(data)
+        else:
+            path.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+    except FileExistsError:  # a parent on the way is a file
+        raise LtlfbtError(f"{path}: cannot write: {path.parent} is not a directory") from None
+    except OSError as exc:
+        raise LtlfbtError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
@@ -132,7 +140,10 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
 def _progress(total: int, desc: str, enabled: bool) -> tuple[Callable[[int], None], Callable[[], None]]:
     if not enabled:
         return (lambda n: None), (lambda: None)
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm  # the experiments extra; the core runs without a bar
+    except ImportError:
+        return (lambda n: None), (lambda: None)
 
     bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True, leave=False)
     return bar.update, bar.close
@@ -258,8 +269,10 @@ def cmd_explain(args: argparse.Namespace, out: IO[str]) -> int:
     from .explain import explain, render_svg_dot, render_text
     from .printer import to_infix
 
+    from .mission import is_mission_ref
+
     names: dict = {}
-    if args.formula.endswith(".toml"):
+    if is_mission_ref(args.formula):
         from .mission import load_mission
 
         m = load_mission(args.formula)
@@ -287,7 +300,7 @@ def cmd_explain(args: argparse.Namespace, out: IO[str]) -> int:
     if args.svg:
         from .export.dot import run_dot
 
-        Path(args.svg).write_bytes(run_dot(render_svg_dot(formula, steps, names), "svg"))
+        _write(Path(args.svg), run_dot(render_svg_dot(formula, steps, names), "svg"))
         sys.stderr.write(f"wrote {args.svg}\n")
     return EXIT_OK if r.value else EXIT_FALSE
 
@@ -315,10 +328,9 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
     from .compiler import compile_mission
     from .export import export
     from .fuzz import fuzz, fuzz_random
-    from .mission import load_mission
+    from .mission import load_mission, mission_file
 
-    root = Path(__file__).resolve().parent.parent
-    mission_path = Path(args.mission) if args.mission else root / "missions" / "keydoor.toml"
+    mission_path = args.mission or mission_file("keydoor")
     outdir = Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
     m = load_mission(mission_path)
@@ -406,7 +418,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "example:\n"
         "  printf '{\"a\":true}\\n{\"b\":true}\\n' > t.jsonl\n"
         "  ltlfbt check 'a U b' t.jsonl      # satisfied (2 steps)"))
-    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file whose formula to use")
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission (file or shipped name) whose formula to use")
     p.add_argument("trace", help="trace file (JSON Lines), or '-' for stdin")
     p.add_argument("-q", "--quiet", action="store_true", help="no output, only the exit code")
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
@@ -419,6 +431,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "each task → the PPA subtree, under the δMission root."), epilog=(
         "examples:\n"
         "  ltlfbt compile missions/keydoor.toml                      # Unicode tree\n"
+        "  ltlfbt compile keydoor                                    # the same, shipped, from anywhere\n"
         "  ltlfbt compile missions/keydoor.toml --format png -o kd.png\n"
         "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # BehaviorTree.CPP 4 / Groot2\n"
         "  ltlfbt compile missions/c2h.toml --construction paper\n"
@@ -483,7 +496,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "verdict at every step. Exit: 0 satisfied, 1 violated, 2 bad input."), epilog=(
         "example:\n"
         "  ltlfbt explain missions/c2h.toml runs/x/trace.jsonl --svg why.svg"))
-    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file")
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission (file or shipped name)")
     p.add_argument("trace", help="trace file (JSON Lines), or '-'")
     p.add_argument("--svg", metavar="OUT", help="also draw the verdict table as SVG")
     p.add_argument("--depth", type=int, default=12, help="how deep to print the reasons (default 12)")
@@ -492,7 +505,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=fmt,
                        description="What `make demo` runs until the robot stack exists.")
-    p.add_argument("--mission", help="mission file (default missions/keydoor.toml)")
+    p.add_argument("--mission", help="mission file or shipped name (default keydoor)")
     p.add_argument("--out", default="runs/demo", help="where to write the pictures (default runs/demo)")
     p.add_argument("--episodes", type=int, default=10000, metavar="N", help="fuzzer episodes per construction")
     p.add_argument("--seed", type=int, default=0)

@@ -1,7 +1,8 @@
 """Missions: a formula over PPA tasks plus the numbers the tree needs (θ, time limits).
 
-A mission comes from a formula text (definitions allowed) or from a ``missions/*.toml``
-file::
+A mission comes from a formula text (definitions allowed), from a ``missions/*.toml``
+file, or by the name of a mission that ships with ltlfbt (``keydoor``, ``c2h``: the
+``missions`` package, found with importlib.resources from any directory)::
 
     name = "c2h"
     formula = "U F psi_cheese F psi_home"
@@ -18,6 +19,7 @@ file::
 
 from __future__ import annotations
 
+import importlib.resources
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +31,8 @@ from .grammar import MissionExpr, Task, iter_tasks, recognise_mission, recognise
 from .parser import parse_document, substitute
 from ._deep import deep
 
-__all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "load_mission"]
+__all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "is_mission_ref", "load_mission",
+           "mission_file", "shipped_missions"]
 
 DEFAULT_THETA = 1
 DEFAULT_TIME_LIMIT = 1000
@@ -262,8 +265,34 @@ def _from_file(path: Path) -> Mission:
 
 
 @deep
+def shipped_missions() -> dict[str, Path]:
+    """Name → file of every mission that ships with ltlfbt (none when the ``missions``
+    package is not installed, e.g. bt_engine vendored on its own)."""
+    try:
+        root = importlib.resources.files("missions")
+    except ModuleNotFoundError:
+        return {}
+    return {f.name[: -len(".toml")]: Path(str(f)) for f in root.iterdir() if f.name.endswith(".toml")}
+
+
+def mission_file(name: str) -> Path:
+    """The file of the shipped mission ``name`` (``keydoor``); MissionFileError if there is none."""
+    found = shipped_missions().get(name)
+    if found is None:
+        raise MissionFileError(f"no shipped mission {name!r}; there are: {', '.join(sorted(shipped_missions())) or 'none'}")
+    return found
+
+
+def is_mission_ref(spec: str) -> bool:
+    """Does ``spec`` name a mission (a ``.toml`` path, or a shipped mission's name that is no
+    file here) rather than a formula? A formula that is just the atom ``keydoor`` would be
+    no mission anyway; write it ``(keydoor)``."""
+    return spec.endswith(".toml") or (spec in shipped_missions() and not Path(spec).exists())
+
+
 def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **overrides: Any) -> Mission:
-    """A Mission from a mission file path, a formula text, or a Mission (returned as is).
+    """A Mission from a mission file path, a shipped mission's name (``keydoor``), a formula
+    text, or a Mission (returned as is).
 
     ``overrides`` set ``theta``, ``time_limit`` or ``t_task_max`` after loading.
     """
@@ -271,9 +300,13 @@ def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **override
         m = spec
     else:
         p = Path(spec) if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(".toml")) else None
+        if p is None and isinstance(spec, str) and is_mission_ref(spec):
+            p = mission_file(spec)
         if p is not None:
             if not p.exists():
-                raise MissionFileError("no such mission file", origin=str(p))
+                shipped = ", ".join(sorted(shipped_missions()))
+                raise MissionFileError("no such mission file" + (f" (missions that ship with ltlfbt, by name: {shipped})"
+                                                                  if shipped else ""), origin=str(p))
             m = _from_file(p)
         else:
             m = _from_formula_text(str(spec), syntax=syntax)

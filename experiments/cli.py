@@ -273,7 +273,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--replot", action="store_true", help="only redraw the figures from OUT/results.csv")
     q.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
-    q.set_defaults(func=cmd_mouse_cheese)
+    q.set_defaults(func=cmd_mouse_cheese, extras=("experiments",))
 
     k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7), on the distributed stack",
                         formatter_class=fmt, description=(
@@ -316,4 +316,4 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         "rewrite the CSV's reasons and OUT/table.md")
     k.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
-    k.set_defaults(func=cmd_keydoor)
+    k.set_defaults(func=cmd_keydoor, extras=("sim", "stack", "experiments"))

@@ -3,15 +3,20 @@ lint, explain, demo) and to the commands of the upper floors (run, experiment, w
 
 Each floor registers its commands through an ``add_commands(subparsers)`` function in the
 modules listed in ``_FLOORS``; registering imports nothing heavy (no simulator, no Zenoh):
-the handlers import what they need when they run.
+the handlers import what they need when they run. A command that needs an optional extra
+says so with ``set_defaults(extras=(...))``; when one is missing, ``ltlfbt`` exits 2 with the
+``pip install`` line to run (ltlfbt/extras.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
 from bt_engine import cli as core_cli
+
+from .extras import MissingExtra, extra_of, message, require
 
 __all__ = ["build_parser", "main"]
 
@@ -51,6 +56,24 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _command(args: argparse.Namespace) -> str:
+    """The command's words as typed (``run keydoor``, ``experiment mouse-cheese``)."""
+    sub = next((getattr(args, k) for k in ("world", "experiment", "action") if isinstance(getattr(args, k, None), str)), "")
+    return f"{args.command} {sub}".strip()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point."""
-    return core_cli.run(build_parser().parse_args(argv))
+    """Console entry point: the extras check, then the command (exit 2 on bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        require(_command(args), getattr(args, "extras", ()))
+        return core_cli.run(args)
+    except MissingExtra as exc:
+        sys.stderr.write(f"{exc}\n")
+        return core_cli.EXIT_BAD
+    except ModuleNotFoundError as exc:  # part of an extra installed: name the extra all the same
+        extra = extra_of(exc.name)
+        if extra is None:
+            raise
+        sys.stderr.write(message(_command(args), {extra: [str(exc.name)]}) + "\n")
+        return core_cli.EXIT_BAD

@@ -144,8 +144,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--groot2", type=int, metavar="PORT", default=0,
                    help="also serve the Groot2 monitor protocol of BehaviorTree.CPP on PORT (and PORT+1), so "
                    "Groot2 or btview attach to the mission; it serves the final statuses 2 s more (docs/btcpp.md)")
-    w.set_defaults(func=cmd_watch)
+    w.set_defaults(func=cmd_watch, extras=("stack",))
     s = sub.add_parser("stack", help="start or stop the Zenoh stack under supervisord (deploy/up, deploy/down)")
     s.add_argument("action", choices=("up", "down"))
     s.add_argument("mission", nargs="?", default="missions/keydoor.toml")
-    s.set_defaults(func=cmd_stack)
+    s.set_defaults(func=cmd_stack, extras=("sim", "stack"))
