@@ -162,7 +162,7 @@ def _run(env, job: Job, out: Path) -> dict:
 
 def _worker(todo: list[Job], out: str, q) -> None:
     """One simulator for a share of the jobs; each result onto ``q``."""
-    from experiments.keydoor_trial import make_env
+    from sim.keydoor.env import make_env
 
     env = make_env()
     try:
@@ -197,11 +197,11 @@ def run_jobs(todo: list[Job], out: Path, workers: int) -> Iterator[dict]:
 
 def speed_rows() -> list[tuple[str, str]]:
     """Control steps/s with and without the camera, render and perception ms/frame."""
-    from experiments.keydoor_trial import TICK_STEPS, make_env
+    from experiments.keydoor_trial import TICK_STEPS
     from perception.keydoor import detect, propositions_from
     from sim.keydoor import env as kd
 
-    env = make_env()
+    env = kd.make_env()
     env.reset(seed=1)
     u = env.unwrapped
     u.capture_head()

@@ -487,9 +487,11 @@ class Action(Node):
         self._post_text = value
 
     def _clear(self) -> None:
-        self._stop()
+        self.cancel_goal()
 
-    def _stop(self) -> None:
+    def cancel_goal(self) -> None:
+        """Cancel the bound planner's goal if one is out (the node ended, the tree halted, or
+        whoever ticks the tree stops early); a no-op otherwise."""
         if self.active and self.planner is not None:
             self.planner.cancel()
         self.active = False
@@ -518,6 +520,6 @@ class Action(Node):
         else:
             st = FAILURE
         if st is not RUNNING and self.active:
-            self._stop()
+            self.cancel_goal()
         self.status = st
         return st

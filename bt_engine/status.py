@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-__all__ = ["Status"]
+__all__ = ["STATUS_VALUES", "Status"]
 
 
 class Status(Enum):
@@ -21,3 +21,7 @@ class Status(Enum):
 
     def __str__(self) -> str:
         return self.value
+
+
+STATUS_VALUES = frozenset(s.value for s in Status)
+"""The statuses' names, as a ``bt/status`` message carries them (services/keys.py)."""

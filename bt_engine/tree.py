@@ -140,7 +140,7 @@ class BehaviorTree:
         self.status = st
         if st is not Status.RUNNING:
             for a in self.actions:
-                a._stop()
+                a.cancel_goal()
         return st
 
     def run(self, states: Iterable[Mapping[str, bool]]) -> Status:

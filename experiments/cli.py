@@ -41,6 +41,17 @@ def _positive(name: str, v: int | None) -> None:
         raise _bad(f"{name} must be at least 1, got {v}")
 
 
+def _mission(arg: str | None, default: Path) -> Path:
+    """``--mission``: a file, or the name of a shipped mission (``keydoor``); ``default`` without one."""
+    from bt_engine.mission import mission_file, shipped_missions
+
+    if not arg:
+        return default
+    if not Path(arg).exists() and arg in shipped_missions():
+        return mission_file(arg)
+    return Path(arg)
+
+
 def _wall(seconds: float) -> str:
     m, s = divmod(seconds, 60)
     return f"{int(m)} min {s:.1f} s" if m else f"{s:.1f} s"
@@ -60,7 +71,7 @@ def cmd_mouse_cheese(args: argparse.Namespace, out: IO[str]) -> int:
         raise _bad(f"--floor must be in (0, 0.25), got {args.floor}")
     if args.replot:
         return _replot(Path(args.out), out)
-    mission = Path(args.mission) if args.mission else mc.DEFAULT_MISSION
+    mission = _mission(args.mission, mc.DEFAULT_MISSION)
     if not mission.is_file():
         raise _bad(f"no mission file {mission}")
     studies = {"all": ("policy-iteration", "learning"), "policy-iteration": ("policy-iteration",),
@@ -141,7 +152,7 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             rows = ks.read_csv(csv_path)
         except ValueError as exc:
             raise bad(str(exc)) from None
-        mission = Path(args.mission) if args.mission else ks.KEYDOOR
+        mission = _mission(args.mission, ks.KEYDOOR)
         rows = ks.reexplain(outdir, rows, mission)
         ks.write_csv(rows, csv_path)
         (outdir / "table.md").write_text(ks.render_report(rows), encoding="utf-8")
@@ -164,7 +175,7 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         kinds = ks.parse_kinds(args.kinds or "")
     except ValueError as exc:
         raise bad(str(exc)) from None
-    mission = Path(args.mission) if args.mission else ks.KEYDOOR
+    mission = _mission(args.mission, ks.KEYDOOR)
     if not mission.is_file():
         raise bad(f"no mission file {mission}")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
@@ -266,7 +277,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="inference samples moves from the learned tables (default) or takes the most likely move")
     q.add_argument("--mu", type=float, metavar="MU", help="Eq. (1) discount μ (default 0.9)")
     q.add_argument("--floor", type=float, metavar="P", help="Eq. (1) clip floor before renormalising (default 0.01)")
-    q.add_argument("--mission", metavar="FILE", help="mission file (default missions/c2h.toml)")
+    q.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default c2h)")
     q.add_argument("--construction", choices=("sound", "paper", "recover"), default="sound",
                    help="tree construction (default sound)")
     q.add_argument("--no-memo", action="store_true", help="call holds on every successful trace (no memo; slower)")
@@ -309,7 +320,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in sim seconds (default 0.5)")
     k.add_argument("--trial-timeout", type=float, default=900.0, metavar="S",
                    help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
-    k.add_argument("--mission", metavar="FILE", help="mission file (default missions/keydoor.toml)")
+    k.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default keydoor)")
     k.add_argument("--no-video", action="store_true", help="record no videos")
     k.add_argument("--table-only", action="store_true",
                    help="run nothing: explain the trials of OUT/results.csv again from their directories, "

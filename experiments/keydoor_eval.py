@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", type=int, default=500)
     ap.add_argument("--skills", type=int, default=50)
     a = ap.parse_args(argv)
-    from experiments.keydoor_trial import make_env
+    from sim.keydoor.env import make_env
 
     t = time.time()
     env = make_env()

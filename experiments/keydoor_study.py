@@ -52,8 +52,10 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-KEYDOOR = ROOT / "missions" / "keydoor.toml"
+from bt_engine.mission import mission_file
+
+ROOT = Path(__file__).resolve().parent.parent  # the checkout: the stack's processes start there
+KEYDOOR = mission_file("keydoor")
 
 __all__ = [
     "CELLS", "COLUMNS", "MODES", "STAGE_KINDS", "Config", "Row", "TrialSpec", "cell_counts", "explain_baseline",
@@ -479,12 +481,9 @@ class StudyStack:
 
     def control(self, timeout: float = 30.0, **req) -> dict:
         """One ``<ns>/sim/control`` request; the sim's reply (``ok`` false when nobody answered)."""
-        import msgpack
+        from services.keys import BadMessage, decode, encode
 
-        from services.keys import VERSION, BadMessage, decode
-
-        payload = msgpack.packb({"v": VERSION, **req}, use_bin_type=True)  # encode()'s first argument is named kind
-        decode("control", payload)  # the schema check encode() would do
+        payload = encode("control", **req)
         for reply in self.session.get(self.keys.sim_control, payload=payload, timeout=timeout):
             try:
                 return decode("control_reply", reply.ok.payload)

@@ -1,11 +1,12 @@
 """One key-door trial in one process: the simulated Fetch, camera perception, the three
-skills, and either the compiled Ψ^KD tree (``bt``) or the paper's if-else baseline.
+skills, and either the compiled Ψ^KD tree (``bt``) or the paper's if-else baseline
+(planners/baseline_keydoor.py, the same chain the stack's baseline service runs).
 
 Per tick: render the head camera → perception (skipped while the arm is in view, holding
 the last propositions) → the state (perception's propositions plus the planners' NoErr) →
-one tick of the tree → ``TICK_STEPS`` control steps of the arm. Writes ``trace.jsonl``
-(flushed per tick), ``summary.json`` and ``video.mp4`` (the head camera with detections,
-and the tree's live statuses beside it).
+one tick of the tree (or the chain) → ``TICK_STEPS`` control steps of the arm. Writes
+``trace.jsonl`` (flushed per tick), ``summary.json`` and ``video.mp4`` (the head camera
+with detections, and the tree's live statuses beside it: perception/video.py).
 """
 
 from __future__ import annotations
@@ -16,18 +17,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import cv2
-import numpy as np
-
 from bt_engine import PlannerRegistry, Status, compile_mission, holds, load_mission
-from bt_engine.export.text import to_ascii
+from bt_engine.errors import LtlfbtError
+from bt_engine.export.text import to_status_panel
+from bt_engine.mission import mission_file
 
-ROOT = Path(__file__).resolve().parent.parent
-KEYDOOR = ROOT / "missions" / "keydoor.toml"
+KEYDOOR = mission_file("keydoor")
 TICK_STEPS = 10  # control steps (20 Hz) per tick: the tree and perception run at 2 Hz of sim time
-COLORS = {"key": (255, 60, 60), "door": (200, 200, 200), "prize": (60, 120, 255)}
 
-__all__ = ["TrialSummary", "make_env", "run_trial"]
+__all__ = ["KEYDOOR", "TICK_STEPS", "TrialSummary", "run_trial"]
 
 
 @dataclass(slots=True)
@@ -49,59 +47,6 @@ class TrialSummary:
     perception_skipped: int = 0
 
 
-def make_env():
-    """The FetchKeyDoor-v1 env (sim/keydoor/env.py)."""
-    from sim.keydoor.env import make_env as make
-
-    return make()
-
-
-class _Video:
-    def __init__(self, path: Path | None, size: tuple[int, int] = (1120, 480)) -> None:
-        self.writer = None
-        if path is not None:
-            self.writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 4.0, size)
-        self.size = size
-
-    def add(self, rgb: np.ndarray, dets: dict, stale: bool, tree_text: str, caption: str) -> None:
-        if self.writer is None:
-            return
-        img = cv2.resize(rgb, (640, 480), interpolation=cv2.INTER_NEAREST).copy()
-        for name, d in dets.items():
-            u, v = int(d.pixel[0] * 2), int(d.pixel[1] * 2)
-            cv2.circle(img, (u, v), 14, COLORS[name], 2)
-            cv2.putText(img, name, (u + 16, v), cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLORS[name], 1, cv2.LINE_AA)
-        if stale:
-            cv2.putText(img, "arm in view: propositions held", (10, 470), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 200, 0), 1)
-        panel = np.full((480, 480, 3), 24, np.uint8)
-        colors = {"SUCCESS": (80, 200, 80), "FAILURE": (230, 80, 80), "RUNNING": (240, 190, 60)}
-        y = 16
-        cv2.putText(panel, caption, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
-        for line in tree_text.splitlines():
-            y += 12
-            if y > 476:
-                break
-            c = next((col for k, col in colors.items() if k in line), (150, 150, 150))
-            cv2.putText(panel, line[:78], (4, y), cv2.FONT_HERSHEY_PLAIN, 0.8, c, 1, cv2.LINE_AA)
-        frame = np.concatenate([img, panel], axis=1)
-        self.writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.release()
-
-
-_PANEL_KINDS = {"mission", "finally", "task", "selector", "action"}
-
-
-def _compact(tree) -> str:
-    """The tree's status lines without the task internals (a video panel is small): no
-    sequences or conditions, and of the parallels only the mission's ∧."""
-    lines = to_ascii(tree, statuses=True, unicode=False).splitlines()
-    return "\n".join(line for node, line in zip(tree.nodes, lines)
-                     if node.kind in _PANEL_KINDS or (node.kind == "parallel" and node.name == "∧"))
-
-
 def run_trial(
     mode: str = "bt",
     seed: int = 1,
@@ -117,13 +62,14 @@ def run_trial(
     """One trial; ``env`` may be reused across trials (it is reset with ``seed``). ``speed``:
     at most that many sim seconds per wall second (None: as fast as the machine allows)."""
     from perception.keydoor import Perception
+    from perception.video import VideoWriter
     from planners.fetch.motion import ArmKinematics
     from sim.keydoor import env as kd
 
     t0 = time.time()
     from sim.keydoor.perturb import Perturbation
 
-    env = env or make_env()
+    env = env or kd.make_env()
     env.unwrapped.perturb(perturbation or Perturbation())
     env.reset(seed=seed)
     u = env.unwrapped
@@ -136,7 +82,7 @@ def run_trial(
     events: list[str] = []
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    video = _Video(out / "video.mp4" if out else None)
+    video = VideoWriter(out / "video.mp4" if out else None)
     sink = (out / "trace.jsonl").open("w", encoding="utf-8") if out else None
 
     def clock() -> float:
@@ -165,16 +111,19 @@ def run_trial(
     status = Status.RUNNING
     ticks = 0
     trace: list[dict[str, bool]] = []
+
+    def view() -> View:
+        return View(perception.detections, perception.valid_at)
+
+    source = None  # the tree or the chain: its tick count stamps the planners' messages
+
+    def say(msg: str) -> None:
+        events.append(f"tick {source.ticks if source is not None else 0}: {msg}")
+
     try:
         if mode == "bt":
-            tree = compile_mission(m)
+            source = tree = compile_mission(m)
             reg = PlannerRegistry()
-            def view() -> View:
-                return View(perception.detections, perception.valid_at)
-
-            def say(msg: str) -> None:
-                events.append(f"tick {tree.ticks}: {msg}")
-
             for action, planner in planners_for(driver, view, errors, clock, log=say).items():
                 reg.register(action, planner)
             tree.bind(reg)
@@ -183,7 +132,7 @@ def run_trial(
                 state, frame, in_view = observe()
                 status = tree.tick(state, clock())
                 running = {a.name for a in tree.actions if a.status is Status.RUNNING}
-                video.add(frame.rgb, perception.detections, in_view, _compact(tree), f"BT tick {ticks}  {status.value}")
+                video.add(frame.rgb, perception.detections, in_view, to_status_panel(tree), f"BT tick {ticks}  {status.value}")
                 if progress:
                     progress(f"tick {ticks} {status.value} running={','.join(sorted(running)) or '-'}")
                 if status is not Status.RUNNING:
@@ -194,8 +143,14 @@ def run_trial(
             trace = tree.trace or []
             outcome = status.value
         elif mode == "baseline":
-            outcome, ticks, trace = _baseline(u, driver, perception, observe, control, disturbance, events, video, sink,
-                                              limit, progress)
+            from planners.baseline_keydoor import IfElseRunner
+
+            try:  # one attempt per skill: the paper's baseline does not retry
+                source = runner = IfElseRunner.for_mission(m, planners_for(driver, view, errors, clock, retries=0, log=say))
+            except ValueError as exc:
+                raise LtlfbtError(str(exc)) from None
+            outcome, ticks, trace = _baseline(runner, u, perception, observe, control, clock, disturbance, events, video,
+                                              sink, limit, progress)
         else:
             raise ValueError(f"unknown mode {mode!r}: bt or baseline")
     finally:
@@ -217,47 +172,35 @@ def run_trial(
     return summary
 
 
-def _baseline(u, driver, perception, observe, control, disturbance, events, video, sink, limit, progress):
-    """Run planners/baseline_keydoor.py's if-else chain; the trace is recorded like the tree's."""
-    from planners.baseline_keydoor import STEPS, baseline_plan
-    from planners.fetch.skills import SkillError, plan_skill
+def _baseline(runner, u, perception, observe, control, clock, disturbance, events, video, sink, limit, progress):
+    """Tick the if-else chain on the in-process skills until it ends; the trace is recorded
+    like the tree's (``Action_X`` ⇔ X's postcondition)."""
+    from bt_engine.traceio import trace_line
 
     trace: list[dict[str, bool]] = []
     ticks = 0
-    posts = {action: post for action, _skill, post in STEPS}
-    action_of = {skill: action for action, skill, _post in STEPS}
-    state: dict[str, bool] = {}
-
-    def tick(running: str | None) -> dict[str, bool]:
-        nonlocal ticks, state
-        ticks += 1
+    while not runner.done:
         state, frame, in_view = observe()
-        step = {**state, **{a: bool(state.get(p, False)) for a, p in posts.items()}}
+        if ticks >= limit:
+            runner.stop("time limit")
+        else:
+            runner.tick(state)
+        ticks += 1
+        step = runner.trace_step(state)
         trace.append(step)
         if sink:
-            sink.write(json.dumps({"@t": ticks - 1, **step}, separators=(",", ":")) + "\n")
+            sink.write(trace_line(ticks - 1, runner.status, step, clock()))
             sink.flush()
-        video.add(frame.rgb, perception.detections, in_view, f"if-else baseline\nrunning: {running or '-'}",
-                  f"baseline tick {ticks}")
+        running = runner.running
+        video.add(frame.rgb, perception.detections, in_view, runner.panel(), f"baseline tick {ticks}  {runner.status}")
         if progress:
-            progress(f"tick {ticks} baseline running={running or '-'}")
-        if disturbance is not None and disturbance.due(ticks, {running} if running else set()):
-            events.append(disturbance.apply(u, ticks))
-        return state
-
-    tick(None)
-    for skill in baseline_plan(lambda: state):
-        action = action_of[skill]
-        try:
-            driver.run(action, plan_skill(driver.kin, skill, perception.detections, driver.clear)[0])
-        except SkillError as exc:
-            events.append(f"baseline: {exc}")
+            progress(f"tick {ticks} baseline running={','.join(running) or '-'}")
+        if runner.done:
             break
-        while driver.busy and ticks < limit:
-            control(10)
-            tick(action)
-        for _ in range(2):  # let perception see the result with the arm out of the way
-            control(10)
-            tick(None)
-    ok = all(state.get(p) for p in posts.values())
-    return ("SUCCESS" if ok else "FAILURE"), ticks, trace
+        if disturbance is not None and disturbance.due(ticks, set(running)):
+            events.append(disturbance.apply(u, ticks))
+        control(TICK_STEPS)
+    for r in runner.runs:
+        if r.how != "postcondition":
+            events.append(f"baseline: {r.skill} ended by {r.how}{': ' + r.error if r.error else ''}")
+    return runner.status, ticks, trace

@@ -10,7 +10,7 @@ process, ``tree.reset()`` between episodes) with both action nodes bound to plan
    runs of ``ξ`` episodes from the learning start, each followed by ``inference``
    episodes from random starts with the learned tables (no more updates).
 
-**Episode.** The mouse is put on its start cell; then, until the root halts: the tree
+**Episode** (planners/c2h_runner.py). The mouse is put on its start cell; then, until the root halts: the tree
 ticks on the state; the planner of the running action node commands a move on the
 world's motor during its poll (a goal cancelled in the same tick withdraws its move); the
 world executes it with the slip model (no command: the mouse stays) and gives the next
@@ -54,37 +54,28 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import bt_engine as bt
 from bt_engine.errors import LtlfbtError
-from bt_engine.formula import atoms
-from bt_engine.status import Status
 from planners.bt_feedback import FLOOR, MU, BTFeedbackLearner
-from planners.policy_iteration import GAMMA, PolicyPlanner, Rewards, c2h_registry, solve_many
+from planners.c2h_runner import DEFAULT_MISSION, C2HRunner, Outcome
+from planners.policy_iteration import GAMMA, PolicyPlanner, Rewards, solve_many
 from sim.gridworld import (
     CELLS,
     FIRE_CELL,
     N_CELLS,
-    PROPOSITIONS,
-    STATES,
     GridWorld,
     cell_index,
 )
 
 __all__ = [
-    "C2HRunner",
     "Config",
-    "Outcome",
     "PAPER_P_IN",
     "PAPER_R_FIRE",
     "PAPER_R_GOOD",
     "PAPER_R_OTHER",
-    "REPO",
     "run",
     "write_csv",
 ]
 
-REPO = Path(__file__).resolve().parent.parent
-DEFAULT_MISSION = REPO / "missions" / "c2h.toml"
 
 # The paper's grid (§6.2): r_other ∈ {−1.5, −1.4, …, −0.2, −0.1, −0.04} (16 values),
 # r_good ∈ {0.1, 0.5, 1, 2, 5, 10}, r_fire ∈ {−10, −5, −2, −1, −0.5, −0.1},
@@ -169,104 +160,6 @@ class Config:
         if "learning" in self.studies:
             n += len(self.learn_p_in) * self.learning_runs * (self.xi + self.inference)
         return n
-
-
-# ---------------------------------------------------------------- episodes
-
-
-@dataclass(slots=True)
-class Outcome:
-    """One episode: the root's verdict, ticks, how it ended, and the check of ``holds``."""
-
-    success: bool
-    ticks: int
-    fire: bool
-    cheese: bool
-    violation: bool
-
-
-class C2HRunner:
-    """One compiled Ψ^C2H tree and what it takes to run episodes on it fast."""
-
-    def __init__(self, mission: Path | str = DEFAULT_MISSION, construction: str = "sound", memo: bool = True) -> None:
-        m = bt.load_mission(str(mission))
-        self.mission = m
-        self.tree = bt.compile_mission(m, construction)  # type: ignore[arg-type]
-        names = {a.name for a in self.tree.actions}
-        if names != {"Action_Cheese", "Action_Home"}:
-            raise LtlfbtError(f"{mission}: the mouse-and-cheese studies need the actions Action_Cheese and "
-                              f"Action_Home, the mission has {', '.join(sorted(names)) or 'none'}")
-        unknown = sorted(set(m.vocabulary or m.propositions) - set(PROPOSITIONS))
-        if unknown:
-            raise LtlfbtError(f"{mission}: propositions the grid world does not provide: {', '.join(unknown)}")
-        tasks = {t.name: t for t in self.tree.tasks}
-        cheese_action = next(a for a in self.tree.actions if a.name == "Action_Cheese")
-        self.cheese_task = tasks[cheese_action.task_name]
-        self.formula = m.formula
-        self.max_ticks = m.time_limit + 1
-        # The trace entry of each of the 32 states, as tree.record() writes it.
-        self.steps = [self.tree.trace_step(s) for s in STATES]
-        fatoms = sorted(atoms(m.formula))
-        classes: dict[tuple[bool, ...], int] = {}
-        proj = bytearray(range(256))
-        for i, st in enumerate(self.steps):
-            key = tuple(st.get(a, False) for a in fatoms)
-            proj[i] = classes.setdefault(key, len(classes))
-        self.projection = bytes(proj)
-        self.memo: dict[bytes, bool] | None = {} if memo else None
-        self.checks = 0
-        self.holds_calls = 0
-
-    def bind(self, cheese: Any, home: Any) -> None:
-        """Bind the two action nodes to their planners."""
-        self.tree.bind(c2h_registry(cheese, home))
-
-    def trace(self, seq: Iterable[int]) -> list[dict[str, bool]]:
-        """The trace of the state indices ``seq``."""
-        return [self.steps[i] for i in seq]
-
-    def verify(self, seq: bytes | bytearray) -> bool:
-        """``holds(Ψ, trace)`` for a successful trace given by its state indices."""
-        self.checks += 1
-        memo = self.memo
-        if memo is None:
-            self.holds_calls += 1
-            return bt.holds(self.formula, self.trace(seq))
-        key = bytes(seq).translate(self.projection)
-        ok = memo.get(key)
-        if ok is None:
-            self.holds_calls += 1
-            ok = bt.holds(self.formula, self.trace(seq))
-            if len(memo) >= 200_000:
-                memo.clear()
-            memo[key] = ok
-        return ok
-
-    def episode(self, world: GridWorld, start: int, seq: bytearray | None = None) -> Outcome:
-        """Run one episode from ``start``; the state indices seen go into ``seq`` if given."""
-        tree = self.tree
-        tree.reset()
-        s = world.reset(start)
-        if seq is None:
-            seq = bytearray()
-        else:
-            del seq[:]
-        cheese_task = self.cheese_task
-        cheese = False
-        tick, step, RUNNING = tree.tick, world.step, Status.RUNNING
-        for _ in range(self.max_ticks):
-            seq.append(s.index)
-            st = tick(s)
-            if not cheese and cheese_task.witnessed:
-                cheese = True
-            if st is not RUNNING:
-                break
-            s = step()
-        else:  # pragma: no cover - δMission always halts the root at the time limit
-            raise RuntimeError("the tree did not halt by the mission time limit")
-        success = st is Status.SUCCESS
-        violation = success and not self.verify(seq)
-        return Outcome(success, len(seq), s.cell == FIRE_CELL and not success, cheese, violation)
 
 
 # ---------------------------------------------------------------- the studies (worker side)
@@ -769,9 +662,14 @@ def with_overrides(cfg: Config, **kw: Any) -> Config:
 
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - convenience
     """``python -m experiments.mouse_cheese [options]`` = ``ltlfbt experiment mouse-cheese``."""
-    from ltlfbt.cli import main as cli_main
+    import argparse
 
-    return cli_main(["experiment", "mouse-cheese", *(argv if argv is not None else sys.argv[1:])])
+    from bt_engine.cli import run
+    from experiments.cli import add_commands
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.mouse_cheese")
+    add_commands(ap.add_subparsers(dest="command", required=True))
+    return run(ap.parse_args(["experiment", "mouse-cheese", *(argv if argv is not None else sys.argv[1:])]))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,142 +23,23 @@ at the end, with ``DIR/trace.jsonl`` (flushed per tick) and ``DIR/summary.json``
 ticker's fields plus ``mode: baseline`` and ``steps``, what each skill did). Exit code 0 on
 SUCCESS, 1 on FAILURE, 2 on a mission the baseline does not know, 3 when stopped.
 
-:class:`IfElseRunner` is the chain itself, free of Zenoh: it drives any objects with the
-bt_engine planner protocol.
+The chain itself, free of Zenoh, is planners/baseline_keydoor.py's :class:`IfElseRunner`.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict
 from pathlib import Path
+
+from planners.baseline_keydoor import IfElseRunner
 
 from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .keys import Keys
 from .state import DEFAULT_BOUNDS, PropStore, parse_bounds
 
-__all__ = ["BaselineRunner", "IfElseRunner", "SkillRun", "main"]
-
-
-@dataclass(slots=True)
-class SkillRun:
-    """What one skill of the chain did (summary.json ``steps``)."""
-
-    action: str
-    skill: str
-    started: int  # ticks numbered from 1, as in bt/status
-    ended: int | None = None
-    how: str = ""  # postcondition | error | planner failed | T_TaskMax | time limit
-    error: str = ""
-
-
-class IfElseRunner:
-    """The baseline's if-else chain over planner-protocol objects, one :meth:`tick` per state.
-
-    ``planners`` maps each action of planners/baseline_keydoor.STEPS to its planner;
-    ``posts`` maps it to its postcondition predicate (default: the STEPS proposition).
-    """
-
-    def __init__(self, planners: Mapping[str, object], t_task_max: Callable[[str], int] | int = 1000,
-                 settle: int = 2, retries: int = 0, posts: Mapping[str, Callable[[Mapping[str, bool]], bool]] | None = None,
-                 tasks: Mapping[str, str] | None = None, post_text: Mapping[str, str] | None = None) -> None:
-        from planners.baseline_keydoor import STEPS, baseline_plan
-
-        missing = [a for a, _s, _p in STEPS if a not in planners]
-        if missing:
-            raise ValueError(f"no planner for {', '.join(missing)}")
-        self.planners = planners
-        self.t_task_max = t_task_max if callable(t_task_max) else (lambda _a, n=t_task_max: n)
-        self.settle = settle
-        self.retries = retries
-        self.steps_def = STEPS
-        self.action_of = {skill: action for action, skill, _p in STEPS}
-        self.posts = dict(posts) if posts else {a: (lambda s, p=p: bool(s.get(p, False))) for a, _s, p in STEPS}
-        self.tasks = dict(tasks or {})
-        self.post_text = dict(post_text or {a: p for a, _s, p in STEPS})
-        self.state: Mapping[str, bool] = {}
-        self._plan = baseline_plan(lambda: self.state)
-        self.current: SkillRun | None = None
-        self.held = 0  # consecutive ticks the current skill's postcondition was seen
-        self.pause = 0  # ticks to wait before the next decision
-        self.runs: list[SkillRun] = []
-        self.ticks = 0
-        self.status = "RUNNING"
-
-    @property
-    def done(self) -> bool:
-        return self.status != "RUNNING"
-
-    @property
-    def running(self) -> list[str]:
-        return [self.current.action] if self.current else []
-
-    def statuses(self) -> dict[str, str]:
-        """Each action's status: RUNNING now, SUCCESS/FAILURE as its last run ended, else IDLE."""
-        out = {a: "IDLE" for a, _s, _p in self.steps_def}
-        for r in self.runs:
-            out[r.action] = "RUNNING" if r.ended is None else ("SUCCESS" if r.how == "postcondition" else "FAILURE")
-        return out
-
-    def trace_step(self, state: Mapping[str, bool]) -> dict[str, bool]:
-        """The trace entry: the state's propositions plus ``Action_X`` ⇔ X's postcondition."""
-        step = {k: bool(v) for k, v in state.items() if isinstance(v, (bool, int))}
-        for a, post in self.posts.items():
-            step[a] = bool(post(state))
-        return step
-
-    def _end(self, how: str, error: str = "") -> None:
-        run = self.current
-        assert run is not None
-        run.ended, run.how, run.error = self.ticks + 1, how, error
-        self.planners[run.action].cancel()
-        self.current = None
-        self.pause = self.settle  # let the arm clear the view and perception see the result
-
-    def stop(self, how: str = "time limit") -> None:
-        """End the chain now (the mission's time limit): FAILURE unless every postcondition holds."""
-        if self.current is not None:
-            self._end(how)
-        self.status = "SUCCESS" if all(p(self.state) for p in self.posts.values()) else "FAILURE"
-
-    def tick(self, state: Mapping[str, bool]) -> str:
-        """Advance the chain on ``state``; the status (RUNNING until the chain has run out)."""
-        from bt_engine.planning import Feedback, Goal
-
-        if self.done:
-            return self.status
-        self.state = state
-        if self.current is None and self.pause > 0:
-            self.pause -= 1
-        elif self.current is None:
-            skill = next(self._plan, None)
-            if skill is None:
-                self.status = "SUCCESS" if all(p(state) for p in self.posts.values()) else "FAILURE"
-            else:
-                action = self.action_of[skill]
-                self.current = SkillRun(action, skill, self.ticks + 1)
-                self.runs.append(self.current)
-                self.held = 0
-                goal = Goal(action, self.tasks.get(action, ""), self.post_text.get(action, ""),
-                            params={"retries": self.retries})
-                self.planners[action].start(goal, state)
-        if self.current is not None:
-            run = self.current
-            planner = self.planners[run.action]
-            fb = planner.poll(state)
-            self.held = self.held + 1 if self.posts[run.action](state) else 0
-            error = str(getattr(planner, "error", "") or "")
-            if self.held >= self.settle:
-                self._end("postcondition")
-            elif fb is Feedback.FAILED:
-                self._end("planner failed", error)
-            elif error:
-                self._end("error", error)
-            elif self.ticks + 1 - run.started >= self.t_task_max(run.action):
-                self._end("T_TaskMax")
-        self.ticks += 1
-        return self.status
+__all__ = ["BaselineRunner", "main"]
 
 
 class BaselineRunner:
@@ -223,7 +104,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
     with zenoh.open(conf) as session:
         io = MissionIO(session, keys, "baseline", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS), log, outdir)
         remotes = io.remote_planners([t.action for t in m.tasks])
-        runner = BaselineRunner(_chain(m, remotes, settle, retries), sink)
+        runner = BaselineRunner(IfElseRunner.for_mission(m, remotes, settle=settle, retries=retries), sink)
         vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
         try:
             result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
@@ -257,18 +138,6 @@ def _load(mission: str):
     return m, None
 
 
-def _chain(m, remotes: Mapping[str, object], settle: int, retries: int) -> IfElseRunner:
-    """The if-else chain over the mission's tasks (postconditions compiled from the mission)."""
-    from bt_engine import to_infix
-    from bt_engine.compiler import compile_condition
-
-    tasks = {t.action: t for t in m.tasks}
-    return IfElseRunner(remotes, m.t_task_max_for, settle=settle, retries=retries,
-                        posts={a: compile_condition(t.postcondition) for a, t in tasks.items()},
-                        tasks={a: t.name for a, t in tasks.items()},
-                        post_text={a: to_infix(t.postcondition) for a, t in tasks.items()})
-
-
 class _BaselineVideo:
     """The head camera with detections beside the chain's state (the ticker's video, text panel)."""
 
@@ -280,13 +149,8 @@ class _BaselineVideo:
     def draw(self, runner: IfElseRunner, tick: int, stale: list[str]) -> None:
         if not self.tap.read():
             return
-        lines = ["if-else baseline (no retry)", ""]
-        for r in runner.runs:
-            lines.append(f"{r.skill}: {'RUNNING' if r.ended is None else ('SUCCESS' if r.how == 'postcondition' else 'FAILURE')}")
-            if r.ended is not None and r.how != "postcondition":
-                lines.append(f"   {r.how} {r.error[:60]}")
         caption = f"baseline tick {tick}  {runner.status}" + (f"  stale: {','.join(stale)}" if stale else "")
-        self.tap.frame("\n".join(lines), caption)
+        self.tap.frame(runner.panel(), caption)
 
     def close(self) -> None:
         self.tap.close()

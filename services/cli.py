@@ -40,7 +40,8 @@ def render_status(tree, msg: dict, color: bool = False) -> str:
 def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
     import zenoh
 
-    from bt_engine import compile_mission, load_mission
+    from bt_engine import LtlfbtError, compile_mission, load_mission
+    from bt_engine.mission import shipped_missions
 
     from .common import make_config, open_when_up
     from .keys import Keys, Rejects
@@ -78,7 +79,10 @@ def cmd_watch(args: argparse.Namespace, out: IO[str]) -> int:
                 msg = rejects.decode("status", s.payload, str(s.key_expr))
                 if msg is None:
                     continue
-                name = args.mission or str(ROOT / "missions" / f"{msg.get('mission', 'keydoor')}.toml")
+                name = args.mission or str(msg.get("mission", "keydoor"))  # a shipped mission's name
+                if not args.mission and name not in shipped_missions():
+                    raise LtlfbtError(f"the ticker runs the mission {name!r}, which does not ship with ltlfbt: "
+                                      "pass its file with --mission FILE")
                 key = f"{name}|{msg.get('construction') or ''}"  # the ticker's construction, so the ids match
                 if key not in trees:
                     trees[key] = compile_mission(load_mission(name), msg.get("construction") or None)
@@ -137,7 +141,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
                    help="router endpoint (default tcp/127.0.0.1:7447 or $LTLFBT_ZENOH_CONNECT)")
     w.add_argument("--ns", default=os.environ.get("LTLFBT_NS", "ltlfbt/fetch"), help="namespace (default ltlfbt/fetch)")
-    w.add_argument("--mission", help="mission file (default missions/<name in the status>.toml)")
+    w.add_argument("--mission", help="mission file (default: the shipped mission named in the status)")
     w.add_argument("--once", action="store_true", help="print one status and exit")
     w.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (default: never)")
     w.add_argument("--no-color", action="store_true")

@@ -181,8 +181,6 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
 }
 
 FEEDBACK_STATES = ("accepted", "running", "done", "failed", "cancelled")
-STATUS_VALUES = ("IDLE", "RUNNING", "SUCCESS", "FAILURE")
-CONSTRUCTIONS = ("sound", "paper", "recover")  # bt_engine.mission.CONSTRUCTIONS (kept import-light)
 
 
 class BadMessage(ValueError):
@@ -190,7 +188,10 @@ class BadMessage(ValueError):
 
 
 def encode(kind: str, /, **fields: Any) -> bytes:
-    """A msgpack map of ``fields`` plus ``v``; validated first (a bug here must not reach the wire)."""
+    """A msgpack map of ``fields`` plus ``v``; validated first (a bug here must not reach the wire).
+
+    ``kind`` is positional-only, so a message may have a field named ``kind`` of its own
+    (``encode("control", op="disturb", kind="move-key")``)."""
     msg = {"v": VERSION, **fields}
     _validate(kind, msg)
     return msgpack.packb(msg, use_bin_type=True)
@@ -268,12 +269,15 @@ def _check_cmd(m: Mapping[str, Any]) -> None:
     _numbers("cmd", "arm", m["arm"], 7)
 
 
-MOVES = ("up", "down", "left", "right")  # sim.gridworld.ACTIONS (kept import-light)
+# The vocabularies of ``move`` and ``status`` are the grid world's and bt_engine's own,
+# imported with the first such message: importing this module stays msgpack-only.
 
 
 def _check_move(m: Mapping[str, Any]) -> None:
-    if m["action"] not in MOVES:
-        raise BadMessage(f"move: action {m['action']!r} is not one of {', '.join(MOVES)}")
+    from sim.gridworld import ACTIONS
+
+    if m["action"] not in ACTIONS:
+        raise BadMessage(f"move: action {m['action']!r} is not one of {', '.join(ACTIONS)}")
 
 
 def _check_control(m: Mapping[str, Any]) -> None:
@@ -308,6 +312,9 @@ def _check_feedback(m: Mapping[str, Any]) -> None:
 
 
 def _check_status(m: Mapping[str, Any]) -> None:
+    from bt_engine.mission import CONSTRUCTIONS
+    from bt_engine.status import STATUS_VALUES
+
     if m["status"] not in STATUS_VALUES:
         raise BadMessage(f"status: {m['status']!r} is not a status")
     for k, v in m["statuses"].items():

@@ -27,11 +27,8 @@ from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .goals import GoalDesk
 from .keys import Keys, Rejects, encode
 
-__all__ = ["ARM_CLEAR", "main"]
+__all__ = ["main"]
 
-# sim.keydoor.env.ARM_CLEAR (importing that module costs seconds of mani_skill imports;
-# tests/test_stack_units.py checks the copy).
-ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
 HELD_OPENING = 0.035  # finger joint (m) below which a planner that starts finds the gripper closed
 RETRIES = 3  # re-plans a skill may make per goal (a goal may ask for fewer: the baseline asks for 0)
 
@@ -44,6 +41,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics
     from planners.fetch.planner import ArmDriver, SkillPlanner, View
     from planners.fetch.skills import SKILLS
+    from sim.keydoor.layout import ARM_CLEAR
 
     log = setup_logging(f"planner[{strategy}]")
     zenoh.init_log_from_env_or("error")

@@ -45,8 +45,8 @@ def pi_policies(p_in: float, rewards: tuple[float, float, float]) -> dict[str, l
 
 def learned_policies(p_in: float, episodes: int = 300, seed: int = 1) -> dict[str, list[int]]:
     """BT-feedback learning (ξ = ``episodes`` from home) on the c2h tree; the greedy tables."""
-    from experiments.mouse_cheese import C2HRunner
     from planners.bt_feedback import BTFeedbackLearner
+    from planners.c2h_runner import C2HRunner
     from sim.gridworld import HOME_CELL, GridWorld
 
     runner = C2HRunner()

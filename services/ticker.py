@@ -71,15 +71,15 @@ def _wake_on_props(session, keys: Keys) -> threading.Event:
 
 
 class _VideoTap:
-    """The head camera beside the tree's live statuses (experiments.keydoor_trial._Video)."""
+    """The head camera beside the tree's live statuses (perception.video.VideoWriter)."""
 
     def __init__(self, session, keys: Keys, path: Path, tree) -> None:
         import zenoh
 
-        from experiments.keydoor_trial import _Video
+        from perception.video import VideoWriter
 
         keep_earlier(path, logging.getLogger("ltlfbt.ticker"), "video")
-        self.video = _Video(path)
+        self.video = VideoWriter(path)
         self.cam = session.declare_subscriber(keys.camera("head"), zenoh.handlers.RingChannel(1))
         self.dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
         self.rgb = None
@@ -88,11 +88,11 @@ class _VideoTap:
 
     def add(self, tree, stale: list[str]) -> None:
         """One video frame: the camera beside the tree's statuses."""
-        from experiments.keydoor_trial import _compact
+        from bt_engine.export.text import to_status_panel
 
         caption = f"BT tick {tree.ticks}  {tree.status.value}" + (f"  stale: {','.join(stale)}" if stale else "")
         if self.read():
-            self.frame(_compact(tree), caption)
+            self.frame(to_status_panel(tree), caption)
 
     def read(self) -> bool:
         """Take the newest camera frame and detections; True once there is a frame to draw."""

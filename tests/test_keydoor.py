@@ -20,7 +20,7 @@ pytestmark = pytest.mark.sim
 
 @pytest.fixture(scope="module")
 def env():
-    from experiments.keydoor_trial import make_env
+    from sim.keydoor.env import make_env
 
     e = make_env()
     yield e

@@ -27,7 +27,7 @@ from bt_engine import holds, load_mission
 from bt_engine.planning import Feedback
 from bt_engine.traceio import read_trace
 from experiments import keydoor_study as ks
-from services.baseline import IfElseRunner
+from planners.baseline_keydoor import IfElseRunner
 from services.launch import ROOT
 
 from .conftest import MISSIONS

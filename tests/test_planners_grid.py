@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bt_engine.planning import Feedback, Goal
-from experiments.mouse_cheese import C2HRunner
+from planners.c2h_runner import C2HRunner
 from planners.bt_feedback import BTFeedbackLearner, TablePlanner, eq1_increments, eq1_update, uniform_table
 from planners.policy_iteration import (
     PolicyPlanner,

@@ -49,6 +49,24 @@ def test_encode_refuses_off_schema():
         encode("cmd", arm=[0.0] * 6, gripper=1.0)
 
 
+def test_encode_takes_a_field_named_kind():
+    """A disturbance request carries its own ``kind`` (the disturbance): encode's ``kind`` is positional-only."""
+    msg = decode("control", encode("control", op="disturb", kind="move-key", seed=3))
+    assert (msg["op"], msg["kind"], msg["seed"]) == ("disturb", "move-key", 3)
+    with pytest.raises(BadMessage):  # and the schema check still applies: disturb needs its kind
+        encode("control", op="disturb")
+
+
+def test_status_schema_takes_the_engines_statuses():
+    from bt_engine import Status
+
+    statuses = {str(i): s.value for i, s in enumerate(Status)}
+    msg = decode("status", encode("status", tick=1, t=0.0, status="RUNNING", statuses=statuses, stale=[], running=[]))
+    assert msg["statuses"] == statuses
+    with pytest.raises(BadMessage):
+        encode("status", tick=1, t=0.0, status="PAUSED", statuses={}, stale=[], running=[])
+
+
 def test_every_schema_has_a_version_check():
     for kind in SCHEMAS:
         with pytest.raises(BadMessage):
@@ -114,17 +132,6 @@ def test_a_stale_source_pauses_before_its_conservative_values():
     assert s.state(6.7)[0]["KeyStacked"] is True
 
 
-def test_arm_clear_copy_matches_the_env():
-    """The planner's copy of the clear arm pose (kept to spare it a ManiSkill import) matches the env's."""
-    import numpy as np
-
-    import sim.keydoor.env as layout_env
-
-    from services.planner import ARM_CLEAR
-
-    assert np.allclose(ARM_CLEAR, layout_env.ARM_CLEAR)
-
-
 def test_gentle_back_end_retimes_the_same_waypoints():
     import numpy as np
 
@@ -140,10 +147,10 @@ def test_gentle_back_end_retimes_the_same_waypoints():
 
 
 def test_move_schema():
-    from services.keys import MOVES
     from sim.gridworld import ACTIONS
 
-    assert MOVES == ACTIONS  # the import-light copy
+    for a in ACTIONS:  # every move of the grid world, and nothing else (below), passes
+        assert decode("move", encode("move", action=a, step=1))["action"] == a
     assert decode("move", encode("move", action="left", step=7, source="pi-1"))["action"] == "left"
     assert Keys("ltlfbt/mouse").sim_move == "ltlfbt/mouse/sim/move"
     for bad in ({"v": 1, "action": "jump", "step": 1}, {"v": 1, "action": "up"}, {"v": 1, "action": "up", "step": True}):
@@ -217,7 +224,7 @@ def test_a_plan_started_mid_carry_puts_down_before_it_grasps_again():
     from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint
     from planners.fetch.planner import ArmDriver
     from planners.fetch.skills import Plan
-    from services.planner import ARM_CLEAR
+    from sim.keydoor.layout import ARM_CLEAR
 
     kin = ArmKinematics.from_urdf()
     a, b, c = (np.asarray(ARM_CLEAR, dtype=float) + d for d in (0.1, 0.2, 0.3))

@@ -11,7 +11,7 @@ from ..nodes import Node
 from ..tree import BehaviorTree
 from ._labels import label, note, plain, recovery_text
 
-__all__ = ["to_ascii"]
+__all__ = ["to_ascii", "to_status_panel"]
 
 _UNICODE_BRANCHES = ("├── ", "└── ", "│   ", "    ")
 _ASCII_BRANCHES = ("|-- ", "`-- ", "|   ", "    ")
@@ -51,3 +51,15 @@ def to_ascii(tree: BehaviorTree, statuses: bool = True, unicode: bool = True, co
 
     walk(tree.root, "", "", True)
     return "\n".join(lines) + "\n"
+
+
+_PANEL_KINDS = {"mission", "finally", "task", "selector", "action"}
+
+
+def to_status_panel(tree: BehaviorTree) -> str:
+    """The tree's status lines (plain ASCII) without the task internals, for a small panel
+    beside a camera image (perception/video.py): no sequences or conditions, and of the
+    parallels only the mission's ∧."""
+    lines = to_ascii(tree, statuses=True, unicode=False).splitlines()
+    return "\n".join(line for node, line in zip(tree.nodes, lines)
+                     if node.kind in _PANEL_KINDS or (node.kind == "parallel" and node.name == "∧"))

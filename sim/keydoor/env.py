@@ -30,6 +30,7 @@ from mani_skill.utils.structs.pose import Pose
 from .perturb import Perturbation
 from .layout import (
     ACTIVE,
+    ARM_CLEAR,
     BLOCKS,
     PASSIVE,
     REMOVED_Z,
@@ -39,7 +40,9 @@ from .layout import (
     sample_placements,
 )
 
-__all__ = ["FetchKeyDoorAgent", "FetchKeyDoorEnv", "Frame", "HEAD_CAMERA", "make_env"]
+__all__ = ["ARM_CLEAR", "ENV_ID", "FetchKeyDoorAgent", "FetchKeyDoorEnv", "Frame", "HEAD_CAMERA", "make_env"]
+
+ENV_ID = "FetchKeyDoor-v1"
 
 HEAD_CAMERA = "fetch_head"
 # Joint targets of the look-at-the-table pose: torso up, head tilted down, arm tucked to
@@ -47,7 +50,6 @@ HEAD_CAMERA = "fetch_head"
 TORSO = 0.30
 HEAD_TILT = 0.80
 HEAD_PAN = 0.30
-ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])  # gripper at (-0.75, -0.55, 0.30), out of view
 
 
 @dataclass(slots=True)
@@ -95,7 +97,7 @@ class FetchKeyDoorAgent(Fetch):
         ]
 
 
-@register_env("FetchKeyDoor-v1", max_episode_steps=100_000)
+@register_env(ENV_ID, max_episode_steps=100_000)
 class FetchKeyDoorEnv(BaseEnv):
     """
     **Task Description:**
@@ -306,8 +308,12 @@ class FetchKeyDoorEnv(BaseEnv):
         return torch.zeros(1)
 
 
-def make_env():
-    """A FetchKeyDoor-v1 env (one scene; CPU physics, the head camera rendered on demand)."""
+def make_env(num_envs: int = 1):
+    """A FetchKeyDoor-v1 env (one scene; CPU physics, the head camera rendered on demand;
+    gymnasium's wrapper: ``.unwrapped`` is the FetchKeyDoorEnv).
+
+    Importing this module registered it with ManiSkill; this is the one place that makes it.
+    """
     import gymnasium as gym
 
-    return gym.make("FetchKeyDoor-v1", num_envs=1)
+    return gym.make(ENV_ID, num_envs=num_envs)

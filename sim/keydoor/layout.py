@@ -12,11 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ACTIVE", "BLOCKS", "PASSIVE", "REMOVED_Z", "TABLE_Z", "BlockSpec", "Region", "ground_truth_predicates",
+__all__ = ["ACTIVE", "ARM_CLEAR", "BLOCKS", "PASSIVE", "REMOVED_Z", "TABLE_Z", "BlockSpec", "Region", "ground_truth_predicates",
            "sample_placements"]
 
 FT = 0.3048
 TABLE_Z = 0.0
+# Arm joint targets of the tucked pose that leaves the head camera's view of both regions
+# clear (gripper at about (-0.75, -0.55, 0.30)): the env's start pose, the planners' rest.
+ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
 REMOVED_Z = -5.0
 
 
