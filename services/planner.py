@@ -7,7 +7,8 @@ direct`` or ``gentle``, the same skills retimed 1.6× slower).
   or silence); a goal is accepted at once and begins when joint state and detections
   have arrived;
 - ``<ns>/planner/<action>/feedback``: goal id and state every ``poll_every`` sim steps;
-- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second;
+- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second, with
+  ``valid_at`` the sim time of the last joint state it had taken in (None before any);
 - ``<ns>/sim/cmd``: an arm target and gripper command per sim step while it moves the arm;
 - ``<ns>/@alive/planner/<action>/<instance>``: one liveliness token per action served.
 

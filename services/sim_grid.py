@@ -46,7 +46,8 @@ def main(conf, ns: str, seed: int = 1, rate: float = 4.0, p_in: float = 0.9, sta
         log.info("grid world p_in %.2f seed %d, %.1f steps/s, mouse on %s", p_in, seed, rate, CELLS[world.cell])
 
         def publish() -> None:
-            props_pub.put(encode("props", seq=step, t=time.time(), props={k: bool(v) for k, v in world.state.items()}))
+            props_pub.put(encode("props", seq=step, t=time.time(), props={k: bool(v) for k, v in world.state.items()},
+                                 valid_at=float(step)))  # the grid's clock is its step
             health.sent("props")
 
         def serve(query) -> None:

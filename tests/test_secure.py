@@ -440,6 +440,27 @@ def test_control_script_as_ops_only(profile, stack):
     assert p.returncode == 2 and "missing.json5" in p.stderr and "Traceback" not in p.stderr
 
 
+def test_plain_client_joins_with_a_role_config(profile, stack):
+    """deploy/examples/plain_client.py under the profile: with the ops role's config it reads the
+    propositions and disturbs; as observer it reads but gets no answer; without credentials it
+    cannot open a session (exit 1, a message, no traceback)."""
+    client = [sys.executable, str(ROOT / "deploy" / "examples" / "plain_client.py"), "--ns", profile.ns, "--sources", "1",
+              "--timeout", "20"]
+    env = {k: v for k, v in os.environ.items() if k != "LTLFBT_ZENOH_CONFIG"}
+    p = subprocess.run([*client, "--config", profile.config("ops"), "--disturb", "s32"], capture_output=True, text=True,
+                       timeout=90, env=env)
+    assert p.returncode == 0 and "props/sim:" in p.stdout and "mouse put on s32" in p.stdout, p.stdout + p.stderr
+    p = subprocess.run([*client, "--disturb", "s33"], capture_output=True, text=True, timeout=90,
+                       env={**env, "LTLFBT_ZENOH_CONFIG": profile.config("observer")})
+    assert p.returncode == 1 and "props/sim:" in p.stdout and "no reply" in p.stderr, p.stdout + p.stderr
+    p = subprocess.run([*client, "--connect", profile.endpoint], capture_output=True, text=True, timeout=90, env=env)
+    assert p.returncode == 1 and "cannot open a session" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    p = subprocess.run([*client, "--config", str(profile.out / "missing.json5")], capture_output=True, text=True,
+                       timeout=90, env=env)
+    assert p.returncode == 2 and "missing.json5" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert stack.alive("sim") and stack.alive("router")
+
+
 def test_wrong_role_cannot_move_the_mouse(profile, stack, sessions):
     from sim.gridworld import HOME_CELL
 
