@@ -56,6 +56,32 @@ def test_plain_client_reads_props_and_disturbs(stack):
     assert "sim: tick" in p.stdout and "moved the prize" in p.stdout
 
 
+def test_planner_props_say_of_when_they_are_true(stack):
+    """``<ns>/props/planner`` carries ``valid_at``: the sim time of the last joint state the
+    planner had taken in (docs/keys.md), so it moves on with the sim and never runs ahead."""
+    import zenoh
+
+    from services.keys import decode
+
+    keys = Keys(stack.ns)
+    with _session(stack) as s:
+        props = s.declare_subscriber(keys.props("planner"), zenoh.handlers.FifoChannel(64))
+        joints = s.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(1))
+        got: list[dict] = []
+        end = time.monotonic() + 20
+        while time.monotonic() < end and len(got) < 4:
+            sample = props.try_recv()
+            if sample is None:
+                time.sleep(0.05)
+                continue
+            got.append(decode("props", sample.payload))
+        newest = decode("joints", joints.recv().payload)["t"]
+    assert len(got) >= 4, got
+    at = [m["valid_at"] for m in got]
+    assert all(isinstance(x, float) and x > 0 for x in at), at
+    assert at == sorted(at) and at[-1] > at[0] and at[-1] <= newest, (at, newest)
+
+
 def _flood(st) -> dict[str, dict[str, int]]:
     """Malformed payloads on every key some service subscribes to or serves (tests/flood.py);
     returns what each service says it dropped, per source, from its health beat."""
