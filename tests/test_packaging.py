@@ -57,6 +57,8 @@ def test_the_core_installs_lark_numpy_and_nothing_else(core):
 
 
 def test_the_core_compiles_verifies_and_exports(core):
+    p = _ltlfbt(core, "--help")  # every floor's commands are listed, whether or not their extra is there
+    assert p.returncode == 0 and all(c in p.stdout for c in ("compile", "verify", "run", "experiment", "watch")), p.stderr
     kd = str(core["src"] / "missions" / "keydoor.toml")
     p = _ltlfbt(core, "compile", kd)
     assert p.returncode == 0 and "δMission" in p.stdout and "psi_key" in p.stdout, p.stderr
