@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
+from bt_engine.mission import Mission
 from bt_engine.planning import Feedback, Goal, Planner
 
 __all__ = ["STEPS", "IfElseRunner", "SkillRun", "baseline_plan"]
@@ -85,7 +86,7 @@ class IfElseRunner:
         self.status = "RUNNING"
 
     @classmethod
-    def for_mission(cls, mission, planners: Mapping[str, Planner], **kw) -> IfElseRunner:
+    def for_mission(cls, mission: Mission, planners: Mapping[str, Planner], **kw) -> IfElseRunner:
         """The chain for a key-door ``mission`` (a bt_engine Mission): its tasks' postconditions,
         names and T_TaskMax; ValueError when its actions are not the key-door ones."""
         from bt_engine.compiler import compile_condition

@@ -93,6 +93,31 @@ def test_a_command_without_its_extra_says_what_to_install(core, args, extras):
     assert f"pip install 'ltlfbt[{extras}]'" in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
+def test_the_extras_table_matches_pyproject():
+    """ltlfbt/extras.py names each extra of pyproject.toml, and its modules are what those
+    extras install (the dev venv has them all)."""
+    import importlib.util
+
+    from ltlfbt.extras import EXTRAS
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert set(EXTRAS) == set(extras) - {"all"}
+    assert extras["all"] == [f"ltlfbt[{','.join(EXTRAS)}]"]
+    for extra, modules in EXTRAS.items():
+        for m in modules:
+            assert importlib.util.find_spec(m) is not None, f"{extra}: no module {m}"
+
+
+def test_one_opencv_in_the_venv():
+    """sapien requires opencv-python and the sim extra names the same wheel: no second wheel
+    writing cv2 (``make setup`` removes a headless one an older venv kept)."""
+    import importlib.metadata
+
+    wheels = sorted({d.metadata["Name"].lower() for d in importlib.metadata.distributions()
+                     if d.metadata["Name"].lower().startswith("opencv")})
+    assert wheels == ["opencv-python"], f"{wheels}: run `make setup`"
+
+
 def test_shipped_missions_by_name_from_any_directory(tmp_path):
     """In the dev venv too: a name is the shipped file; a path is a path; an unknown file says what ships."""
     from bt_engine import load_mission
