@@ -487,18 +487,14 @@ class Action(Node):
         self._post_text = value
 
     def _clear(self) -> None:
-        self.cancel_goal()
+        self.stop()
 
-    def cancel_goal(self) -> None:
+    def stop(self) -> None:
         """Cancel the bound planner's goal if one is out (the node ended, the tree halted, or
-        whoever ticks the tree stops early); a no-op otherwise."""
+        a runner that ticks the tree stops early); a no-op otherwise."""
         if self.active and self.planner is not None:
             self.planner.cancel()
         self.active = False
-
-    def stop(self) -> None:
-        """Cancel the planner's goal if one is out (a runner that halts the tree, or stops)."""
-        self._stop()
 
     def tick(self, s: State) -> Status:
         t = self.ctx.t
@@ -520,6 +516,6 @@ class Action(Node):
         else:
             st = FAILURE
         if st is not RUNNING and self.active:
-            self.cancel_goal()
+            self.stop()
         self.status = st
         return st

@@ -140,7 +140,7 @@ class BehaviorTree:
         self.status = st
         if st is not Status.RUNNING:
             for a in self.actions:
-                a.cancel_goal()
+                a.stop()
         return st
 
     def run(self, states: Iterable[Mapping[str, bool]]) -> Status:
