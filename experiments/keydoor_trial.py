@@ -16,11 +16,15 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
 
 from bt_engine import PlannerRegistry, Status, compile_mission, holds, load_mission
 from bt_engine.errors import LtlfbtError
 from bt_engine.export.text import to_status_panel
 from bt_engine.mission import mission_file
+
+if TYPE_CHECKING:
+    from planners.baseline_keydoor import IfElseRunner
 
 KEYDOOR = mission_file("keydoor")
 TICK_STEPS = 10  # control steps (20 Hz) per tick: the tree and perception run at 2 Hz of sim time
@@ -172,7 +176,10 @@ def run_trial(
     return summary
 
 
-def _baseline(runner, u, perception, observe, control, clock, disturbance, events, video, sink, limit, progress):
+def _baseline(runner: IfElseRunner, u: Any, perception: Any, observe: Callable[[], tuple[dict[str, bool], Any, bool]],
+              control: Callable[[int], None], clock: Callable[[], float], disturbance: Any, events: list[str],
+              video: Any, sink: IO[str] | None, limit: int,
+              progress: Callable[[str], None] | None) -> tuple[str, int, list[dict[str, bool]]]:
     """Tick the if-else chain on the in-process skills until it ends; the trace is recorded
     like the tree's (``Action_X`` ⇔ X's postcondition)."""
     from bt_engine.traceio import trace_line
