@@ -375,7 +375,9 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--construction", choices=("sound", "paper", "recover"), default=None,
+    from .mission import CONSTRUCTIONS
+
+    p.add_argument("--construction", choices=CONSTRUCTIONS, default=None,
                    help="sound: repaired, every success satisfies the formula; paper: the literal tree; recover: "
                    "sound, and a task that fails for want of an earlier task's postcondition has that task redone "
                    "(default: the mission file's `construction`, else sound)")

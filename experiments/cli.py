@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import IO
 
 from bt_engine.errors import LtlfbtError
+from bt_engine.mission import CONSTRUCTIONS
 
 __all__ = ["add_commands", "cmd_keydoor", "cmd_mouse_cheese"]
 
@@ -278,7 +279,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--mu", type=float, metavar="MU", help="Eq. (1) discount μ (default 0.9)")
     q.add_argument("--floor", type=float, metavar="P", help="Eq. (1) clip floor before renormalising (default 0.01)")
     q.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default c2h)")
-    q.add_argument("--construction", choices=("sound", "paper", "recover"), default="sound",
+    q.add_argument("--construction", choices=CONSTRUCTIONS, default="sound",
                    help="tree construction (default sound)")
     q.add_argument("--no-memo", action="store_true", help="call holds on every successful trace (no memo; slower)")
     q.add_argument("--replot", action="store_true", help="only redraw the figures from OUT/results.csv")
