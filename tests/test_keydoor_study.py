@@ -212,7 +212,7 @@ def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("args", [("--trials", "0"), ("--modes", "bt,robot"), ("--kinds", "key=fly"),
-                                  ("--rate", "0"), ("--mission", "/nonexistent.toml")])
+                                  ("--speed", "0"), ("--mission", "/nonexistent.toml")])
 def test_cli_refuses_bad_input(args, tmp_path):
     p = _cli("--out", str(tmp_path / "o"), *args)
     assert p.returncode == 2, p.stdout + p.stderr
