@@ -271,6 +271,8 @@ if __name__ == "__main__":
     add_config_arguments(ap)
     ap.add_argument("--port", type=int, default=1667, help="REP port (PUB on PORT+1); default 1667 as BT.CPP")
     ap.add_argument("--mission", required=True, help="the mission file the ticker runs")
-    ap.add_argument("--construction", choices=("sound", "paper"), default="sound")
+    from bt_engine.mission import CONSTRUCTIONS
+
+    ap.add_argument("--construction", choices=CONSTRUCTIONS, default="sound")
     a = ap.parse_args()
     raise SystemExit(main(config_from_args(a), a.ns, a.port, a.mission, a.construction))
