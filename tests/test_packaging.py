@@ -66,7 +66,7 @@ def test_the_core_compiles_verifies_and_exports(core):
     assert p.returncode == 2 and "give a MISSION" in p.stderr  # bad input: exit 2, no traceback
     p = _ltlfbt(core, "verify", kd, "--episodes", "300", "--no-progress")
     assert p.returncode == 0 and "violations 0" in p.stdout, p.stdout + p.stderr
-    for fmt in ("groot", "json", "dot", "svg"):  # a missing directory is made
+    for fmt in ("groot", "btcpp", "json", "dot", "svg"):  # a missing directory is made
         p = _ltlfbt(core, "compile", "keydoor", "--format", fmt, "-o", f"new/dir/kd.{fmt}")
         assert p.returncode == 0, p.stderr
         assert (core["work"] / "new" / "dir" / f"kd.{fmt}").stat().st_size > 200
