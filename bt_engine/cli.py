@@ -20,7 +20,8 @@ __all__ = ["add_commands", "main"]
 
 EXIT_OK, EXIT_FALSE, EXIT_BAD = 0, 1, 2
 
-_MISSION_HELP = "a mission file (missions/*.toml) or a formula in prefix or infix notation"
+_MISSION_HELP = ("a mission file (missions/*.toml), a shipped mission by name (keydoor, c2h), "
+                 "or a formula in prefix or infix notation")
 
 
 def _read_formula_arg(text: str) -> str:
@@ -37,10 +38,10 @@ def _read_formula_arg(text: str) -> str:
 
 
 def _mission_arg(args: argparse.Namespace):
-    from .mission import load_mission
+    from .mission import is_mission_ref, load_mission
 
     spec = args.mission
-    if not spec.endswith(".toml"):
+    if not is_mission_ref(spec):
         spec = _read_formula_arg(spec)
     return load_mission(spec, syntax=getattr(args, "syntax", "auto"), theta=getattr(args, "theta", None),
                         time_limit=getattr(args, "time_limit", None), t_task_max=getattr(args, "t_task_max", None))
@@ -87,12 +88,12 @@ def _formula_json(f) -> dict:
 
 
 def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
-    from .mission import load_mission
+    from .mission import is_mission_ref, load_mission
     from .parser import parse
     from .semantics import holds
 
     spec = args.formula
-    if spec.endswith(".toml"):
+    if is_mission_ref(spec):
         formula = load_mission(spec).formula
     else:
         formula = parse(_read_formula_arg(spec), args.syntax)
@@ -107,11 +108,18 @@ def cmd_check(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def _write(path: Path, data: str | bytes) -> None:
-    """Write an exporter's output: bytes as they are, text with a final newline."""
-    if isinstance(data, bytes):
-        path.write_bytes(data)
-    else:
-        path.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+    """Write an exporter's output: bytes as they are, text with a final newline. A missing
+    directory is made; a path that cannot be written is a bad-input error (exit 2)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(data, bytes):
+            path.write_bytes(data)
+        else:
+            path.write_text(data if data.endswith("\n") else data + "\n", encoding="utf-8")
+    except FileExistsError:  # a parent on the way is a file
+        raise LtlfbtError(f"{path}: cannot write: {path.parent} is not a directory") from None
+    except OSError as exc:
+        raise LtlfbtError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
@@ -125,7 +133,7 @@ def cmd_compile(args: argparse.Namespace, out: IO[str]) -> int:
     if args.output:
         p = Path(args.output)
         _write(p, data)
-        sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {args.construction} construction)\n")
+        sys.stderr.write(f"wrote {p} ({len(tree)} nodes, {tree.construction} construction)\n")
     elif isinstance(data, bytes):
         if sys.stdout.isatty():
             raise LtlfbtError(f"refusing to write {args.format.upper()} bytes to a terminal; pass -o FILE")
@@ -149,7 +157,10 @@ def _notes(m) -> None:  # noqa: ANN001
 def _progress(total: int, desc: str, enabled: bool) -> tuple[Callable[[int], None], Callable[[], None]]:
     if not enabled:
         return (lambda n: None), (lambda: None)
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm  # the experiments extra; the core runs without a bar
+    except ImportError:
+        return (lambda n: None), (lambda: None)
 
     bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True, leave=False)
     return bar.update, bar.close
@@ -195,7 +206,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
         from .compiler import compile_mission
 
         _notes(m)
-        compile_mission(m, args.construction, args.monitor)  # refuse early, with the grammar error
+        args.construction = compile_mission(m, args.construction, args.monitor).construction  # refuse early, with the grammar error
         upd, close = _progress(args.episodes, f"verify {m.name}", show)
         try:
             report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd,
@@ -204,6 +215,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
             close()
         out.write(f"{m.name} ({args.construction} construction, time limit {m.time_limit}, T_TaskMax {m.t_task_max}, θ {m.theta})\n")
     if args.random_missions:
+        args.construction = args.construction or "sound"
         per = max(1, args.episodes // args.random_missions) if args.mission is None else args.episodes
         upd, close = _progress(per * args.random_missions, "verify random missions", show)
         try:
@@ -277,8 +289,10 @@ def cmd_explain(args: argparse.Namespace, out: IO[str]) -> int:
     from .explain import explain, render_svg_dot, render_text
     from .printer import to_infix
 
+    from .mission import is_mission_ref
+
     names: dict = {}
-    if args.formula.endswith(".toml"):
+    if is_mission_ref(args.formula):
         from .mission import load_mission
 
         m = load_mission(args.formula)
@@ -306,7 +320,7 @@ def cmd_explain(args: argparse.Namespace, out: IO[str]) -> int:
     if args.svg:
         from .export.dot import run_dot
 
-        Path(args.svg).write_bytes(run_dot(render_svg_dot(formula, steps, names), "svg"))
+        _write(Path(args.svg), run_dot(render_svg_dot(formula, steps, names), "svg"))
         sys.stderr.write(f"wrote {args.svg}\n")
     return EXIT_OK if r.value else EXIT_FALSE
 
@@ -334,10 +348,9 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
     from .compiler import compile_mission
     from .export import export
     from .fuzz import fuzz, fuzz_random
-    from .mission import load_mission
+    from .mission import load_mission, mission_file
 
-    root = Path(__file__).resolve().parent.parent
-    mission_path = Path(args.mission) if args.mission else root / "missions" / "keydoor.toml"
+    mission_path = args.mission or mission_file("keydoor")
     outdir = Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
     m = load_mission(mission_path)
@@ -382,8 +395,12 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--construction", choices=("sound", "paper"), default="sound",
-                   help="sound (default): repaired, every success satisfies the formula; paper: the literal tree")
+    from .mission import CONSTRUCTIONS
+
+    p.add_argument("--construction", choices=CONSTRUCTIONS, default=None,
+                   help="sound: repaired, every success satisfies the formula; paper: the literal tree; recover: "
+                   "sound, and a task that fails for want of an earlier task's postcondition has that task redone "
+                   "(default: the mission file's `construction`, else sound)")
     p.add_argument("--monitor", choices=("auto", "always", "never"), default="auto",
                    help="δMonitor (runtime verification of Ψ) under the root: auto (default) when the construction "
                         "cannot keep a subformula by the tree's shape, always, or never (refuse such missions)")
@@ -427,7 +444,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "example:\n"
         "  printf '{\"a\":true}\\n{\"b\":true}\\n' > t.jsonl\n"
         "  ltlfbt check 'a U b' t.jsonl      # satisfied (2 steps)"))
-    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file whose formula to use")
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission (file or shipped name) whose formula to use")
     p.add_argument("trace", help="trace file (JSON Lines), or '-' for stdin")
     p.add_argument("-q", "--quiet", action="store_true", help="no output, only the exit code")
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
@@ -440,12 +457,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "each task → the PPA subtree, under the δMission root."), epilog=(
         "examples:\n"
         "  ltlfbt compile missions/keydoor.toml                      # Unicode tree\n"
+        "  ltlfbt compile keydoor                                    # the same, shipped, from anywhere\n"
         "  ltlfbt compile missions/keydoor.toml --format png -o kd.png\n"
-        "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # open in Groot2\n"
-        "  ltlfbt compile missions/c2h.toml --construction paper"))
+        "  ltlfbt compile missions/c2h.toml --format groot -o c2h.xml  # BehaviorTree.CPP 4 / Groot2\n"
+        "  ltlfbt compile missions/c2h.toml --construction paper\n"
+        "  ltlfbt compile missions/keydoor.toml --construction recover   # ↺: what may be redone"))
     p.add_argument("mission", help=_MISSION_HELP)
-    p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "json"), default="ascii",
-                   help="output format (default: ascii)")
+    p.add_argument("--format", choices=("ascii", "dot", "svg", "png", "groot", "btcpp", "json"), default="ascii",
+                   help="output format (default: ascii); groot (alias btcpp) is BehaviorTree.CPP 4 XML that "
+                   "BT.CPP ticks exactly like ltlfbt (docs/btcpp.md)")
     p.add_argument("-o", "--output", metavar="OUT", help="write to OUT instead of stdout")
     _add_mission_options(p)
     p.set_defaults(func=cmd_compile)
@@ -461,7 +481,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "examples:\n"
         "  ltlfbt verify missions/keydoor.toml --episodes 10000\n"
         "  ltlfbt verify missions/c2h.toml --episodes 5000 --construction paper --dump cex/\n"
-        "  ltlfbt verify --random-missions 200 --episodes 10000"))
+        "  ltlfbt verify --random-missions 200 --episodes 10000\n"
+        "  ltlfbt verify --random-missions 200 --episodes 10000 --construction recover"))
     p.add_argument("mission", nargs="?", help=_MISSION_HELP + " (optional with --random-missions)")
     p.add_argument("--episodes", type=int, default=1000, metavar="N", help="episodes to run (default 1000)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
@@ -505,7 +526,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "verdict at every step. Exit: 0 satisfied, 1 violated, 2 bad input."), epilog=(
         "example:\n"
         "  ltlfbt explain missions/c2h.toml runs/x/trace.jsonl --svg why.svg"))
-    p.add_argument("formula", help="formula, '@FILE', '-', or a mission file")
+    p.add_argument("formula", help="formula, '@FILE', '-', or a mission (file or shipped name)")
     p.add_argument("trace", help="trace file (JSON Lines), or '-'")
     p.add_argument("--svg", metavar="OUT", help="also draw the verdict table as SVG")
     p.add_argument("--depth", type=int, default=12, help="how deep to print the reasons (default 12)")
@@ -514,7 +535,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=fmt,
                        description="What `make demo` runs until the robot stack exists.")
-    p.add_argument("--mission", help="mission file (default missions/keydoor.toml)")
+    p.add_argument("--mission", help="mission file or shipped name (default keydoor)")
     p.add_argument("--out", default="runs/demo", help="where to write the pictures (default runs/demo)")
     p.add_argument("--episodes", type=int, default=10000, metavar="N", help="fuzzer episodes per construction")
     p.add_argument("--seed", type=int, default=0)

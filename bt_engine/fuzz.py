@@ -16,7 +16,9 @@ current state, it changes in one of three ways (``world``):
     make their postconditions true with probability 0.3, a disturbance every ~100 ticks.
 
 Random missions come straight from the productions M1–M8 with random propositional
-conditions. A *violation* is a trace on which the root returned SUCCESS but the formula
+conditions; with ``links`` some preconditions and task constraints also need the
+postcondition of a task ordered before them, which is what the ``recover`` construction
+acts on. A *violation* is a trace on which the root returned SUCCESS but the formula
 does not hold (there must be none); :func:`shrink` minimises one by replaying the tree.
 The other direction is a measure, not a bug: a *failure on a satisfying trace* is a run
 the tree gave up (FAILURE) although the trace so far satisfies the formula —
@@ -35,7 +37,7 @@ from .compiler import Construction, compile_condition, compile_mission
 from .errors import MissionGrammarError
 from .guard import MonitorMode
 from .formula import And, Atom, Const, Finally, Formula, Globally, Not, Or, Until, atoms
-from .grammar import iter_tasks, recognise_mission
+from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, Task, iter_tasks, recognise_mission
 from .mission import Mission
 from .planning import Feedback, Goal, PlannerRegistry
 from .semantics import holds
@@ -43,7 +45,7 @@ from .status import Status
 from .tree import BehaviorTree
 
 __all__ = ["WORLDS", "Episode", "FuzzReport", "World", "WorldKind", "direction_table", "fuzz", "fuzz_random",
-           "random_mission", "replay", "shrink"]
+           "link_tasks", "random_mission", "replay", "shrink"]
 
 WorldKind = Literal["random", "fair", "slow"]
 WORLDS: tuple[str, ...] = ("random", "fair", "slow")
@@ -89,7 +91,7 @@ class World:
         for p, q in self.flip.items():
             if q and rng.random() < q:
                 st[p] = not st[p]
-        for a in self.active:
+        for a in sorted(self.active):  # sorted: a set of str iterates by hash, which differs per process
             if self.make_true[a] and rng.random() < self.effect[a]:
                 st.update(rng.choice(self.make_true[a]))
         if self.disturb and rng.random() < self.disturb:
@@ -126,6 +128,8 @@ class Episode:
     states: list[dict[str, bool]]
     trace: list[dict[str, bool]]
     satisfied: bool | None
+    recoveries: int = 0
+    """Re-openings the ``recover`` construction made in this episode."""
 
 
 @dataclass(slots=True)
@@ -143,6 +147,10 @@ class FuzzReport:
     """Failures on a trace that satisfies the formula: the tree gave up a satisfied mission."""
     monitored: int = 0
     """Missions whose tree has a δMonitor (a subformula the construction keeps at run time)."""
+    recoveries: int = 0
+    """Re-openings over all episodes (``recover`` construction)."""
+    recovered: int = 0
+    """Successful episodes with at least one re-opening."""
 
     def merge(self, other: FuzzReport) -> None:
         """Add another report's counts to this one."""
@@ -155,6 +163,8 @@ class FuzzReport:
         self.missions += other.missions
         self.failures_satisfied += other.failures_satisfied
         self.monitored += other.monitored
+        self.recoveries += other.recoveries
+        self.recovered += other.recovered
 
     def summary(self) -> str:
         """One line of counts."""
@@ -168,6 +178,8 @@ class FuzzReport:
             s += f"  unfinished {self.unfinished}"
         if self.missions:
             s += f"  missions {self.missions}  refused {self.refused}  monitored {self.monitored}"
+        if self.recoveries:
+            s += f"  re-openings {self.recoveries} (in {self.recovered} successes)"
         return s
 
 
@@ -197,7 +209,7 @@ def _drive(mission: Mission, tree: BehaviorTree, world: World, seed: int) -> Epi
         world.step()
     trace = tree.trace or []
     sat = holds(mission.formula, trace) if st is not Status.RUNNING and trace else None
-    return Episode(seed, st, states, trace, sat)
+    return Episode(seed, st, states, trace, sat, len(tree.recovery) if tree.recovery is not None else 0)
 
 
 def fuzz(
@@ -219,8 +231,10 @@ def fuzz(
         tree.reset()
         ep = _drive(mission, tree, World(mission, random.Random(ep_seed), disturb, world), ep_seed)
         rep.episodes += 1
+        rep.recoveries += ep.recoveries
         if ep.status is Status.SUCCESS:
             rep.successes += 1
+            rep.recovered += ep.recoveries > 0
             if not ep.satisfied:
                 rep.violations.append((mission, ep))
         elif ep.status is Status.FAILURE:
@@ -266,9 +280,10 @@ def random_task(rng: random.Random, index: int, general: float = 0.4) -> Formula
 
 def random_mission(
     rng: random.Random, max_tasks: int = 4, general: float = 0.4, time_limit: int = 60, t_task_max: int = 25,
-    theta: int | None = None,
+    theta: int | None = None, links: float = 0.0,
 ) -> Mission:
-    """A random mission from productions M1–M8 (and the U-right-U extension)."""
+    """A random mission from productions M1–M8 (and the U-right-U extension); with
+    ``links``, tasks then need earlier tasks' postconditions (:func:`link_tasks`)."""
     counter = itertools.count()
 
     def task() -> Formula:
@@ -299,6 +314,8 @@ def random_mission(
 
     n = rng.randint(1, max_tasks)
     f = mission(n)
+    if links:
+        f = link_tasks(recognise_mission(f), rng, links)
     expr = recognise_mission(f)
     return Mission(
         name="random", formula=f, expr=expr, theta=rng.randint(0, 2) if theta is None else theta,
@@ -315,15 +332,24 @@ def fuzz_random(
     progress: Callable[[int], None] | None = None,
     world: WorldKind = "random",
     monitor: MonitorMode = "auto",
+    links: float | None = None,
+    disturb: float = 0.05,
+    theta: int | None = None,
 ) -> FuzzReport:
     """Fuzz ``missions`` random missions; missions the construction refuses (only with
-    ``monitor="never"``) and missions kept by a δMonitor are counted."""
+    ``monitor="never"``) and missions kept by a δMonitor are counted.
+
+    ``links`` (default 0.8 for ``recover``, else 0): see :func:`link_tasks`; ``theta``
+    fixes every mission's θ (default: drawn from 0–2).
+    """
     from .guard import MonitorDecorator
 
+    if links is None:
+        links = 0.8 if construction == "recover" else 0.0
     rng = random.Random(seed)
     total = FuzzReport()
     for k in range(missions):
-        m = random_mission(rng, general=general)
+        m = random_mission(rng, general=general, links=links, theta=theta)
         total.missions += 1
         try:
             tree = compile_mission(m, construction, monitor)
@@ -333,8 +359,8 @@ def fuzz_random(
                 progress(episodes_per_mission)
             continue
         total.monitored += isinstance(tree.root.children[0], MonitorDecorator)
-        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, progress=progress, world=world,
-                         monitor=monitor))
+        total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, disturb=disturb, progress=progress,
+                         world=world, monitor=monitor))
     return total
 
 
@@ -368,6 +394,79 @@ def direction_table(
             for w in worlds:
                 row(f"{k} random missions (M1–M8)", c, w, fuzz_random(k, n, c, seed=seed, world=w))  # type: ignore[arg-type]
     return "\n".join(rows) + "\n"
+
+
+def _before(e: MissionExpr) -> dict[str, list[int]]:
+    """Task name → indices of the tasks the mission runs before it and a δF remembers,
+    outside the innermost F above it: the tasks left of a U that stands above that F
+    (empty for a task with no F above it: nothing would retry it)."""
+    out: dict[str, list[int]] = {}
+    names = [t.name for t in iter_tasks(e)]
+    where = {n: i for i, n in enumerate(names)}
+    under_f: set[int] = set()
+    # (node, eligible: left of a U above the innermost F so far, pending: left of a U below it, under an F)
+    stack: list[tuple[MissionExpr, tuple[int, ...], tuple[int, ...], bool]] = [(e, (), (), False)]
+    while stack:
+        x, eligible, pending, in_f = stack.pop()
+        if isinstance(x, MTask):
+            out[x.task.name] = list(eligible) if in_f else []
+            if in_f:
+                under_f.add(where[x.task.name])
+        elif isinstance(x, MFinally):
+            stack.append((x.child, eligible + pending, (), True))
+        elif isinstance(x, MUntil):
+            left = tuple(where[t.name] for t in iter_tasks(x.left))
+            stack.append((x.left, eligible, pending, in_f))
+            stack.append((x.right, eligible, pending + left, in_f))
+        else:
+            stack.append((x.left, eligible, pending, in_f))  # type: ignore[attr-defined]
+            stack.append((x.right, eligible, pending, in_f))  # type: ignore[attr-defined]
+    return {n: [j for j in js if j in under_f] for n, js in out.items()}
+
+
+def _task_formula(t: Task, prc: Formula, tc: Formula, gc: Formula, hc: Formula) -> Formula:
+    """Task ``t`` with the given conditions, its G/F wrappers kept."""
+    gcw = Globally(gc) if t.g_global else gc
+    prcw = Finally(prc) if t.f_precondition else prc
+    hcw = Globally(hc) if t.g_holding else hc
+    return Or(And(gcw, t.postcondition), And(And(gcw, prcw), Until(tc, And(Atom(t.action), hcw))))
+
+
+def link_tasks(e: MissionExpr, rng: random.Random, links: float) -> Formula:
+    """The mission's formula with, per task and with probability ``links`` each, the
+    precondition and the task constraint needing ``g<j>`` of a task j the mission runs
+    before it and remembers (:func:`_before`; any other task one time in ten, or when there
+    is none, then with a fifth of the probability); half of the tasks so linked lose their
+    other constraints, so they fail only when ``g<j>`` is undone."""
+    tasks = list(iter_tasks(e))
+    before = _before(e)
+    new: dict[str, Formula] = {}
+    for i, t in enumerate(tasks):
+        if before[t.name] and rng.random() < 0.9:
+            pool, p = before[t.name], links
+        else:  # a task not run before this one: the recover construction must leave it alone
+            pool, p = [j for j in range(len(tasks)) if j != i], links / 5
+        prc, tc, gc, hc = t.precondition, t.task_constraint, t.global_action, t.holding
+        linked = False
+        if pool and rng.random() < p:
+            need = Atom(f"g{rng.choice(pool)}")
+            prc, linked = (need if rng.random() < 0.7 else And(prc, need)), True
+        if pool and rng.random() < p:
+            need = Atom(f"g{rng.choice(pool)}")
+            tc, linked = (need if tc == Const(True) or rng.random() < 0.7 else And(need, tc)), True
+        if linked and rng.random() < 0.5:
+            gc = hc = Const(True)
+        new[t.name] = _task_formula(t, prc, tc, gc, hc) if linked and t.global_post == t.global_action else t.formula
+
+    def build(x: MissionExpr) -> Formula:
+        if isinstance(x, MTask):
+            return new[x.task.name]
+        if isinstance(x, MFinally):
+            return Finally(build(x.child))
+        cls = {MOr: Or, MAnd: And, MUntil: Until}[type(x)]
+        return cls(build(x.left), build(x.right))  # type: ignore[attr-defined]
+
+    return build(e)
 
 
 # ---------------------------------------------------------------- shrinking

@@ -262,7 +262,7 @@ class _Linter:
             self.add("normalised-mission", "info", "the mission is compiled in the paper's notation as",
                      self.at("", m.formula), details)
 
-    def monitored(self, construction: str) -> None:
+    def monitored(self, construction: str | None) -> None:
         """runtime-monitor: the subformulas the construction keeps only by checking Ψ at run time."""
         from .compiler import compile_mission
         from .errors import LtlfbtError
@@ -320,8 +320,9 @@ def _same(m: Mission, text: str, f: Formula) -> bool:
 
 
 @deep
-def lint(m: Mission, construction: str = "sound") -> list[Finding]:
-    """Every finding for ``m``, mission-level first (``construction``: the tree it is compiled to)."""
+def lint(m: Mission, construction: str | None = "sound") -> list[Finding]:
+    """Every finding for ``m``, mission-level first (``construction``: the tree it is compiled to;
+    None: the mission file's, else sound)."""
     L = _Linter(m)
     L.notation()
     L.monitored(construction)

@@ -1,13 +1,15 @@
 """Missions: a formula over PPA tasks plus the numbers the tree needs (θ, time limits).
 
-A mission comes from a formula text (definitions allowed) or from a ``missions/*.toml``
-file::
+A mission comes from a formula text (definitions allowed), from a ``missions/*.toml``
+file, or by the name of a mission that ships with ltlfbt (``keydoor``, ``c2h``: the
+``missions`` package, found with importlib.resources from any directory)::
 
     name = "c2h"
     formula = "U F psi_cheese F psi_home"
     theta = 1              # resets a mission-level F may issue
     time_limit = 200       # ticks before δMission fails
     t_task_max = 100       # default per action, in ticks
+    construction = "sound" # optional: sound (default), paper or recover
     vocabulary = ["Cheese", "Fire", "Home"]   # optional: what perception/planners publish
 
     [tasks.psi_cheese]
@@ -17,6 +19,7 @@ file::
 
 from __future__ import annotations
 
+import importlib.resources
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,14 +31,17 @@ from .grammar import MissionExpr, NotationNote, Task, iter_tasks, recognise_miss
 from .parser import parse_document, substitute
 from ._deep import deep
 
-__all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "load_mission"]
+__all__ = ["DEFAULT_THETA", "DEFAULT_TIME_LIMIT", "DEFAULT_T_TASK_MAX", "Mission", "is_mission_ref", "load_mission",
+           "mission_file", "shipped_missions"]
 
 DEFAULT_THETA = 1
 DEFAULT_TIME_LIMIT = 1000
 DEFAULT_T_TASK_MAX = 200
 
 _TOP_KEYS = {"name", "description", "formula", "theta", "time_limit", "t_task_max", "vocabulary", "notes", "tasks",
-             "syntax", "variants", "planners"}
+             "syntax", "variants", "planners", "construction"}
+CONSTRUCTIONS = ("sound", "paper", "recover")
+"""The tree constructions of bt_engine.compiler, which a mission file may name."""
 _TASK_KEYS = {"formula", "t_task_max", "description"}
 
 
@@ -66,6 +72,8 @@ class Mission:
     """How tasks written in the authors' notation were read (``formula`` is the normal form)."""
     written: Formula | None = None
     """The mission formula as written, when it differs from ``formula`` (see ``notation``)."""
+    construction: str | None = None
+    """The file's ``construction`` (sound, paper or recover), used when a caller names none."""
 
     def position(self, name: str, offset: int = 0) -> tuple[int, int]:
         """1-based (line, column) in ``source`` of ``offset`` within formula text ``name``."""
@@ -248,6 +256,10 @@ def _from_file(path: Path) -> Mission:
     planners = data.get("planners")
     if planners is not None and (not isinstance(planners, dict) or not all(isinstance(v, str) for v in planners.values())):
         raise MissionFileError("'planners' must be a table of Action_X = \"planner name\"", origin=origin)
+    construction = data.get("construction")
+    if construction is not None and construction not in CONSTRUCTIONS:
+        raise MissionFileError(f"'construction' must be one of {', '.join(CONSTRUCTIONS)}, got {construction!r}",
+                               origin=origin)
     variants = data.get("variants", {})
     if not isinstance(variants, dict) or not all(isinstance(v, str) for v in variants.values()):
         raise MissionFileError("'variants' must be a table of name = formula strings", origin=origin)
@@ -271,12 +283,39 @@ def _from_file(path: Path) -> Mission:
         planners=dict(planners) if planners is not None else None,
         notation=notes,
         written=written if formula is not written else None,
+        construction=construction,
     )
 
 
 @deep
+def shipped_missions() -> dict[str, Path]:
+    """Name → file of every mission that ships with ltlfbt (none when the ``missions``
+    package is not installed, e.g. bt_engine vendored on its own)."""
+    try:
+        root = importlib.resources.files("missions")
+    except ModuleNotFoundError:
+        return {}
+    return {f.name[: -len(".toml")]: Path(str(f)) for f in root.iterdir() if f.name.endswith(".toml")}
+
+
+def mission_file(name: str) -> Path:
+    """The file of the shipped mission ``name`` (``keydoor``); MissionFileError if there is none."""
+    found = shipped_missions().get(name)
+    if found is None:
+        raise MissionFileError(f"no shipped mission {name!r}; there are: {', '.join(sorted(shipped_missions())) or 'none'}")
+    return found
+
+
+def is_mission_ref(spec: str) -> bool:
+    """Does ``spec`` name a mission (a ``.toml`` path, or a shipped mission's name that is no
+    file here) rather than a formula? A formula that is just the atom ``keydoor`` would be
+    no mission anyway; write it ``(keydoor)``."""
+    return spec.endswith(".toml") or (spec in shipped_missions() and not Path(spec).exists())
+
+
 def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **overrides: Any) -> Mission:
-    """A Mission from a mission file path, a formula text, or a Mission (returned as is).
+    """A Mission from a mission file path, a shipped mission's name (``keydoor``), a formula
+    text, or a Mission (returned as is).
 
     ``overrides`` set ``theta``, ``time_limit`` or ``t_task_max`` after loading.
     """
@@ -284,9 +323,13 @@ def load_mission(spec: str | Path | Mission, *, syntax: str = "auto", **override
         m = spec
     else:
         p = Path(spec) if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(".toml")) else None
+        if p is None and isinstance(spec, str) and is_mission_ref(spec):
+            p = mission_file(spec)
         if p is not None:
             if not p.exists():
-                raise MissionFileError("no such mission file", origin=str(p))
+                shipped = ", ".join(sorted(shipped_missions()))
+                raise MissionFileError("no such mission file" + (f" (missions that ship with ltlfbt, by name: {shipped})"
+                                                                  if shipped else ""), origin=str(p))
             m = _from_file(p)
         else:
             m = _from_formula_text(str(spec), syntax=syntax)

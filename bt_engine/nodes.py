@@ -288,6 +288,11 @@ class FinallyDecorator(Node):
         self.resets = 0
         self.done = False
 
+    def _recovered(self, s: State) -> bool:
+        """Hook, on a FAILURE of the child: True when it was handled another way than a
+        reset-and-retry (the ``recover`` construction, bt_engine/recover.py)."""
+        return False
+
     def tick(self, s: State) -> Status:
         if self.status is FAILURE:
             return FAILURE
@@ -299,6 +304,9 @@ class FinallyDecorator(Node):
             st = FAILURE
         else:
             st = self.children[0].tick(s)
+            if st is FAILURE and self._recovered(s):
+                self.status = RUNNING
+                return RUNNING
         if st is SUCCESS:
             self.done = True
         elif st is FAILURE:
@@ -479,9 +487,11 @@ class Action(Node):
         self._post_text = value
 
     def _clear(self) -> None:
-        self._stop()
+        self.stop()
 
-    def _stop(self) -> None:
+    def stop(self) -> None:
+        """Cancel the bound planner's goal if one is out (the node ended, the tree halted, or
+        a runner that ticks the tree stops early); a no-op otherwise."""
         if self.active and self.planner is not None:
             self.planner.cancel()
         self.active = False
@@ -506,6 +516,6 @@ class Action(Node):
         else:
             st = FAILURE
         if st is not RUNNING and self.active:
-            self._stop()
+            self.stop()
         self.status = st
         return st

@@ -4,7 +4,6 @@ node ids, the action nodes to bind planners to, per-tick trace recording."""
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from collections.abc import Iterable, Mapping
 from typing import IO, Any
@@ -12,6 +11,7 @@ from typing import IO, Any
 from .nodes import Action, Context, Node, TaskDecorator
 from .planning import PlannerRegistry
 from .status import Status
+from .traceio import trace_line
 
 __all__ = ["BehaviorTree"]
 
@@ -37,6 +37,8 @@ class BehaviorTree:
         self.tasks: list[TaskDecorator] = [n for n in self.nodes if isinstance(n, TaskDecorator)]
         self.ticks = 0
         self.status = Status.IDLE
+        self.recovery: Any = None
+        """The ``recover`` construction's log of re-openings (a RecoveryLog), else None."""
         self.trace: list[dict[str, bool]] | None = None
         self._sink: IO[str] | None = None
         self._keys: tuple[str, ...] = ()
@@ -109,8 +111,9 @@ class BehaviorTree:
             step[a.name] = bool(a.poc(state))
         return step
 
-    def tick(self, state: Mapping[str, bool]) -> Status:
-        """One tick on ``state`` (proposition → bool; a missing name is false)."""
+    def tick(self, state: Mapping[str, bool], at: float | None = None) -> Status:
+        """One tick on ``state`` (proposition → bool; a missing name is false); ``at`` is the
+        time the state holds for (recorded as the trace line's ``@time``)."""
         if self.done:
             return self.status
         self.ctx.t = self.ticks
@@ -131,14 +134,13 @@ class BehaviorTree:
                 step = self.trace_step(state)
             self.trace.append(step)
             if self._sink is not None:
-                line = {"@t": self.ticks, "@status": st.value, **step}
-                self._sink.write(json.dumps(line, separators=(",", ":")) + "\n")
+                self._sink.write(trace_line(self.ticks, st.value, step, at))
                 self._sink.flush()
         self.ticks += 1
         self.status = st
         if st is not Status.RUNNING:
             for a in self.actions:
-                a._stop()
+                a.stop()
         return st
 
     def run(self, states: Iterable[Mapping[str, bool]]) -> Status:
@@ -153,12 +155,23 @@ class BehaviorTree:
         self.root.reset()
         self.ticks = 0
         self.status = Status.IDLE
+        if self.recovery is not None:
+            self.recovery.clear()
         if self.trace is not None:
             self.trace = []
 
     def statuses(self) -> dict[str, str]:
         """Node id → last status, for status displays."""
         return {n.id: n.status.value for n in self.nodes}
+
+    @functools.cached_property
+    def _noted(self) -> list[Node]:
+        """The nodes that can say more than their status (the recover construction's δF)."""
+        return [n for n in self.nodes if hasattr(type(n), "note")] if self.recovery is not None else []
+
+    def notes(self) -> dict[str, str]:
+        """Node id → what the node is doing beyond its status (a recovery under way), for displays."""
+        return {n.id: note for n in self._noted if (note := n.note)}  # type: ignore[attr-defined]
 
     def __len__(self) -> int:
         return len(self.nodes)

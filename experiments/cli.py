@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import IO
 
 from bt_engine.errors import LtlfbtError
+from bt_engine.mission import CONSTRUCTIONS
 
 __all__ = ["add_commands", "cmd_keydoor", "cmd_mouse_cheese"]
 
@@ -41,6 +42,17 @@ def _positive(name: str, v: int | None) -> None:
         raise _bad(f"{name} must be at least 1, got {v}")
 
 
+def _mission(arg: str | None, default: Path) -> Path:
+    """``--mission``: a file, or the name of a shipped mission (``keydoor``); ``default`` without one."""
+    from bt_engine.mission import mission_file, shipped_missions
+
+    if not arg:
+        return default
+    if not Path(arg).exists() and arg in shipped_missions():
+        return mission_file(arg)
+    return Path(arg)
+
+
 def _wall(seconds: float) -> str:
     m, s = divmod(seconds, 60)
     return f"{int(m)} min {s:.1f} s" if m else f"{s:.1f} s"
@@ -60,7 +72,7 @@ def cmd_mouse_cheese(args: argparse.Namespace, out: IO[str]) -> int:
         raise _bad(f"--floor must be in (0, 0.25), got {args.floor}")
     if args.replot:
         return _replot(Path(args.out), out)
-    mission = Path(args.mission) if args.mission else mc.DEFAULT_MISSION
+    mission = _mission(args.mission, mc.DEFAULT_MISSION)
     if not mission.is_file():
         raise _bad(f"no mission file {mission}")
     studies = {"all": ("policy-iteration", "learning"), "policy-iteration": ("policy-iteration",),
@@ -141,7 +153,7 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             rows = ks.read_csv(csv_path)
         except ValueError as exc:
             raise bad(str(exc)) from None
-        mission = Path(args.mission) if args.mission else ks.KEYDOOR
+        mission = _mission(args.mission, ks.KEYDOOR)
         rows = ks.reexplain(outdir, rows, mission)
         ks.write_csv(rows, csv_path)
         (outdir / "table.md").write_text(ks.render_report(rows), encoding="utf-8")
@@ -156,25 +168,21 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         raise bad(f"--trials must be at least 1, got {args.trials}")
     if args.delay < 0:
         raise bad(f"--delay must be ≥ 0, got {args.delay}")
-    if not args.rate > 0 or not args.period > 0:
-        raise bad("--rate and --period must be positive")
+    if not args.period > 0:
+        raise bad("--period must be positive")
     if args.trial_timeout <= 0:
         raise bad("--trial-timeout must be positive")
     try:
         kinds = ks.parse_kinds(args.kinds or "")
     except ValueError as exc:
         raise bad(str(exc)) from None
-    mission = Path(args.mission) if args.mission else ks.KEYDOOR
+    mission = _mission(args.mission, ks.KEYDOOR)
     if not mission.is_file():
         raise bad(f"no mission file {mission}")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
     cfg = ks.Config(out=outdir, trials=args.trials or 25, modes=modes, seed=args.seed, delay=args.delay,
-                    rate=args.rate, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
+                    speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
                     trial_timeout=args.trial_timeout, mission=mission.resolve())
-    steps = args.rate * args.period
-    if abs(steps - 10) > 1e-6:
-        out.write(f"note: --rate × --period = {steps:g} sim steps per tick, not the 10 of the one-process runner: "
-                  "T_TaskMax, the time limit and --delay (all in ticks) mean other sim times\n")
     specs = ks.plan_trials(cfg.cells or ks.cell_counts(cfg.trials), cfg.seed, cfg.modes, cfg.kinds)
     show = args.progress if args.progress is not None else sys.stderr.isatty()
     bar = None
@@ -223,6 +231,8 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    from services.clock import speed_arg
+
     """Register ``experiment`` and its studies on a subparsers object."""
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("experiment", help="run the paper's studies (mouse and cheese, key-door)", formatter_class=fmt,
@@ -268,13 +278,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="inference samples moves from the learned tables (default) or takes the most likely move")
     q.add_argument("--mu", type=float, metavar="MU", help="Eq. (1) discount μ (default 0.9)")
     q.add_argument("--floor", type=float, metavar="P", help="Eq. (1) clip floor before renormalising (default 0.01)")
-    q.add_argument("--mission", metavar="FILE", help="mission file (default missions/c2h.toml)")
-    q.add_argument("--construction", choices=("sound", "paper"), default="sound", help="tree construction (default sound)")
+    q.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default c2h)")
+    q.add_argument("--construction", choices=CONSTRUCTIONS, default="sound",
+                   help="tree construction (default sound)")
     q.add_argument("--no-memo", action="store_true", help="call holds on every successful trace (no memo; slower)")
     q.add_argument("--replot", action="store_true", help="only redraw the figures from OUT/results.csv")
     q.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
-    q.set_defaults(func=cmd_mouse_cheese)
+    q.set_defaults(func=cmd_mouse_cheese, extras=("experiments",))
 
     k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7), on the distributed stack",
                         formatter_class=fmt, description=(
@@ -305,15 +316,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--delay", type=int, default=2, metavar="TICKS",
                    help="ticks after the stage's action first runs before the disturbance (default 2)")
     k.add_argument("--kinds", metavar="SPEC", help="disturbance kinds per stage, e.g. 'key=move-key,move-door;door=knock-key'")
-    k.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="sim control steps per wall second (default 20)")
-    k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in seconds (default 0.5)")
+    k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
+                   help="sim seconds per wall second (default max: as fast as the machine allows)")
+    k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in sim seconds (default 0.5)")
     k.add_argument("--trial-timeout", type=float, default=900.0, metavar="S",
                    help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
-    k.add_argument("--mission", metavar="FILE", help="mission file (default missions/keydoor.toml)")
+    k.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default keydoor)")
     k.add_argument("--no-video", action="store_true", help="record no videos")
     k.add_argument("--table-only", action="store_true",
                    help="run nothing: explain the trials of OUT/results.csv again from their directories, "
                         "rewrite the CSV's reasons and OUT/table.md")
     k.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
-    k.set_defaults(func=cmd_keydoor)
+    k.set_defaults(func=cmd_keydoor, extras=("sim", "stack", "experiments"))

@@ -42,6 +42,10 @@ class Keys:
         return f"{self.ns}/sim/camera/{name}"
 
     @property
+    def sim_clock(self) -> str:
+        return f"{self.ns}/sim/clock"
+
+    @property
     def sim_joints(self) -> str:
         return f"{self.ns}/sim/joints"
 
@@ -123,6 +127,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "rgb": ((bytes,), _REQ), "depth": ((bytes,), _REQ), "intrinsic": ((list,), _REQ),
         "extrinsic": ((list,), _REQ), "arm_in_view": ((bool,), _REQ),
     },
+    # sim -> everyone: the simulation clock, every control step (services/clock.py)
+    "clock": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "speed": (_NUM + (type(None),), _OPT)},
     # sim -> planners: joint state after each control step
     "joints": {
         "step": ((int,), _REQ), "t": (_NUM, _REQ), "names": ((list,), _REQ), "qpos": ((list,), _REQ),
@@ -140,7 +146,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     # perception / planners -> ticker: propositions of one source
     "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT)},
     # perception -> planners: the blocks seen in the last usable frame
-    "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ)},
+    "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ),
+                   "valid_at": (_NUM + (type(None),), _OPT)},
     # ticker -> planner: the planner queryable's request and reply
     "goal": {
         "op": ((str,), _REQ), "goal_id": ((int,), _REQ), "action": ((str,), _REQ), "task": ((str,), _OPT),
@@ -150,18 +157,20 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     # planner -> ticker: progress of one goal
     "feedback": {
         "goal_id": ((int,), _REQ), "state": ((str,), _REQ), "planner": ((str,), _REQ), "progress": (_NUM, _OPT),
-        "error": ((str,), _OPT), "t": (_NUM, _OPT),
+        "error": ((str,), _OPT), "t": (_NUM, _OPT), "sim_t": (_NUM, _OPT),
     },
     # ticker -> observers
     "status": {
         "tick": ((int,), _REQ), "t": (_NUM, _REQ), "status": ((str,), _REQ), "statuses": ((dict,), _REQ),
         "stale": ((list,), _REQ), "running": ((list,), _REQ), "mission": ((str,), _OPT),
-        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT),
+        "planners": ((dict,), _OPT), "rejected": ((dict,), _OPT), "sim_t": (_NUM + (type(None),), _OPT),
+        "construction": ((str,), _OPT), "notes": ((dict,), _OPT),
     },
-    "trace": {"tick": ((int,), _REQ), "step": ((dict,), _REQ)},
+    "trace": {"tick": ((int,), _REQ), "step": ((dict,), _REQ), "sim_t": (_NUM + (type(None),), _OPT)},
     "result": {
         "outcome": ((str,), _REQ), "trace_satisfies": ((bool, type(None)), _REQ), "ticks": ((int,), _REQ),
-        "mission": ((str,), _REQ), "t": (_NUM, _OPT),
+        "mission": ((str,), _REQ), "t": (_NUM, _OPT), "sim_time": (_NUM + (type(None),), _OPT),
+        "wall_time": (_NUM, _OPT),
     },
     # every service -> observers, once a second: counters since start (services/health.py)
     "health": {
@@ -172,15 +181,17 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
 }
 
 FEEDBACK_STATES = ("accepted", "running", "done", "failed", "cancelled")
-STATUS_VALUES = ("IDLE", "RUNNING", "SUCCESS", "FAILURE")
 
 
 class BadMessage(ValueError):
     """A payload that is not msgpack, not a map, of another schema version, or off schema."""
 
 
-def encode(kind: str, **fields: Any) -> bytes:
-    """A msgpack map of ``fields`` plus ``v``; validated first (a bug here must not reach the wire)."""
+def encode(kind: str, /, **fields: Any) -> bytes:
+    """A msgpack map of ``fields`` plus ``v``; validated first (a bug here must not reach the wire).
+
+    ``kind`` is positional-only, so a message may have a field named ``kind`` of its own
+    (``encode("control", op="disturb", kind="move-key")``)."""
     msg = {"v": VERSION, **fields}
     _validate(kind, msg)
     return msgpack.packb(msg, use_bin_type=True)
@@ -258,12 +269,15 @@ def _check_cmd(m: Mapping[str, Any]) -> None:
     _numbers("cmd", "arm", m["arm"], 7)
 
 
-MOVES = ("up", "down", "left", "right")  # sim.gridworld.ACTIONS (kept import-light)
+# The vocabularies of ``move`` and ``status`` are the grid world's and bt_engine's own,
+# imported with the first such message: importing this module stays msgpack-only.
 
 
 def _check_move(m: Mapping[str, Any]) -> None:
-    if m["action"] not in MOVES:
-        raise BadMessage(f"move: action {m['action']!r} is not one of {', '.join(MOVES)}")
+    from sim.gridworld import ACTIONS
+
+    if m["action"] not in ACTIONS:
+        raise BadMessage(f"move: action {m['action']!r} is not one of {', '.join(ACTIONS)}")
 
 
 def _check_control(m: Mapping[str, Any]) -> None:
@@ -298,11 +312,19 @@ def _check_feedback(m: Mapping[str, Any]) -> None:
 
 
 def _check_status(m: Mapping[str, Any]) -> None:
+    from bt_engine.mission import CONSTRUCTIONS
+    from bt_engine.status import STATUS_VALUES
+
     if m["status"] not in STATUS_VALUES:
         raise BadMessage(f"status: {m['status']!r} is not a status")
     for k, v in m["statuses"].items():
         if not isinstance(k, str) or v not in STATUS_VALUES:
             raise BadMessage("status: statuses must map node ids to statuses")
+    if m.get("construction", "sound") not in CONSTRUCTIONS:
+        raise BadMessage(f"status: construction {m['construction']!r} is not one of {', '.join(CONSTRUCTIONS)}")
+    for k, v in m.get("notes", {}).items():
+        if not isinstance(k, str) or not isinstance(v, str):
+            raise BadMessage("status: notes must map node ids to text")
 
 
 def _check_trace(m: Mapping[str, Any]) -> None:

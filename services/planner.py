@@ -7,7 +7,8 @@ direct`` or ``gentle``, the same skills retimed 1.6× slower).
   or silence); a goal is accepted at once and begins when joint state and detections
   have arrived;
 - ``<ns>/planner/<action>/feedback``: goal id and state every ``poll_every`` sim steps;
-- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second;
+- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second, with
+  ``valid_at`` the sim time of the last joint state it had taken in (None before any);
 - ``<ns>/sim/cmd``: an arm target and gripper command per sim step while it moves the arm;
 - ``<ns>/@alive/planner/<action>/<instance>``: one liveliness token per action served.
 
@@ -27,11 +28,10 @@ from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .goals import GoalDesk
 from .keys import Keys, Rejects, encode
 
-__all__ = ["ARM_CLEAR", "main"]
+__all__ = ["main"]
 
-# sim.keydoor.env.ARM_CLEAR (importing that module costs seconds of mani_skill imports;
-# tests/test_stack_units.py checks the copy).
-ARM_CLEAR = np.array([-1.165, -0.903, 0.241, 0.381, -0.172, 2.101, -1.062])
+HELD_OPENING = 0.035  # finger joint (m) below which a planner that starts finds the gripper closed
+RETRIES = 3  # re-plans a skill may make per goal (a goal may ask for fewer: the baseline asks for 0)
 
 
 def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = "direct",
@@ -39,9 +39,10 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     import zenoh
 
     from perception.keydoor import Detection
-    from planners.fetch.motion import ArmKinematics
-    from planners.fetch.planner import ArmDriver, SkillPlanner
+    from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics
+    from planners.fetch.planner import ArmDriver, SkillPlanner, View
     from planners.fetch.skills import SKILLS
+    from sim.keydoor.layout import ARM_CLEAR
 
     log = setup_logging(f"planner[{strategy}]")
     zenoh.init_log_from_env_or("error")
@@ -53,8 +54,10 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
     kin = ArmKinematics.from_urdf()
     driver = ArmDriver(kin, ARM_CLEAR)
     errors: dict[str, str] = {}
-    seen: dict[str, Detection] = {}
-    planners = {a: SkillPlanner(a, driver, lambda: seen, errors, strategy=strategy) for a in actions}
+    view = View({}, None)  # the latest detections, and the sim time of their frame
+    sim_t = 0.0  # sim seconds of the latest joint state: the planners' clock
+    planners = {a: SkillPlanner(a, driver, lambda: view, errors, lambda: sim_t, strategy=strategy, log=log.info)
+                for a in actions}
     started = {"yes": False}  # has the active goal's planner been started (needs joints and detections)?
     last_step: int | None = None
     have_joints = have_dets = False
@@ -81,17 +84,18 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
             nonlocal seq
             a, goal = desk.active, desk.goal
             if a is not None and not started["yes"] and have_joints and have_dets:
-                r = goal.params.get("retries", 2)  # re-plans per goal (the baseline asks for 0)
-                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else 2
+                r = goal.params.get("retries", RETRIES)  # re-plans per goal (the baseline asks for 0)
+                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else RETRIES
                 planners[a].start(goal, {})
                 started["yes"] = True
             if a is not None and started["yes"]:
                 planners[a].poll({})
-                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time())
+                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time(), sim_t=sim_t)
             elif a is not None:
-                desk.feedback(a, goal.goal_id, "accepted", t=time.time())
+                desk.feedback(a, goal.goal_id, "accepted", t=time.time(), sim_t=sim_t)
             seq += 1
-            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors}))
+            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors},
+                                 valid_at=sim_t if have_joints else None))
             desk.health.sent("props")
 
         next_props = time.monotonic()
@@ -100,16 +104,17 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
                 busy = desk.serve_pending()
                 msg = desk.health.latest(dets_sub, "detections")
                 if msg is not None:
-                    seen = {n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}
+                    view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
                     have_dets = True
                 latest = desk.health.latest(joints_sub, "joints")
                 if latest is not None:
                     busy = True
                     kin.set_state(latest["names"], latest["qpos"], latest["root"])
-                    if not have_joints:
-                        driver.target = kin.arm()  # hold where the arm is (a restart mid-action)
+                    if not have_joints:  # a restart mid-action: hold where the arm is, the grip as it is
+                        driver.target = kin.arm()
+                        driver.gripper = GRIPPER_CLOSED if float(np.mean(kin.qpos()[-2:])) < HELD_OPENING else GRIPPER_OPEN
                         have_joints = True
-                    step = latest["step"]
+                    step, sim_t = latest["step"], float(latest["t"])
                     n = 1 if last_step is None or not 0 < step - last_step <= 50 else step - last_step
                     polled = last_step is not None and step // poll_every != last_step // poll_every
                     last_step = step

@@ -14,10 +14,10 @@ import bt_engine as bt
 from bt_engine.errors import CompileError
 from bt_engine.export import FORMATS, export, label, render, to_ascii, to_dot, to_groot, to_json
 from bt_engine.export.dot import node_name
-from bt_engine.export.groot import ID_ATTRIBUTE
+from bt_engine.export.btcpp import to_btcpp
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-CASES = [(m, c) for m in ("c2h", "keydoor") for c in ("sound", "paper")]
+CASES = [(m, c) for m in ("c2h", "keydoor") for c in ("sound", "paper", "recover")]
 DECORATORS = {"mission", "finally", "task", "precondition", "late_guard"}
 needs_dot = pytest.mark.skipif(shutil.which("dot") is None, reason="graphviz 'dot' is not installed")
 
@@ -46,7 +46,10 @@ def test_dot_has_one_statement_per_node_and_one_edge_per_child(tree: bt.Behavior
     dot = to_dot(tree)
     for n in tree.nodes:
         assert sum(line.lstrip().startswith(f"{node_name(n)} [") for line in dot.splitlines()) == 1
-    assert dot.count(" -> ") == len(tree.nodes) - 1
+    # plus the recover construction's dashed links, which stay out of the layout
+    links = [ln for ln in dot.splitlines() if " -> " in ln and "constraint=false" in ln]
+    assert dot.count(" -> ") == len(tree.nodes) - 1 + len(links)
+    assert bool(links) == (tree.construction == "recover")  # both shipped missions have a link
     assert "ordering=out" in dot and "rankdir=TB" in dot and "DejaVu Sans" in dot
 
 
@@ -58,7 +61,7 @@ def test_dot_uses_the_papers_symbols_and_shapes(tree: bt.BehaviorTree) -> None:
         assert sym in dot
     assert dot.count("shape=diamond") == sum(kinds[k] for k in DECORATORS)
     assert dot.count("shape=ellipse") == kinds["condition"]
-    assert ("δLateGuard" in dot) == (tree.construction == "sound")
+    assert ("δLateGuard" in dot) == (tree.construction != "paper")
     assert "GC</FONT><BR/>" in dot  # conditions show their role over their formula
 
 
@@ -121,62 +124,37 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
     tree.nodes[1].name = nasty
     svg_text = "".join(ET.fromstring(render(tree, "svg")).itertext())
     assert nasty in svg_text
-    xml = ET.fromstring(to_groot(tree))
-    assert any(el.get("name") == nasty for el in xml.iter())
+    if tree.construction == "recover":  # no BT.CPP mapping for re-opening yet: refused, never approximated
+        from bt_engine.export.btcpp import ExportError
+
+        with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
+            to_groot(tree)
+    else:
+        xml = ET.fromstring(to_groot(tree))
+        assert any(el.get("name") == nasty for el in xml.iter())
     assert json.loads(export(tree, "json"))["root"]["children"][0]["name"] == nasty
 
 
 # ---------------------------------------------------------------- Groot2
 
 
-def test_groot_is_btcpp4_xml_with_one_element_per_node(tree: bt.BehaviorTree) -> None:
-    """The XML parses, declares BTCPP_format 4, and its BehaviorTree holds exactly the tree's nodes in order."""
-    root = ET.fromstring(to_groot(tree))
+def test_groot_is_the_btcpp_export(tree: bt.BehaviorTree) -> None:
+    """``groot`` is BehaviorTree.CPP 4 XML with one named element per node (tests/test_btcpp.py ticks it)."""
+    if tree.construction == "recover":  # no mapping for re-opening yet: a refusal with the reason
+        from bt_engine.export.btcpp import ExportError
+
+        with pytest.raises(ExportError, match="RecoverFinally"):
+            to_btcpp(tree)
+        return
+    ex = to_btcpp(tree)
+    assert to_groot(tree) == ex.xml
+    root = ET.fromstring(ex.xml)
     assert root.tag == "root" and root.get("BTCPP_format") == "4"
     (bt_el,) = root.findall("BehaviorTree")
     assert root.get("main_tree_to_execute") == bt_el.get("ID") == tree.mission.name
     elements = list(bt_el.iter())[1:]
-    assert len(elements) == len(tree.nodes)
-    assert [el.get(ID_ATTRIBUTE) for el in elements] == [n.id for n in tree.nodes]
-    assert [el.get("name") for el in elements] == [label(n).text for n in tree.nodes]
-
-
-def test_groot_maps_composites_to_builtins(tree: bt.BehaviorTree) -> None:
-    """σ → ReactiveSequence, λ → ReactiveFallback, π → Parallel with all-succeed/one-fails counts."""
-    bt_el = ET.fromstring(to_groot(tree)).find("BehaviorTree")
-    assert bt_el is not None
-    by_id = {el.get(ID_ATTRIBUTE): el for el in bt_el.iter() if el.get(ID_ATTRIBUTE)}
-    builtin = {"sequence": "ReactiveSequence", "selector": "ReactiveFallback", "parallel": "Parallel"}
-    for n in tree.nodes:
-        el = by_id[n.id]
-        if n.kind in builtin:
-            assert el.tag == builtin[n.kind] and el.get("ID") is None
-        if n.kind == "parallel":
-            assert el.get("success_count") == str(len(n.children)) and el.get("failure_count") == "1"
-        if n.kind == "finally":
-            assert (el.tag, el.get("ID"), el.get("theta")) == ("Decorator", "FinallyDecorator", str(n.theta))
-        if n.kind == "action":
-            assert (el.tag, el.get("ID"), el.get("t_task_max")) == ("Action", n.name, str(n.t_max))
-        if n.kind == "condition":
-            assert (el.tag, el.get("ID"), el.get("expr")) == ("Condition", "Condition", n.text)
-
-
-def test_groot_models_every_custom_node_type_with_its_ports(tree: bt.BehaviorTree) -> None:
-    """TreeNodesModel declares each custom ID used, once, with every attribute used as a port."""
-    root = ET.fromstring(to_groot(tree))
-    model = root.find("TreeNodesModel")
-    assert model is not None
-    declared = {(m.tag, m.get("ID")): {p.get("name") for p in m.iter("input_port")} for m in model}
-    assert len(declared) == len(model)
-    bt_el = root.find("BehaviorTree")
-    assert bt_el is not None
-    used = [el for el in list(bt_el.iter())[1:] if el.get("ID") is not None]
-    assert {(el.tag, el.get("ID")) for el in used} == set(declared)
-    for el in used:
-        ports = set(el.attrib) - {"ID", "name", ID_ATTRIBUTE}
-        assert ports <= declared[(el.tag, el.get("ID"))]
-    actions = {a.name for a in tree.actions}
-    assert actions <= {type_id for _, type_id in declared}
+    names = [elements[ex.uids[n.id] - 1].get("name") for n in tree.nodes]
+    assert names == [label(n).text for n in tree.nodes]
 
 
 # ---------------------------------------------------------------- text
@@ -254,12 +232,74 @@ def test_json_carries_kind_specific_fields(tree: bt.BehaviorTree) -> None:
 
 @needs_dot
 def test_export_dispatches_every_format(tree: bt.BehaviorTree) -> None:
-    """export() gives bytes for png and text for every other format, and refuses unknown ones."""
+    """export() gives bytes for png and text for every other format, and refuses unknown ones
+    (and the BT.CPP formats for a tree they cannot express: recover's re-opening)."""
+    from bt_engine.export.btcpp import ExportError
+
+    btcpp = tree.construction != "recover"
     for fmt in FORMATS:
+        if fmt in ("groot", "btcpp") and not btcpp:
+            with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
+                export(tree, fmt)  # type: ignore[arg-type]
+            continue
         out = export(tree, fmt)  # type: ignore[arg-type]
         assert isinstance(out, bytes if fmt == "png" else str) and out
     assert export(tree, "dot") == to_dot(tree)
-    assert export(tree, "groot") == to_groot(tree)
+    if btcpp:
+        assert export(tree, "groot") == to_groot(tree)
     assert json.loads(export(tree, "json")) == to_json(tree)
     with pytest.raises(CompileError, match="unknown export format"):
         export(tree, "pdf")  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- the δMonitor in the exports
+
+# A U whose right side is a bare task: no arrangement of nodes keeps it, so every construction
+# that repairs the tree (sound, recover) puts a δMonitor under the root for it (bt_engine.guard).
+_TASK = "(∨ (∧ true g{i}) (∧ (∧ true p{i}) (U true (∧ Action_{i} true))))"
+UNTIL_BARE = f"U {_TASK.format(i=0)} {_TASK.format(i=1)}"
+MONITORED = [("keydoor", c, "always") for c in ("sound", "paper", "recover")] + [
+    (UNTIL_BARE, c, "auto") for c in ("sound", "recover")]
+
+
+@pytest.fixture(params=MONITORED, ids=[f"{'bare-U' if m == UNTIL_BARE else m}-{c}-{w}" for m, c, w in MONITORED])
+def monitored(request: pytest.FixtureRequest) -> bt.BehaviorTree:
+    mission, construction, monitor = request.param
+    spec = str(MISSIONS / f"{mission}.toml") if mission == "keydoor" else mission
+    return bt.compile_mission(spec, construction=construction, monitor=monitor)
+
+
+def test_btcpp_refuses_the_monitor_with_the_reason(monitored: bt.BehaviorTree) -> None:
+    """BT.CPP has no node that checks Ψ at run time: the export is refused with the node, its
+    class and what to do — never a tree without the monitor (which would not keep Ψ)."""
+    from bt_engine.export.btcpp import ExportError
+
+    assert monitored.root.children[0].kind == "monitor"
+    for write in (to_btcpp, to_groot, lambda t: export(t, "btcpp"), lambda t: export(t, "groot")):
+        with pytest.raises(ExportError, match=r"node 0\.0 \('monitor', MonitorDecorator\) has no BehaviorTree\.CPP "
+                                              r"mapping.*δMonitor.*export a tree without one"):
+            write(monitored)
+
+
+def test_the_other_exports_draw_the_monitor(monitored: bt.BehaviorTree) -> None:
+    """DOT, ASCII and JSON write the monitored tree whole, whatever the construction."""
+    dot = to_dot(monitored)
+    assert "δMonitor" in dot and dot.count(" -> ") >= len(monitored.nodes) - 1
+    lines = to_ascii(ticked(monitored)).splitlines()
+    assert len(lines) == len(monitored.nodes) and lines[1].startswith("└── ◇ δMonitor")
+    data = to_json(monitored)
+    assert count_nodes(data["root"]) == len(monitored.nodes)
+    assert data["root"]["children"][0]["kind"] == "monitor" and data["construction"] == monitored.construction
+
+
+def test_cli_refuses_a_monitored_tree_for_btcpp_with_exit_2(tmp_path: Path) -> None:
+    """``ltlfbt compile --format btcpp`` on a mission kept by a δMonitor: exit 2, the reason, no file;
+    the same mission with ``--monitor never`` is refused by the construction, also exit 2."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "t.xml"
+    for extra, why in (((), "MonitorDecorator"), (("--monitor", "never"), "right operand of U")):
+        p = subprocess.run([sys.executable, "-m", "ltlfbt", "compile", UNTIL_BARE, "--format", "btcpp",
+                            "-o", str(out), *extra], capture_output=True, text=True)
+        assert p.returncode == 2 and why in p.stderr and "Traceback" not in p.stderr and not out.exists(), p.stderr

@@ -173,3 +173,56 @@ def test_a_huge_monitor_state_falls_back_to_the_dp_semantics():
         v = m.step(s)
         assert v.satisfied == bt.holds(f, trace[: t + 1])
     assert not m.exact
+
+
+# ---------------------------------------------------------------- with the recover construction
+
+
+def test_recover_refuses_through_the_same_hook():
+    """recover refuses the bare-right U exactly as sound does: a δMonitor under auto/always, the
+    construction's own error under never; the recover nodes and their log sit below the monitor."""
+    from bt_engine.recover import RecoverFinally, RecoverTask
+
+    tree = bt.compile_mission(UNTIL_BARE, "recover")
+    mon = tree.root.children[0]
+    assert isinstance(mon, MonitorDecorator) and [u.rule for u in mon.unkept] == ["M6/sound"]
+    assert tree.recovery is not None and all(isinstance(t, RecoverTask) for t in tree.tasks)
+    with pytest.raises(bt.MissionGrammarError, match="right operand of U"):
+        bt.compile_mission(UNTIL_BARE, "recover", monitor="never")
+    kd = bt.compile_mission("missions/keydoor.toml", "recover", monitor="always")
+    assert kd.root.children[0].kind == "monitor" and not kd.root.children[0].unkept
+    assert any(isinstance(n, RecoverFinally) for n in kd.nodes)
+    assert {t.name: [o.name for _, o in t.links] for t in kd.tasks} == {  # type: ignore[attr-defined]
+        "psi_key": [], "psi_door": ["psi_key"], "psi_prize": ["psi_door"]}
+
+
+def test_the_knocked_key_is_recovered_under_a_monitor():
+    """The monitor does not get in recover's way: the scripted knock re-opens ψKey and the
+    mission succeeds on a trace that satisfies Ψ, as without the monitor."""
+    from bt_engine.soundness import knock_key_states
+
+    tree = bt.compile_mission("missions/keydoor.toml", "recover", monitor="always").record()
+    for s in knock_key_states():
+        tree.tick(s)
+        if tree.done:
+            break
+    assert tree.status is S and len(tree.recovery) == 1
+    assert tree.root.children[0].verdict.satisfied and bt.holds(tree.mission.formula, tree.trace)
+
+
+@pytest.mark.parametrize("world", ["random", "fair", "slow"])
+def test_recover_random_linked_missions_under_the_monitor(world):
+    """Random linked missions with recover: nothing refused, some monitored, 0 violations."""
+    rep = fuzz_random(120, 10, "recover", seed=16, general=0.5, world=world)
+    assert rep.refused == 0 and rep.monitored > 0
+    assert rep.violations == [] and rep.successes > 0
+
+
+@pytest.mark.parametrize("key", ["u-left", "or-provider"])
+def test_recover_shapes_reopen_and_keep_the_promise_under_the_monitor(key):
+    """A recover shape with monitor="always": re-openings still happen, every success satisfies Ψ."""
+    from bt_engine.soundness import RECOVER_SHAPES
+
+    shape = next(s for s in RECOVER_SHAPES if s.key == key)
+    rep = fuzz(shape.mission(), 600, "recover", disturb=0.1, monitor="always")
+    assert rep.violations == [] and rep.successes > 100 and rep.recoveries > 0

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.sim
 
 @pytest.fixture(scope="module")
 def env():
-    from experiments.keydoor_trial import make_env
+    from sim.keydoor.env import make_env
 
     e = make_env()
     yield e
@@ -31,7 +31,7 @@ def settle(env, steps: int = 5) -> None:
     from sim.keydoor import env as kd
 
     for _ in range(steps):
-        env.step(np.r_[kd.ARM_CLEAR, 1.0, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        env.step(env.unwrapped.action(kd.ARM_CLEAR, 1.0))
 
 
 def test_env_predicates_follow_the_scene(env):
@@ -107,7 +107,7 @@ def test_each_skill_on_seeded_scenes(env, seed):
     """StackKey, MoveKeyDoorPassive, MovePrizePassive in turn, planned from perception only."""
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics
-    from planners.fetch.skills import plan_pick_place, skill_targets
+    from planners.fetch.skills import plan_skill
     from sim.keydoor import env as kd
 
     env.reset(seed=seed)
@@ -117,12 +117,11 @@ def test_each_skill_on_seeded_scenes(env, seed):
     expect = {"StackKey": "KeyStacked", "MoveKeyDoorPassive": "KeyDoorPassive", "MovePrizePassive": "PrizePassive"}
     for skill, pred in expect.items():
         f = u.capture_head()
-        pick, pz, drop, dz = skill_targets(skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
-        plan = plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR)
+        plan, _t = plan_skill(kin, skill, detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
         from planners.fetch.motion import interpolate
 
         for arm, g in interpolate(kin.arm(), plan.waypoints):
-            env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+            env.step(env.unwrapped.action(arm, g))
         settle(env, 15)
         assert bool(u.evaluate()[pred][0]), f"{skill} did not make {pred} true"
 
@@ -132,7 +131,7 @@ def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     from perception.keydoor import detect
     from planners.fetch.motion import ArmKinematics
     from planners.fetch.planner import ArmDriver
-    from planners.fetch.skills import HOVER, plan_pick_place, skill_targets
+    from planners.fetch.skills import HOVER, plan_skill
     from sim.keydoor import env as kd
 
     env.reset(seed=21)
@@ -140,13 +139,13 @@ def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     kin = ArmKinematics(u)
     settle(env)
     f = u.capture_head()
-    pick, pz, drop, dz = skill_targets("StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic))
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
-    driver.run("Action_KeyStacked", plan_pick_place(kin, pick, pz, drop, dz, kd.ARM_CLEAR))
+    driver.run("Action_KeyStacked", plan_skill(kin, "StackKey", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic),
+                                               kd.ARM_CLEAR)[0])
     down = driver.check_at - 30  # mid-descent, gripper still open
     for _ in range(down):
         arm, g = driver.next()
-        env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
+        env.step(env.unwrapped.action(arm, g))
     low = kin.ee_pose()
     assert low.p[2] < HOVER - 0.05
     driver.retreat()
@@ -209,3 +208,19 @@ def test_baseline_is_if_else_without_retry():
     seen = {"KeyStacked": True}
     assert list(baseline_plan(lambda: seen)) == ["MoveKeyDoorPassive", "MovePrizePassive"]
     assert list(baseline_plan(lambda: {})) == ["StackKey", "MoveKeyDoorPassive", "MovePrizePassive"]
+
+
+@pytest.mark.parametrize("perturb", [3, 8, 13])
+def test_the_stack_is_carried_as_one_piece_on_perturbed_scenes(env, perturb):
+    """MoveKeyDoorPassive on perturbed scenes (friction, mass, sizes, base, head), the key up to 8 mm
+    off the door's centre: both blocks arrive in the passive region, the key still on the door."""
+    from bench.keydoor import Job, skill_alone
+    from sim.keydoor.perturb import Perturbation
+
+    try:
+        r = skill_alone(env, Job("skill", "MoveKeyDoorPassive", 40000 + perturb, perturb))
+        ev = {k: bool(v[0]) for k, v in env.unwrapped.evaluate().items()}
+    finally:
+        env.unwrapped.perturb(Perturbation())  # the module's other tests use the nominal scene
+    assert r["ok"], r["why"]
+    assert ev["KeyDoorPassive"] and ev["KeyStacked"]
