@@ -104,7 +104,7 @@ def run_trial(
 
     def observe() -> tuple[dict[str, bool], object, bool]:
         frame = u.capture_head()
-        in_view = u.arm_in_view(frame)
+        in_view = u.self_filter(frame)
         props = perception.update(frame.rgb, frame.depth, frame.intrinsic, frame.extrinsic, frame.sim_time, in_view)
         return {**props, "NoErr": not errors}, frame, in_view
 

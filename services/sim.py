@@ -89,7 +89,7 @@ class KeydoorSim:
         return dict(seq=self.frames - 1, t=self.t, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
                     depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
                     intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
-                    arm_in_view=bool(self.u.arm_in_view(f)))
+                    arm_in_view=bool(self.u.self_filter(f)))
 
     def state(self) -> dict:
         """Ground truth (tests and scoring only)."""

@@ -45,6 +45,7 @@ __all__ = ["ARM_CLEAR", "ENV_ID", "FetchKeyDoorAgent", "FetchKeyDoorEnv", "Frame
 ENV_ID = "FetchKeyDoor-v1"
 
 HEAD_CAMERA = "fetch_head"
+HELD_MIN, HELD_MAX = 0.008, 0.045  # finger joint (m) of a gripper closed on a block (empty ≈ 0, open 0.05)
 # Joint targets of the look-at-the-table pose: torso up, head tilted down, arm tucked to
 # the side so that it leaves the head camera's view of both regions clear.
 TORSO = 0.30
@@ -250,6 +251,18 @@ class FetchKeyDoorEnv(BaseEnv):
         h, w = frame.depth.shape
         inside = (uv[:, 0] > -margin) & (uv[:, 0] < w + margin) & (uv[:, 1] > -margin) & (uv[:, 1] < h + margin)
         return bool(inside.any())
+
+    def holding(self) -> bool:
+        """True while the gripper is closed on something (robot self-knowledge: the finger
+        joints stopped between empty and open). A carried block can be out of the camera's
+        view while the arm is too: the scene is then not as perception would read it."""
+        q = float(np.mean(self.agent.robot.get_qpos()[0].cpu().numpy()[-2:]))
+        return HELD_MIN < q < HELD_MAX
+
+    def self_filter(self, frame: Frame) -> bool:
+        """The robot's self-filter: True when ``frame`` must not be read as the scene (its arm
+        in view, or a block in its hand)."""
+        return self.holding() or self.arm_in_view(frame)
 
     @staticmethod
     def _project(frame: Frame, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
