@@ -28,114 +28,145 @@ from .common import Stop, add_config_arguments, config_from_args, setup_logging
 from .goals import GoalDesk
 from .keys import Keys, Rejects, encode
 
-__all__ = ["main"]
+__all__ = ["FetchArm", "main"]
 
 HELD_OPENING = 0.035  # finger joint (m) below which a planner that starts finds the gripper closed
 RETRIES = 3  # re-plans a skill may make per goal (a goal may ask for fewer: the baseline asks for 0)
+
+
+class FetchArm:
+    """The planner service's work without Zenoh: the arm driver, one SkillPlanner per action,
+    the latest detections and joint state (whose sim time is the planners' clock), and
+    which goal is started. The main loop feeds it messages and publishes what it returns."""
+
+    def __init__(self, actions: tuple[str, ...], strategy: str, log, poll_every: int = 10) -> None:
+        from planners.fetch.motion import ArmKinematics
+        from planners.fetch.planner import ArmDriver, SkillPlanner, View
+        from sim.keydoor.layout import ARM_CLEAR
+
+        self.kin = ArmKinematics.from_urdf()
+        self.driver = ArmDriver(self.kin, ARM_CLEAR)
+        self.errors: dict[str, str] = {}
+        self.view = View({}, None)  # the latest detections, and the sim time of their frame
+        self.sim_t: float | None = None  # sim seconds of the latest joint state
+        self.planners = {a: SkillPlanner(a, self.driver, lambda: self.view, self.errors, lambda: self.sim_t or 0.0,
+                                         strategy=strategy, log=log) for a in actions}
+        self.started: str | None = None  # the action whose planner has been started on the active goal
+        self.last_step: int | None = None
+        self.poll_every = poll_every
+
+    def detections(self, msg: dict) -> None:
+        from perception.keydoor import Detection
+        from planners.fetch.planner import View
+
+        self.view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
+
+    def joints(self, msg: dict) -> tuple[tuple[np.ndarray, float] | None, bool]:
+        """Take a joint state in and step the driver to it: (the command to send, if any;
+        whether a poll is due — every ``poll_every`` sim steps)."""
+        from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN
+
+        self.kin.set_state(msg["names"], msg["qpos"], msg["root"])
+        if self.sim_t is None:  # a restart mid-action: hold where the arm is, the grip as it is
+            self.driver.target = self.kin.arm()
+            closed = float(np.mean(self.kin.qpos()[-2:])) < HELD_OPENING
+            self.driver.gripper = GRIPPER_CLOSED if closed else GRIPPER_OPEN
+        step, self.sim_t = msg["step"], float(msg["t"])
+        last, self.last_step = self.last_step, step
+        n = 1 if last is None or not 0 < step - last <= 50 else step - last
+        moving = self.driver.busy
+        for _ in range(n):
+            cmd = self.driver.next()
+        due = last is not None and step // self.poll_every != last // self.poll_every
+        return (cmd if moving or self.started else None), due
+
+    def poll(self, action: str | None, goal) -> str | None:
+        """Start (once joints and detections are in) and poll the active goal's planner; its
+        feedback state (running / accepted), None without a goal."""
+        if action is None:
+            return None
+        if self.started != action and self.sim_t is not None and self.view.at is not None:
+            r = goal.params.get("retries", RETRIES)
+            self.planners[action].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else RETRIES
+            self.planners[action].start(goal, {})
+            self.started = action
+        if self.started != action:
+            return "accepted"
+        self.planners[action].poll({})
+        return "running"
+
+    def end(self, action: str, why: str) -> None:
+        """The goal ended: cancelled or replaced, the skill retreats; the ticker gone, the arm
+        stops where it is (the dead-man rule)."""
+        if self.started == action:
+            (self.planners[action].hold if why == "ticker-gone" else self.planners[action].cancel)()
+        self.started = None
 
 
 def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = "direct",
          instance: str | None = None, poll_every: int = 10) -> None:
     import zenoh
 
-    from perception.keydoor import Detection
-    from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics
-    from planners.fetch.planner import ArmDriver, SkillPlanner, View
     from planners.fetch.skills import SKILLS
-    from sim.keydoor.layout import ARM_CLEAR
 
     log = setup_logging(f"planner[{strategy}]")
     zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
-    rejects = Rejects(log)
-    actions = tuple(actions or SKILLS)
-    instance = instance or f"{strategy}-{os.getpid()}"
-    kin = ArmKinematics.from_urdf()
-    driver = ArmDriver(kin, ARM_CLEAR)
-    errors: dict[str, str] = {}
-    view = View({}, None)  # the latest detections, and the sim time of their frame
-    sim_t = 0.0  # sim seconds of the latest joint state: the planners' clock
-    planners = {a: SkillPlanner(a, driver, lambda: view, errors, lambda: sim_t, strategy=strategy, log=log.info)
-                for a in actions}
-    started = {"yes": False}  # has the active goal's planner been started (needs joints and detections)?
-    last_step: int | None = None
-    have_joints = have_dets = False
-    seq = 0
+    keys, stop, rejects = Keys(ns), Stop(), Rejects(log)
+    actions, instance = tuple(actions or SKILLS), instance or f"{strategy}-{os.getpid()}"
+    arm = FetchArm(actions, strategy, log.info, poll_every)
     with zenoh.open(conf) as session:
         joints_sub = session.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(64))
         dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
-        cmd_pub = session.declare_publisher(keys.sim_cmd)
-        props_pub = session.declare_publisher(keys.props("planner"))
-
-        def ended(action: str, _goal, why: str) -> None:
-            """Cancelled or replaced: the skill retreats; the ticker gone: the arm stops where it is."""
-            if started["yes"]:
-                if why == "ticker-gone":
-                    planners[action].hold()
-                else:
-                    planners[action].cancel()
-            started["yes"] = False
-
-        desk = GoalDesk(session, keys, actions, instance, rejects, log, on_end=ended)
+        cmd_pub, props_pub = session.declare_publisher(keys.sim_cmd), session.declare_publisher(keys.props("planner"))
+        desk = GoalDesk(session, keys, actions, instance, rejects, log, on_end=lambda a, _g, why: arm.end(a, why))
         log.info("serving %s as %s", ", ".join(actions), instance)
-
-        def poll() -> None:
-            nonlocal seq
-            a, goal = desk.active, desk.goal
-            if a is not None and not started["yes"] and have_joints and have_dets:
-                r = goal.params.get("retries", RETRIES)  # re-plans per goal (the baseline asks for 0)
-                planners[a].retries = r if isinstance(r, int) and not isinstance(r, bool) and 0 <= r <= 10 else RETRIES
-                planners[a].start(goal, {})
-                started["yes"] = True
-            if a is not None and started["yes"]:
-                planners[a].poll({})
-                desk.feedback(a, goal.goal_id, "running", errors.get(a, ""), t=time.time(), sim_t=sim_t)
-            elif a is not None:
-                desk.feedback(a, goal.goal_id, "accepted", t=time.time(), sim_t=sim_t)
-            seq += 1
-            props_pub.put(encode("props", seq=seq, t=time.time(), props={"NoErr": not errors},
-                                 valid_at=sim_t if have_joints else None))
-            desk.health.sent("props")
-
-        next_props = time.monotonic()
+        beat = _Beat(desk, arm, props_pub)
         try:
             while not stop:
                 busy = desk.serve_pending()
-                msg = desk.health.latest(dets_sub, "detections")
-                if msg is not None:
-                    view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
-                    have_dets = True
-                latest = desk.health.latest(joints_sub, "joints")
-                if latest is not None:
+                if (msg := desk.health.latest(dets_sub, "detections")) is not None:
+                    arm.detections(msg)
+                if (msg := desk.health.latest(joints_sub, "joints")) is not None:
                     busy = True
-                    kin.set_state(latest["names"], latest["qpos"], latest["root"])
-                    if not have_joints:  # a restart mid-action: hold where the arm is, the grip as it is
-                        driver.target = kin.arm()
-                        driver.gripper = GRIPPER_CLOSED if float(np.mean(kin.qpos()[-2:])) < HELD_OPENING else GRIPPER_OPEN
-                        have_joints = True
-                    step, sim_t = latest["step"], float(latest["t"])
-                    n = 1 if last_step is None or not 0 < step - last_step <= 50 else step - last_step
-                    polled = last_step is not None and step // poll_every != last_step // poll_every
-                    last_step = step
-                    moving = driver.busy
-                    for _ in range(n):
-                        arm, g = driver.next()
-                    if moving or started["yes"]:
-                        cmd_pub.put(encode("cmd", arm=[float(x) for x in arm], gripper=float(g), source=instance,
-                                           step=step))
+                    cmd, due = arm.joints(msg)
+                    if cmd is not None:
+                        cmd_pub.put(encode("cmd", arm=[float(x) for x in cmd[0]], gripper=float(cmd[1]), source=instance,
+                                           step=msg["step"]))
                         desk.health.sent("cmd")
-                    if polled:
-                        poll()
-                        next_props = time.monotonic() + 0.5
-                if time.monotonic() >= next_props:  # no sim steps: keep NoErr (and feedback) alive
-                    poll()
-                    next_props = time.monotonic() + 0.5
+                    if due:
+                        beat.now()
+                beat.if_quiet()  # no sim steps: keep NoErr (and feedback) alive in wall time
                 if not busy:
                     stop.wait(0.002)
         finally:
             desk.close()
     log.info("planner %s stopped", instance)
+
+
+class _Beat:
+    """One poll of the active goal, its feedback and ``props/planner`` (NoErr): every
+    ``poll_every`` sim steps, or every 0.5 wall seconds while no sim step comes."""
+
+    def __init__(self, desk: GoalDesk, arm: FetchArm, props_pub) -> None:
+        self.desk, self.arm, self.pub = desk, arm, props_pub
+        self.seq = 0
+        self.next = time.monotonic()
+
+    def now(self) -> None:
+        a, goal = self.desk.active, self.desk.goal
+        state = self.arm.poll(a, goal)
+        if state is not None:
+            self.desk.feedback(a, goal.goal_id, state, self.arm.errors.get(a, "") if state == "running" else "",
+                               t=time.time(), sim_t=self.arm.sim_t or 0.0)
+        self.seq += 1
+        self.pub.put(encode("props", seq=self.seq, t=time.time(), props={"NoErr": not self.arm.errors},
+                            valid_at=self.arm.sim_t))
+        self.desk.health.sent("props")
+        self.next = time.monotonic() + 0.5
+
+    def if_quiet(self) -> None:
+        if time.monotonic() >= self.next:
+            self.now()
 
 
 if __name__ == "__main__":
