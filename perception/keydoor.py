@@ -21,11 +21,17 @@ import numpy as np
 
 from sim.keydoor.layout import ACTIVE, BLOCKS, PASSIVE, TABLE_Z
 
-__all__ = ["Detection", "Perception", "PROPOSITIONS", "detect", "face_yaw", "propositions_from"]
+__all__ = ["Detection", "Perception", "PROPOSITIONS", "detect", "face_center", "face_yaw", "propositions_from", "shadow"]
 
 PROPOSITIONS = ("KeyStacked", "IsKeyDoor", "VisibleKeyDoor", "KeyDoorPassive", "PrizePassive", "PrizeVisible")
 FACE_BAND = 0.004  # m below the highest point that still count as the top face
 MIN_AREA = 25  # pixels; a 4 cm block at 0.8 m covers a few hundred
+# The renderer's conventions (SAPIEN/ManiSkill): a pixel's centre lies half a pixel from its
+# integer index (the principal point of a 320×240 image is (160, 120)), and depth arrives in
+# whole millimetres, truncated. Without these corrections every centre is off by ~1.6 mm.
+PIXEL_CENTRE = 0.5  # px
+DEPTH_STEP = 0.001  # m
+TRUNCATED = 0.006  # m: a face this much narrower than the block is partly hidden (see face_center)
 
 
 @dataclass(slots=True)
@@ -69,9 +75,9 @@ def _masks(rgb: np.ndarray) -> dict[str, np.ndarray]:
 
 def _backproject(us: np.ndarray, vs: np.ndarray, depth: np.ndarray, K: np.ndarray, ext: np.ndarray) -> np.ndarray:
     """Pixels with their depth → world points (N×3)."""
-    z = depth
-    x = (us - K[0, 2]) * z / K[0, 0]
-    y = (vs - K[1, 2]) * z / K[1, 1]
+    z = depth + DEPTH_STEP / 2
+    x = (us + PIXEL_CENTRE - K[0, 2]) * z / K[0, 0]
+    y = (vs + PIXEL_CENTRE - K[1, 2]) * z / K[1, 1]
     cam = np.stack([x, y, z, np.ones_like(z)], axis=1)
     world = (np.linalg.inv(ext) @ cam.T).T
     return world[:, :3]
@@ -80,6 +86,7 @@ def _backproject(us: np.ndarray, vs: np.ndarray, depth: np.ndarray, K: np.ndarra
 def detect(rgb: np.ndarray, depth: np.ndarray, intrinsic: np.ndarray, extrinsic: np.ndarray) -> dict[str, Detection]:
     """Blocks seen in one frame, by name (a block not seen is absent)."""
     found: dict[str, Detection] = {}
+    faces: dict[str, np.ndarray] = {}
     for name, mask in _masks(rgb).items():
         n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n <= 1:
@@ -105,21 +112,57 @@ def detect(rgb: np.ndarray, depth: np.ndarray, intrinsic: np.ndarray, extrinsic:
         face = pts[pts[:, 2] >= top - FACE_BAND]
         if len(face) < 5:
             face = pts[pts[:, 2] >= top - 0.015]
+        faces[name] = face[:, :2]
         cx, cy = face_center(face[:, :2])
         conf = float(np.clip(area / 150.0, 0.0, 1.0))
         found[name] = Detection(name, cx, cy, top, area, (float(cents[best][0]), float(cents[best][1])), conf,
                                 face_yaw(face[:, :2]))
+    camera = -extrinsic[:3, :3].T @ extrinsic[:3, 3]
+    for name, det in found.items():
+        hiders = [shadow(camera, (o.x, o.y, o.top), det.top) for o in found.values()
+                  if o.top > det.top + 0.005 and np.hypot(o.x - det.x, o.y - det.y) < 0.09]
+        if hiders:
+            det.x, det.y = face_center(faces[name], 2 * BLOCKS[name].half[0], hiders)
     return found
 
 
-def face_center(xy: np.ndarray) -> tuple[float, float]:
+def shadow(camera: np.ndarray, point: tuple[float, float, float], z: float) -> np.ndarray:
+    """Where the camera's ray through ``point`` meets the plane at height ``z`` (x, y): the middle
+    of what a taller block hides of a lower face."""
+    c, p = np.asarray(camera, dtype=float), np.asarray(point, dtype=float)
+    s = (c[2] - z) / max(c[2] - p[2], 1e-6)
+    return (c + (p - c) * s)[:2]
+
+
+def face_center(xy: np.ndarray, side: float | None = None, hiders: list[np.ndarray] = ()) -> tuple[float, float]:
     """The centre of a top face from its points on the table: the middle of their
     minimum-area rectangle (the points crowd the edge nearest the camera, so their median
-    is pulled towards it)."""
+    is pulled towards it).
+
+    With the face's known ``side`` and the ``hiders`` (the :func:`shadow` of each taller block
+    near it on the face's plane): along an axis on which the points span less than the side by
+    :data:`TRUNCATED`, the face is partly hidden — the key behind the door, the door's far rim
+    under the key — at the end nearer a hider; the centre is then taken half a side from the
+    other end, which the camera does see.
+    """
     if len(xy) < 5:
         return float(np.median(xy[:, 0])), float(np.median(xy[:, 1]))
-    (cx, cy), _size, _deg = cv2.minAreaRect((xy * 1000.0).astype(np.float32))
-    return float(cx) / 1000.0, float(cy) / 1000.0
+    (cx, cy), _size, deg = cv2.minAreaRect((xy * 1000.0).astype(np.float32))
+    c0 = np.array([cx, cy]) / 1000.0
+    if side is None or not len(hiders):
+        return float(c0[0]), float(c0[1])
+    a = np.deg2rad(deg)
+    c = c0.copy()
+    for axis in (np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])):
+        t = (xy - c0) @ axis
+        lo, hi = float(t.min()), float(t.max())
+        if hi - lo >= side - TRUNCATED:
+            continue
+        h = min(hiders, key=lambda q: float(np.hypot(*(q - c0))))
+        toward = float((h - c0) @ axis)
+        mid = lo + side / 2 if toward > 0 else hi - side / 2  # the hidden end is the one nearer the hider
+        c = c + axis * (mid - (lo + hi) / 2)
+    return float(c[0]), float(c[1])
 
 
 def face_yaw(xy: np.ndarray) -> float:

@@ -126,6 +126,24 @@ def test_each_skill_on_seeded_scenes(env, seed):
         assert bool(u.evaluate()[pred][0]), f"{skill} did not make {pred} true"
 
 
+def test_no_proposition_flips_while_a_block_is_carried_in_front_of_the_camera(env):
+    """The key, then the key–door stack, carried by the ArmDriver and stopped at five points:
+    every frame with the arm or the held block in view (the segmentation image says) is flagged
+    by the self-filter, and the hold rule keeps every proposition as it was before the carry."""
+    from experiments.keydoor_eval import STOPS, InView, Tally, carry_scene
+    from planners.fetch.motion import ArmKinematics
+
+    tally, rng = Tally(), np.random.default_rng(7)
+    truth = InView(env.unwrapped)
+    for seed, kind in ((31, "key carried"), (32, "stack carried")):
+        env.reset(seed=seed)
+        carry_scene(env, kind, rng, ArmKinematics(env.unwrapped), truth, tally)
+        c = tally.carry[kind]
+        assert c["frames"] == STOPS and c["held"] >= 1 and c["held block visible"] >= 1, dict(c)
+        assert c["flagged"] == STOPS and c["missed"] == 0, dict(c)
+    assert not tally.flips and not tally.wrong
+
+
 def test_a_cancelled_pick_lifts_straight_up_before_it_retreats(env):
     """ArmDriver.retreat from down at the key: first straight up (gripper unchanged), then away."""
     from perception.keydoor import detect
