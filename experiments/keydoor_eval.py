@@ -10,7 +10,7 @@ eleven kinds in turn and prints Markdown (the body of docs/perception.md):
   against ``evaluate()``;
 - *carried scenes* (the key, the key–door stack, the prize): a frame from the look pose is
   perceived, the skill is planned from it (``plan_skill``) and run by the ``ArmDriver``, and
-  the run is stopped at several points between the descent and the release. At each stop the
+  the run is stopped at several points from the arm's approach to its retreat. At each stop the
   head camera's frame goes through the self-filter (``arm_in_view``) and ``Perception``'s
   hold rule; the simulator's segmentation image says whether any pixel of the arm or of the
   held block is really in view (a *miss*: in view, not flagged), and a *flip* is a
@@ -46,7 +46,7 @@ ACTION = {"StackKey": "Action_KeyStacked", "MoveKeyDoorPassive": "Action_KeyDoor
 ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link", "forearm_roll_link",
              "wrist_flex_link", "wrist_roll_link", "gripper_link", "l_gripper_finger_link", "r_gripper_finger_link")
 BORDER = 0.02  # m: a border scene puts a block's centre this close to an edge, inside or out
-STOPS = 5  # frames per carry: one on the descent, the rest between grasp and release
+STOPS = 6  # frames per carry: arm coming into view, descent, three between grasp and release, arm leaving
 LIFTED = 0.01  # m above its resting height: a held block in the air
 
 
@@ -74,6 +74,7 @@ class Tally:
     carry: dict = field(default_factory=dict)  # kind → Counter(frames, in view, held, flagged, missed, …)
     flips: dict = field(default_factory=dict)  # proposition → number of carried frames it flipped in
     wrong: list = field(default_factory=list)  # (kind, proposition, truth, detail) of every disagreement
+    misses: list = field(default_factory=list)  # (kind, stop, arm pixels, held-block pixels, links) of every miss
     times: list = field(default_factory=list)  # ms per perceived frame
 
     def score(self, kind: str, gt: dict[str, bool], props: dict[str, bool], detail: str = "") -> bool:
@@ -115,11 +116,19 @@ class InView:
 
     def pixels(self, held: Sequence[str] = ()) -> tuple[int, int]:
         """(arm pixels, held-block pixels) in the frame last captured."""
-        seg = self.cam.get_obs(rgb=False, depth=False, position=False, segmentation=True)["segmentation"]
-        seg = seg[0, ..., 0].cpu().numpy()
+        seg = self._seg()
         arm = int(np.isin(seg, self.arm).sum())
         blocks = int(np.isin(seg, [self.block[n] for n in held]).sum()) if held else 0
         return arm, blocks
+
+    def links(self) -> str:
+        """The arm links in view in the frame last captured, with their pixel counts."""
+        seg = self._seg()
+        return ", ".join(f"{n} {int((seg == i).sum())}" for n, i in zip(ARM_LINKS, self.arm) if (seg == i).any())
+
+    def _seg(self) -> np.ndarray:
+        seg = self.cam.get_obs(rgb=False, depth=False, position=False, segmentation=True)["segmentation"]
+        return seg[0, ..., 0].cpu().numpy()
 
 
 def _in_image(frame, pts: np.ndarray, margin: float = 3.0) -> bool:
@@ -190,7 +199,6 @@ def _still_scene(env, kind: str, rng: np.random.Generator, kin, view, tally: Tal
         x, y = p["door"][0] + r * np.cos(ang), p["door"][1] + r * np.sin(ang)
         if ACTIVE.contains(x, y, 0.03):
             u.set_block("key", float(x), float(y), 0.0)
-            detail = f"gap {(r - BLOCKS['door'].half[0] - BLOCKS['key'].half[0]) * 1000:.1f} mm"
     elif kind == "passive":
         cx, cy = PASSIVE.center
         u.set_block("door", cx + rng.uniform(-0.06, 0.06), cy - 0.07 + rng.uniform(-0.03, 0.03), float(rng.uniform(-0.5, 0.5)))
@@ -236,6 +244,12 @@ def _still(env, kind: str, rng, kin, truth: InView, view, tally: Tally) -> None:
     if flagged:
         return
     gt = {n: bool(v[0]) for n, v in u.evaluate().items() if n != "success"}
+    if kind == "touching":  # where the blocks came to rest decides, not where they were put
+        from sim.keydoor.layout import BLOCKS
+
+        q = u.block_poses()
+        apart = BLOCKS["key"].half[0] + BLOCKS["door"].half[0] + 0.005
+        detail = f"centres {np.hypot(*(q['key'][:2] - q['door'][:2])) * 1000:.1f} mm apart (apart: > {apart * 1000:.0f})"
     ok = tally.score(kind, gt, _perceive(Perception(), f, False, tally), detail)
     if kind.startswith("border"):
         b = tally.border.setdefault(detail.split()[1], Counter())
@@ -244,7 +258,8 @@ def _still(env, kind: str, rng, kin, truth: InView, view, tally: Tally) -> None:
 
 
 def carry_scene(env, kind: str, rng, kin, truth: InView, tally: Tally) -> None:
-    """One carry stopped at :data:`STOPS` points: self-filter misses and hold-rule flips."""
+    """One carry stopped at :data:`STOPS` points: self-filter misses and hold-rule flips (a flip
+    counts up to the release; after it the scene has changed)."""
     from perception.keydoor import PROPOSITIONS, Perception
     from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN
     from planners.fetch.planner import ArmDriver
@@ -278,25 +293,26 @@ def carry_scene(env, kind: str, rng, kin, truth: InView, tally: Tally) -> None:
     close = grips.index(GRIPPER_CLOSED)
     release = close + grips[close:].index(GRIPPER_OPEN)
     descent = plan.waypoints[0].steps  # the approach ends above the object; the descent follows
-    stops = sorted({int(rng.integers(descent, close))} | set(int(s) for s in rng.choice(
-        np.arange(close, release), STOPS - 1, replace=False)))
-    # The approach from the look pose to above the object is not measured: jump the arm there.
-    arm0 = driver.queue[descent - 1][0]
+    start = descent // 2  # the first half of the approach is not measured: the arm jumps there
+    stops = sorted({int(rng.integers(start, descent)), int(rng.integers(descent, close)),
+                    int(rng.integers(release, len(driver.queue)))}
+                   | set(int(s) for s in rng.choice(np.arange(close, release), STOPS - 3, replace=False)))
+    arm0 = driver.queue[start - 1][0]
     _set_arm(u, kin, arm0)
-    driver.step_index = descent
+    driver.step_index = start
     driver.target = np.asarray(arm0, dtype=float)
     rest = {n: float(u.block_poses()[n][2]) for n in HELD[skill]}
     for s in stops:
-        while driver.busy and driver.step_index < s and driver.owner is not None:
+        while driver.busy and driver.step_index < s and driver.grasp_failed_by is None:
             arm, g = driver.next()
             env.step(np.r_[arm, g, kd.HEAD_PAN, kd.HEAD_TILT, kd.TORSO, 0.0, 0.0].astype(np.float32))
-        if driver.owner is None:  # the grasp check let go: this carry is over
+        if driver.grasp_failed_by is not None:  # the grasp check let go: this carry is over
             c["grasp missed"] += 1
             return
         f = u.capture_head()
         flagged = bool(u.arm_in_view(f))
         poses = u.block_poses()
-        held = [n for n in HELD[skill] if poses[n][2] > rest[n] + LIFTED]
+        held = [n for n in HELD[skill] if poses[n][2] > rest[n] + LIFTED] if s < release else []  # after it: let go
         arm_px, held_px = truth.pixels(held)
         props = _perceive(perception, f, flagged, tally)
         c["frames"] += 1
@@ -304,15 +320,20 @@ def carry_scene(env, kind: str, rng, kin, truth: InView, tally: Tally) -> None:
         c["arm visible"] += arm_px > 0
         c["held block visible"] += held_px > 0
         c["flagged"] += flagged
-        c["missed"] += (arm_px > 0 or held_px > 0) and not flagged
+        if (arm_px > 0 or held_px > 0) and not flagged:
+            c["missed"] += 1
+            phase = ("approach" if s < descent else "descent" if s < close else "carry" if s < release else "leaving")
+            tally.misses.append((kind, f"{phase} step {s}", arm_px, held_px, truth.links()))
         c["flagged, nothing visible"] += flagged and arm_px == 0 and held_px == 0
-        for p in PROPOSITIONS:
-            if props[p] != before[p]:
-                tally.flips[p] = tally.flips.get(p, 0) + 1
-        c["frames with a flip"] += any(props[p] != before[p] for p in PROPOSITIONS)
+        if s < release:
+            c["before the release"] += 1
+            for p in PROPOSITIONS:
+                if props[p] != before[p]:
+                    tally.flips[p] = tally.flips.get(p, 0) + 1
+            c["frames with a flip"] += any(props[p] != before[p] for p in PROPOSITIONS)
         if not flagged:
             c["usable"] += 1
-            tally.score(kind + " (stopped mid-carry)",
+            tally.score(kind + (" (up to the release)" if s < release else " (arm leaving)"),
                         {n: bool(v[0]) for n, v in u.evaluate().items() if n != "success"}, props, f"step {s}")
 
 
@@ -447,30 +468,37 @@ def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int
     if t.carry:
         frames = sum(c["frames"] for c in t.carry.values())
         missed = sum(c["missed"] for c in t.carry.values())
+        carried = sum(c["before the release"] for c in t.carry.values())
         lines += [
             "",
             "## The self-filter and the hold rule while a block is carried",
             "",
-            f"Each carried scene is stopped at {STOPS} points: one on the descent to the object, the others between",
-            "the grasp and the release (the block in the gripper in front of the camera). *Visible*: the",
-            "simulator's segmentation image has at least one pixel of the arm, or of the held block, in the",
-            "frame; *missed*: visible but not flagged; a *flip*: a proposition that differs from its value",
-            "in the frame from the look pose before the carry.",
+            f"Each carried scene is planned from the frame at the look pose and run by the `ArmDriver`; it is",
+            f"stopped at {STOPS} points: the arm coming into view (the second half of its approach), the",
+            "descent to the object, three points between the grasp and the release (the block in the gripper",
+            "in front of the camera) and the arm leaving after the release. *Visible*: the simulator's",
+            "segmentation image has at least one pixel of the arm, or of the lifted block, in the frame;",
+            "*missed*: visible but not flagged by the self-filter; a *flip*: a proposition that `Perception`",
+            "(with its hold rule) gives differently from the look-pose frame before the carry, counted on",
+            "the frames up to the release.",
             "",
             "| carried | scenes | no plan | grasp missed | frames | block in the air | arm visible | held block visible "
-            "| flagged | missed | flagged, nothing visible | frames with a flip |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| flagged | missed | flagged, nothing visible | frames up to the release | with a flip |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for k, c in t.carry.items():
             lines.append(f"| {k} | {c['scenes']} | {c['no plan']} | {c['grasp missed']} | {c['frames']} | {c['held']} | "
                          f"{c['arm visible']} | {c['held block visible']} | {c['flagged']} | {c['missed']} | "
-                         f"{c['flagged, nothing visible']} | {c['frames with a flip']} |")
+                         f"{c['flagged, nothing visible']} | {c['before the release']} | {c['frames with a flip']} |")
         lo, hi = wilson(missed, frames)
-        lines += ["", f"Misses: {missed} of {frames} carried frames (95 % interval {lo:.2%} – {hi:.2%}).", "",
-                  "| proposition | carried frames | flips | no flip [95 %] |", "|---|---:|---:|---:|"]
+        lines += ["", f"Self-filter misses: {missed} of {frames} frames (95 % interval {lo:.2%} – {hi:.2%}).", "",
+                  "| proposition | frames up to the release | flips | held unchanged [95 %] |", "|---|---:|---:|---:|"]
         for p in PROPOSITIONS:
             f = t.flips.get(p, 0)
-            lines.append(f"| {p} | {frames} | {f} | {_pct(frames - f, frames)} |")
+            lines.append(f"| {p} | {carried} | {f} | {_pct(carried - f, carried)} |")
+    if t.misses:
+        lines += ["", "Every miss (scene kind, stop, arm pixels, held-block pixels, the links in view):", ""]
+        lines += [f"- {k}, {stop}: {a} arm px, {b} block px ({links})" for k, stop, a, b, links in t.misses]
     if t.wrong:
         lines += ["", "Every disagreement (scene kind, proposition, ground truth, detail):", ""]
         lines += [f"- {k}: {p} (truth {gt}) {d}".rstrip() for k, p, gt, d in t.wrong]
