@@ -77,6 +77,18 @@ class Tally:
     misses: list = field(default_factory=list)  # (kind, stop, arm pixels, held-block pixels, links) of every miss
     times: list = field(default_factory=list)  # ms per perceived frame
 
+    def merge(self, other: Tally) -> None:
+        """Add ``other``'s counts (a worker's share of the scenes) to these."""
+        for name in ("conf", "kinds", "border", "carry"):
+            mine = getattr(self, name)
+            for k, c in getattr(other, name).items():
+                mine.setdefault(k, Counter()).update(c)
+        for p, n in other.flips.items():
+            self.flips[p] = self.flips.get(p, 0) + n
+        self.wrong += other.wrong
+        self.misses += other.misses
+        self.times += other.times
+
     def score(self, kind: str, gt: dict[str, bool], props: dict[str, bool], detail: str = "") -> bool:
         """One usable frame against the ground truth; True when every proposition agrees."""
         from perception.keydoor import PROPOSITIONS
@@ -346,17 +358,18 @@ def _set_arm(u, kin, arm: np.ndarray) -> None:
     u.agent.robot.set_qpos(qpos)
 
 
-def measure(env, scenes: int, kinds: Sequence[str] = KINDS, seed: int = 1000) -> Tally:
-    """``scenes`` seeded scenes, ``kinds`` in turn."""
+def measure(env, scenes: int, kinds: Sequence[str] = KINDS, seed: int = 1000, first: int = 0) -> Tally:
+    """Scenes ``first`` … ``first + scenes − 1`` of the seeded sequence, ``kinds`` in turn (scene i
+    is of kind ``kinds[i % len(kinds)]`` and resets the env with ``seed + i``)."""
     from planners.fetch.motion import ArmKinematics
 
     tally = Tally()
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([seed, first])
     env.reset(seed=seed)
     _settle(env)
     view = env.unwrapped.capture_head()  # the camera's calibration (its pose is fixed)
     truth = InView(env.unwrapped)
-    for i in range(scenes):
+    for n, i in enumerate(range(first, first + scenes), 1):
         env.reset(seed=seed + i)
         kin = ArmKinematics(env.unwrapped)
         kind = kinds[i % len(kinds)]
@@ -364,9 +377,20 @@ def measure(env, scenes: int, kinds: Sequence[str] = KINDS, seed: int = 1000) ->
             carry_scene(env, kind, rng, kin, truth, tally)
         else:
             _still(env, kind, rng, kin, truth, view, tally)
-        if (i + 1) % 50 == 0:
-            sys.stderr.write(f"  {i + 1}/{scenes} scenes\n")
+        if n % 50 == 0:
+            sys.stderr.write(f"  scenes {first}…: {n}/{scenes}\n")
     return tally
+
+
+def _job(scenes: int, kinds: Sequence[str], first: int) -> Tally:
+    """One worker process of ``--jobs``: its own env, its share of the scenes."""
+    from experiments.keydoor_trial import make_env
+
+    env = make_env()
+    try:
+        return measure(env, scenes, kinds, first=first)
+    finally:
+        env.close()
 
 
 def skill_success(env, runs: int, seed: int = 5000) -> dict[str, Counter]:
@@ -529,19 +553,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skills", type=int, default=50, help="runs of each skill (0: none; default 50)")
     ap.add_argument("--kinds", default=",".join(KINDS), help="comma-separated scene kinds (default: all): "
                     + ", ".join(KINDS))
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes for the scenes, each with its own "
+                    "simulator (default 1); the scenes and their seeds do not depend on it")
     a = ap.parse_args(argv)
     kinds = [k.strip() for k in a.kinds.split(",") if k.strip()]
     bad = [k for k in kinds if k not in KINDS]
-    if bad or not kinds or a.scenes < 0 or a.skills < 0:
+    if bad or not kinds or a.scenes < 0 or a.skills < 0 or a.jobs < 1:
         ap.error(f"--kinds: some of {', '.join(KINDS)}" + (f" (not {', '.join(bad)})" if bad else "")
-                 if bad or not kinds else "--scenes and --skills must be ≥ 0")
+                 if bad or not kinds else "--scenes and --skills must be ≥ 0, --jobs ≥ 1")
     from experiments.keydoor_trial import make_env
 
     t = time.time()
-    env = make_env()
-    tally = measure(env, a.scenes, kinds)
+    if a.jobs > 1 and a.scenes:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        cuts = np.linspace(0, a.scenes, a.jobs + 1).round().astype(int)
+        tally = Tally()
+        with ProcessPoolExecutor(a.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for part in pool.map(_job, np.diff(cuts).tolist(), [kinds] * a.jobs, cuts[:-1].tolist()):
+                tally.merge(part)
+        env = make_env() if a.skills else None
+    else:
+        env = make_env()
+        tally = measure(env, a.scenes, kinds)
     skills = skill_success(env, a.skills) if a.skills else None
-    cmd = f"python -m experiments.keydoor_eval --scenes {a.scenes} --skills {a.skills}"
+    cmd = f"python -m experiments.keydoor_eval --scenes {a.scenes} --skills {a.skills}" + \
+        (f" --jobs {a.jobs}" if a.jobs > 1 else "")
     if tuple(kinds) != KINDS:
         cmd += f" --kinds '{','.join(kinds)}'"
     sys.stdout.write(markdown(tally, skills, a.scenes, a.skills, cmd, time.time() - t, kinds))
