@@ -192,14 +192,25 @@ class FetchKeyDoorEnv(BaseEnv):
                   "wrist_flex_link", "wrist_roll_link", "gripper_link", "l_gripper_finger_link", "r_gripper_finger_link")
 
     def arm_in_view(self, frame: Frame, margin: int = 100) -> bool:
-        """True when the robot's own arm is in (or at the edge of) the head camera's view.
+        """True when the robot's own arm is in (or at the edge of) the head camera's view, or
+        when its gripper holds something: the self-filter (frames it flags are not used).
 
-        Robot self-knowledge (joint state and camera calibration), not ground truth of the
-        scene: the arm's link chain is sampled and projected into the image; a point within
-        ``margin`` pixels of the image counts, because the arm's bulk reaches well beyond its
-        link axes (a real robot's self-filter would use the URDF's meshes).
+        Robot self-knowledge (joint state, drive targets and camera calibration), not ground
+        truth of the scene: the arm's link chain is sampled and projected into the image; a
+        point within ``margin`` pixels of the image counts, because the arm's bulk reaches well
+        beyond its link axes (a real robot's self-filter would use the URDF's meshes). A gripper
+        commanded closed whose fingers stay apart holds an object, and a frame taken then shows
+        the table without it even when the arm is out of view (a carry may swing the arm and the
+        block outside the image): the frame cannot say where the blocks are.
         """
-        links = self.agent.robot.links_map
+        robot = self.agent.robot
+        names = [j.name for j in robot.get_active_joints()]
+        fingers = [names.index(n) for n in ("l_gripper_finger_joint", "r_gripper_finger_joint")]
+        opening = float(robot.get_qpos()[0, fingers].mean())
+        closing = float(robot.get_drive_targets()[0, fingers].mean()) < opening - 0.002
+        if closing and opening > 0.004:
+            return True
+        links = robot.links_map
         pts = np.array([links[n].pose.p[0].cpu().numpy() for n in self._ARM_LINKS])
         chain = np.concatenate([pts[i] + (pts[i + 1] - pts[i]) * a[:, None]
                                 for i in range(len(pts) - 1) for a in [np.linspace(0, 1, 10)]])
