@@ -113,3 +113,18 @@ def test_the_border_sampler_covers_both_sides_of_every_edge():
             assert ACTIVE.contains(x, y) is (d > 0)
         seen.add((edge, d > 0))
     assert len(seen) == 8
+
+
+def test_the_workers_tallies_add_up():
+    """keydoor_eval --jobs: a worker's counts, flips and disagreements are added, not replaced."""
+    from experiments.keydoor_eval import Tally
+
+    truth = dict.fromkeys(PROPOSITIONS, False)
+    a, b = Tally(), Tally()
+    assert a.score("as placed", truth, dict(truth))
+    assert not b.score("as placed", truth, {**truth, "PrizeVisible": True}, "prize at the edge")
+    b.flips["IsKeyDoor"] = 2
+    a.merge(b)
+    assert a.kinds["as placed"] == {"frames": 2, "all right": 1}
+    assert a.conf["PrizeVisible"][(False, True)] == 1 and a.conf["PrizeVisible"][(False, False)] == 1
+    assert a.flips == {"IsKeyDoor": 2} and a.wrong == [("as placed", "PrizeVisible", False, "prize at the edge")]
