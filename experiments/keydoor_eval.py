@@ -471,7 +471,8 @@ def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int
         lines.append(f"| {p} | {c[(True, True)]} | {c[(True, False)]} | {c[(False, True)]} | {c[(False, False)]} | "
                      f"{_pct(c[(True, True)] + c[(False, False)], n)} |")
     lines += ["", "Per kind of scene (usable frames where every proposition was right; a carried scene's",
-              "usable frame is the one from the look pose before the carry):", "",
+              "usable frame is the one from the look pose before the carry; the rows in brackets are the",
+              "frames of the carries that the self-filter passed):", "",
               "| scene kind | scenes | flagged | arm visible, not flagged | usable frames | all propositions right [95 %] |",
               "|---|---:|---:|---:|---:|---:|"]
     for k in list(kinds) + [k for k in t.kinds if k not in kinds]:
