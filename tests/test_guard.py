@@ -149,12 +149,13 @@ def test_fuzzer_counts_failures_on_satisfying_traces():
 
 
 @pytest.mark.chaos  # deselected unless LTLFBT_CHAOS=1 (tests/conftest.py; make chaos)
-def test_chaos_whole_grammar_no_violation_in_ten_to_the_five_episodes():
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_chaos_whole_grammar_no_violation_in_ten_to_the_five_episodes(construction):
     """≥ 10⁵ episodes over random missions (general-form tasks, every world): nothing refused, 0 violations."""
     assert os.environ.get("LTLFBT_CHAOS") == "1"
     total = 0
     for world, k in (("random", 1200), ("fair", 400), ("slow", 400)):
-        rep = fuzz_random(k, 50, "sound", seed=1616, general=0.5, world=world)
+        rep = fuzz_random(k, 50, construction, seed=1616, general=0.5, world=world)
         assert rep.refused == 0 and rep.monitored > 0
         assert rep.violations == [], rep.violations[:1]
         total += rep.episodes
