@@ -384,7 +384,7 @@ def measure(env, scenes: int, kinds: Sequence[str] = KINDS, seed: int = 1000, fi
 
 def _job(scenes: int, kinds: Sequence[str], first: int) -> Tally:
     """One worker process of ``--jobs``: its own env, its share of the scenes."""
-    from experiments.keydoor_trial import make_env
+    from sim.keydoor.env import make_env
 
     env = make_env()
     try:

@@ -142,9 +142,9 @@ class _BaselineVideo:
     """The head camera with detections beside the chain's state (the ticker's video, text panel)."""
 
     def __init__(self, session, keys: Keys, path: Path, _tree) -> None:
-        from .ticker import _VideoTap
+        from .ticker import VideoTap
 
-        self.tap = _VideoTap(session, keys, path, _tree)
+        self.tap = VideoTap(session, keys, path, _tree)
 
     def draw(self, runner: IfElseRunner, tick: int, stale: list[str]) -> None:
         if not self.tap.read():

@@ -59,16 +59,15 @@ class SimTime:
     wall: Callable[[], float] = time.monotonic
     t: float | None = None
     step: int = -1
-    speed: float | None = None
     advanced_at: float = field(default=0.0)
 
-    def update(self, t: float, step: int, speed: float | None = None) -> None:
+    def update(self, t: float, step: int) -> None:
         """A clock message: times only go forward (an older message is ignored), except
         after a reset of the sim (``step`` back at 0 or below the last)."""
         if self.t is None or t > self.t or step < self.step:
             if self.t is None or t != self.t:
                 self.advanced_at = self.wall()
-            self.t, self.step, self.speed = float(t), int(step), speed
+            self.t, self.step = float(t), int(step)
 
     def now(self) -> float | None:
         return self.t
@@ -94,7 +93,7 @@ class SimClock:
         if s is not None:
             msg = self.rejects.decode("clock", s.payload, "clock")
             if msg is not None:
-                self.state.update(msg["t"], msg["step"], msg.get("speed"))
+                self.state.update(msg["t"], msg["step"])
 
     def now(self) -> float | None:
         self.poll()

@@ -30,10 +30,10 @@ class KeydoorSim:
     """The sim's work without Zenoh: the env, the held joint command, control requests and the
     messages of one step (what the main loop publishes)."""
 
-    def __init__(self, env, seed: int, speed: float | None) -> None:
+    def __init__(self, env, seed: int) -> None:
         from sim.keydoor import env as kd
 
-        self.env, self.u, self.seed, self.speed = env, env.unwrapped, seed, speed
+        self.env, self.u, self.seed = env, env.unwrapped, seed
         self.clear = np.array(kd.ARM_CLEAR, dtype=float)
         self.arm, self.gripper = self.clear.copy(), 1.0
         self.step, self.frames = 0, 0
@@ -106,7 +106,7 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
     log = setup_logging("sim")
     zenoh.init_log_from_env_or("error")
     keys, stop, rejects = Keys(ns), Stop(), Rejects(log)
-    sim = KeydoorSim(make_env(), seed, speed)
+    sim = KeydoorSim(make_env(), seed)
     with zenoh.open(conf) as session:
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))

@@ -48,7 +48,7 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
         io = MissionIO(session, keys, "ticker", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS, hold=hold), log, outdir)
         io.status_extra = lambda: {"construction": tree.construction, "notes": tree.notes()}
         runner = TreeRunner(tree, io.remote_planners([a.name for a in tree.actions], defer=True))
-        vid = _VideoTap(session, keys, outdir / "video.mp4", tree) if video and outdir else None
+        vid = VideoTap(session, keys, outdir / "video.mp4", tree) if video and outdir else None
         try:
             result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
                             on_tick=(lambda r: vid.add(tree, r.stale)) if vid else (lambda _r: None),
@@ -70,7 +70,7 @@ def _wake_on_props(session, keys: Keys) -> threading.Event:
     return wake
 
 
-class _VideoTap:
+class VideoTap:
     """The head camera beside the tree's live statuses (perception.video.VideoWriter)."""
 
     def __init__(self, session, keys: Keys, path: Path, tree) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from perception.keydoor import Detection
-from planners.fetch.skills import OPEN_HALF, finger_room, grasp_yaw, skill_targets
+from planners.fetch.skills import OPEN_HALF, finger_room, grasp_yaws, skill_targets
 from sim.keydoor.layout import BLOCKS
 
 
@@ -23,7 +23,7 @@ def test_fingers_come_down_beside_a_neighbour_not_on_it():
     key, door = det("key", -0.53, -0.06), det("door", -0.53, -0.119)
     obstacles = [(door.x, door.y, 0.042)]
     assert finger_room(key.x, key.y, 0.0, obstacles) < 0  # yaw 0 closes along y: a finger on the door
-    yaw = grasp_yaw(key, obstacles, box=True)
+    yaw = grasp_yaws(key, obstacles, box=True)[0]
     assert abs(closing_axis(yaw) @ np.array([0.0, 1.0])) < 0.1
     assert finger_room(key.x, key.y, yaw, obstacles) > 0.01
 
@@ -31,7 +31,7 @@ def test_fingers_come_down_beside_a_neighbour_not_on_it():
 def test_a_box_is_grasped_square_to_its_faces():
     """The gripper yaw is the block's yaw or a quarter turn from it, never across its diagonal."""
     k = det("key", -0.45, 0.0, yaw=0.3)
-    yaw = grasp_yaw(k, [], box=True)
+    yaw = grasp_yaws(k, [], box=True)[0]
     d = (yaw - 0.3) % (np.pi / 2)
     assert min(d, np.pi / 2 - d) < 1e-9
 

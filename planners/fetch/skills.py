@@ -17,7 +17,7 @@ from sim.keydoor.layout import BLOCKS, PASSIVE, TABLE_Z
 
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, down_pose
 
-__all__ = ["SKILLS", "Place", "Plan", "SkillError", "Targets", "finger_room", "grasp_yaw", "grasp_yaws", "plan_pick_place", "plan_skill",
+__all__ = ["SKILLS", "Place", "Plan", "SkillError", "Targets", "finger_room", "grasp_yaws", "plan_pick_place", "plan_skill",
            "skill_targets"]
 
 HOVER = 0.18  # gripper height above the table while carrying
@@ -140,11 +140,6 @@ def grasp_yaws(target, obstacles: list[tuple[float, float, float]], box: bool) -
     cands = [target.yaw, target.yaw + np.pi / 2] if box else list(np.linspace(-np.pi / 2, np.pi / 2, 12, endpoint=False))
     cands = [_fold(c) for c in cands]
     return sorted(cands, key=lambda c: (-round(finger_room(target.x, target.y, c, obstacles), 3), abs(c)))
-
-
-def grasp_yaw(target, obstacles: list[tuple[float, float, float]], box: bool) -> float:
-    """The best of :func:`grasp_yaws`."""
-    return grasp_yaws(target, obstacles, box)[0]
 
 
 def _footprint(d, name: str) -> tuple[float, float, float]:
