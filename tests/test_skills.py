@@ -148,6 +148,28 @@ def test_a_missed_grasp_looks_again_and_re_plans_then_reports_an_error(monkeypat
         if attempt == 2:
             assert d.runs == ["Action_KeyStacked"] * 2 and not errors
     assert "KeyStacked still not seen" in errors["Action_KeyStacked"]  # retries=1: two attempts, then NoErr false
+    assert p.error == errors["Action_KeyStacked"]  # what the if-else baseline ends the skill on
+
+
+def test_the_baseline_ends_a_skill_when_its_in_process_planner_reports_an_error(monkeypatch):
+    """The one-process baseline moves on at the planner's error, not only at T_TaskMax (it waited
+    1000 ticks on every failed skill before SkillPlanner had ``error``)."""
+    import planners.fetch.planner as fp
+    from planners.baseline_keydoor import IfElseRunner
+
+    monkeypatch.setattr(fp, "plan_skill", lambda kin, skill, seen, clear: (fp.Plan([], 0), skill_targets(skill, seen)[0]))
+    t = [0.0]
+    d, errors = _Driver(), {}
+    planners = {a: fp.SkillPlanner(a, d, lambda: fp.View({}, t[0]), errors, lambda: t[0], retries=0)
+                for a in ("Action_KeyStacked", "Action_KeyDoorPassive", "Action_PrizePassive")}  # nothing seen: no plan
+    chain = IfElseRunner(planners, t_task_max=1000)
+    state = dict.fromkeys(("KeyStacked", "KeyDoorPassive", "PrizePassive"), False)
+    for _ in range(40):
+        d.busy, d.at_clear = False, True
+        chain.tick(state)
+        t[0] += 0.5
+    first = chain.runs[0]
+    assert first.skill == "StackKey" and first.how == "error" and first.ended < 40
 
 
 def test_a_fresh_view_that_shows_the_postcondition_plans_nothing(monkeypatch):

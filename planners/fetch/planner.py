@@ -214,6 +214,12 @@ class SkillPlanner:
         self.look_from: float | None = None  # sim time the arm was seen resting at the look pose
         self.goal: Goal | None = None
 
+    @property
+    def error(self) -> str:
+        """The error this planner reports for its goal ("" while NoErr holds), as a
+        RemotePlanner's ``error``: the if-else baseline ends a skill on it."""
+        return self.errors.get(self.action, "")
+
     def _say(self, msg: str) -> None:
         self.log(f"{self.skill}: {msg}")
 
