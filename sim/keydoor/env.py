@@ -49,7 +49,7 @@ HEAD_CAMERA = "fetch_head"
 # the side so that it leaves the head camera's view of both regions clear.
 TORSO = 0.30
 HEAD_TILT = 0.80
-HEAD_PAN = 0.30
+HEAD_PAN = 0.20  # both regions whole in the image, with the head perturbed ±3° (docs/perception.md)
 
 
 @dataclass(slots=True)
