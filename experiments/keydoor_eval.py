@@ -382,13 +382,13 @@ def measure(env, scenes: int, kinds: Sequence[str] = KINDS, seed: int = 1000, fi
     return tally
 
 
-def _job(scenes: int, kinds: Sequence[str], first: int) -> Tally:
+def _job(scenes: int, kinds: Sequence[str], first: int, seed: int = 1000) -> Tally:
     """One worker process of ``--jobs``: its own env, its share of the scenes."""
     from sim.keydoor.env import make_env
 
     env = make_env()
     try:
-        return measure(env, scenes, kinds, first=first)
+        return measure(env, scenes, kinds, seed=seed, first=first)
     finally:
         env.close()
 
@@ -554,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skills", type=int, default=50, help="runs of each skill (0: none; default 50)")
     ap.add_argument("--kinds", default=",".join(KINDS), help="comma-separated scene kinds (default: all): "
                     + ", ".join(KINDS))
+    ap.add_argument("--seed", type=int, default=1000, help="scene i resets with seed SEED + i (default 1000; "
+                    "another seed is another scene sequence, for a measurement on scenes nothing was tuned on)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for the scenes, each with its own "
                     "simulator (default 1); the scenes and their seeds do not depend on it")
     a = ap.parse_args(argv)
@@ -572,14 +574,15 @@ def main(argv: list[str] | None = None) -> int:
         cuts = np.linspace(0, a.scenes, a.jobs + 1).round().astype(int)
         tally = Tally()
         with ProcessPoolExecutor(a.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for part in pool.map(_job, np.diff(cuts).tolist(), [kinds] * a.jobs, cuts[:-1].tolist()):
+            for part in pool.map(_job, np.diff(cuts).tolist(), [kinds] * a.jobs, cuts[:-1].tolist(), [a.seed] * a.jobs):
                 tally.merge(part)
         env = make_env() if a.skills else None
     else:
         env = make_env()
-        tally = measure(env, a.scenes, kinds)
+        tally = measure(env, a.scenes, kinds, seed=a.seed)
     skills = skill_success(env, a.skills) if a.skills else None
     cmd = f"python -m experiments.keydoor_eval --scenes {a.scenes} --skills {a.skills}" + \
+        (f" --seed {a.seed}" if a.seed != 1000 else "") + \
         (f" --jobs {a.jobs}" if a.jobs > 1 else "")
     if tuple(kinds) != KINDS:
         cmd += f" --kinds '{','.join(kinds)}'"
