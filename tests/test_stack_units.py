@@ -174,7 +174,8 @@ def test_grid_planners_reach_the_goals():
 
 
 def test_a_goal_started_and_halted_in_one_tick_never_reaches_the_wire():
-    """RemotePlanner(defer=True): flush() after the tick drops a start cancelled in the same tick."""
+    """RemotePlanner(defer=True) on a live session: flush() after the tick drops a start cancelled in the
+    same tick (the policy alone: tests/test_goal_policy.py)."""
     import zenoh
 
     from bt_engine.planning import Goal
@@ -185,17 +186,17 @@ def test_a_goal_started_and_halted_in_one_tick_never_reaches_the_wire():
     with zenoh.open(conf) as session:
         sent: list[str] = []
         rp = RemotePlanner(session, Keys("ltlfbt/unit"), "Action_a", defer=True, on_send=lambda op, _g: sent.append(op))
-        rp.alive.add("ltlfbt/unit/@alive/planner/Action_a/p")  # as if a planner's token were seen
+        rp.policy.token("ltlfbt/unit/@alive/planner/Action_a/p", True)  # as if a planner's token were seen
         rp.start(Goal("Action_a", "", "", goal_id=1), {})
         rp.poll({})
         rp.cancel()
         assert sent == []  # nothing inside the tick
         rp.flush()
-        assert sent == [] and rp.sends == 0  # started and halted in one tick: nothing at all
+        assert sent == [] and rp.policy.sends == 0  # started and halted in one tick: nothing at all
         rp.start(Goal("Action_a", "", "", goal_id=2), {})
         rp.poll({})
         rp.flush()
-        assert sent == ["start"] and rp.sends == 1
+        assert sent == ["start"] and rp.policy.sends == 1
         rp.cancel()
         rp.flush()
         assert sent == ["start", "cancel"]  # a goal the planner knows of is cancelled
