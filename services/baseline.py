@@ -35,9 +35,10 @@ from pathlib import Path
 
 from planners.baseline_keydoor import IfElseRunner
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .common import Service, config_from_args
 from .keys import Keys
-from .state import DEFAULT_BOUNDS, PropStore, parse_bounds
+from .mission import MissionIO, add_mission_arguments, load_for_service, mission_options
+from .state import DEFAULT_BOUNDS, PropStore
 
 __all__ = ["BaselineRunner", "main"]
 
@@ -82,69 +83,60 @@ class BaselineRunner:
     def time_out(self) -> None:
         self.chain.stop("time limit")
 
+    def stop_actions(self) -> None:
+        """Cancel the goal still out there (the skill the chain is on)."""
+        if self.chain.current is not None:
+            self.chain.planners[self.chain.current.action].cancel()
+
 
 def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = None,
          wait_for: tuple[str, ...] = ("perception", "planner"), bounds: dict[str, float] | None = None,
          wait_timeout: float = 300.0, video: bool = False, max_ticks: int | None = None,
          linger: float = 1.0, settle: int = 2, retries: int = 0) -> int:
-    import zenoh
-
-    from .mission import MissionIO, open_trace
-
-    log = setup_logging("baseline")
-    zenoh.init_log_from_env_or("error")
-    keys, stop = Keys(ns), Stop()
-    m, why = _load(mission)
-    if m is None:
-        log.error("%s", why)
+    svc = Service("baseline", ns)
+    if (m := _load(mission, svc.log)) is None:
         return 2
-    outdir = Path(out) if out else None
-    sink = open_trace(outdir, log)
-    rc = 3
-    with zenoh.open(conf) as session:
-        io = MissionIO(session, keys, "baseline", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS), log, outdir)
-        remotes = io.remote_planners([t.action for t in m.tasks])
-        runner = BaselineRunner(IfElseRunner.for_mission(m, remotes, settle=settle, retries=retries), sink)
-        vid = _BaselineVideo(session, keys, outdir / "video.mp4", None) if video and outdir else None
-        try:
-            result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
-                            on_tick=(lambda r: vid.draw(runner.chain, runner.ticks, r.stale)) if vid else (lambda _r: None))
-            if result is not None:
-                for r in runner.chain.runs:
-                    log.info("  %s (%s) ticks %s-%s: %s%s", r.skill, r.action, r.started, r.ended, r.how,
-                             f" ({r.error})" if r.error else "")
-                rc = io.finish(result, linger, stop, mode="baseline", steps=[asdict(r) for r in runner.chain.runs])
-        finally:
-            if runner.chain.current is not None:
-                remotes[runner.chain.current.action].cancel()
-            io.close(vid, sink)
-    return rc
+    store = PropStore(m.formula, bounds or DEFAULT_BOUNDS)
+    with svc.session(conf) as session, MissionIO(session, svc.keys, "baseline", m, store, svc.log,
+                                                  Path(out) if out else None) as io:
+        chain = IfElseRunner.for_mission(m, io.remote_planners([t.action for t in m.tasks]), settle=settle,
+                                         retries=retries)
+        runner = BaselineRunner(chain, io.sink)
+        vid = io.own(_BaselineVideo(session, svc.keys, io.outdir / "video.mp4")) if video and io.outdir else None
+        return io.execute(runner, period, max_ticks or m.time_limit, svc.stop, wait_for, wait_timeout, linger,
+                          halt=runner.stop_actions, summary=lambda: _summary(chain, svc.log),
+                          on_tick=(lambda r: vid.draw(chain, runner.ticks, r.stale)) if vid else None)
 
 
-def _load(mission: str):
-    """(the mission, None), or (None, why the baseline cannot run it)."""
-    from bt_engine import load_mission
-    from bt_engine.errors import LtlfbtError
+def _summary(chain: IfElseRunner, log) -> dict:
+    """What each skill did: logged, and summary.json's ``mode`` and ``steps``."""
+    for r in chain.runs:
+        log.info("  %s (%s) ticks %s-%s: %s%s", r.skill, r.action, r.started, r.ended, r.how,
+                 f" ({r.error})" if r.error else "")
+    return {"mode": "baseline", "steps": [asdict(r) for r in chain.runs]}
+
+
+def _load(mission: str, log):
+    """The mission, or None after logging why the baseline cannot run it."""
     from planners.baseline_keydoor import STEPS
 
-    try:
-        m = load_mission(mission)
-    except (LtlfbtError, OSError) as exc:
-        return None, f"cannot load the mission: {exc}"
+    if (m := load_for_service(mission, log)) is None:
+        return None
     actions = {t.action for t in m.tasks}
     if actions != {a for a, _s, _p in STEPS}:
-        return None, (f"the if-else baseline knows the key-door actions {', '.join(a for a, _s, _p in STEPS)}; "
-                      f"the mission {m.name} has {', '.join(sorted(actions)) or 'none'}")
-    return m, None
+        log.error("the if-else baseline knows the key-door actions %s; the mission %s has %s",
+                  ", ".join(a for a, _s, _p in STEPS), m.name, ", ".join(sorted(actions)) or "none")
+        return None
+    return m
 
 
 class _BaselineVideo:
     """The head camera with detections beside the chain's state (the ticker's video, text panel)."""
 
-    def __init__(self, session, keys: Keys, path: Path, _tree) -> None:
+    def __init__(self, session, keys: Keys, path: Path) -> None:
         from .ticker import VideoTap
 
-        self.tap = VideoTap(session, keys, path, _tree)
+        self.tap = VideoTap(session, keys, path)
 
     def draw(self, runner: IfElseRunner, tick: int, stale: list[str]) -> None:
         if not self.tap.read():
@@ -158,23 +150,12 @@ class _BaselineVideo:
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_config_arguments(ap)
-    ap.add_argument("mission", help="mission file (missions/keydoor.toml)")
-    ap.add_argument("--period", type=float, default=0.5, help="tick period in sim seconds (default 0.5)")
-    ap.add_argument("--out", help="directory for trace.jsonl and summary.json")
-    ap.add_argument("--wait-for", default="perception,planner", help="sources to hear from before the first tick")
-    ap.add_argument("--stale", default="perception=3,planner=10", help="staleness bound per source, seconds")
-    ap.add_argument("--video", action="store_true", help="write OUT/video.mp4 (head camera + the chain's state)")
-    ap.add_argument("--max-ticks", type=int, help="stop after N ticks (default: the mission's time limit)")
+    add_mission_arguments(ap, video="head camera + the chain's state")
     ap.add_argument("--settle", type=int, default=2, help="ticks a postcondition must be seen to end a skill (default 2)")
     ap.add_argument("--retries", type=int, default=0, help="re-plans the planner may make per skill (default 0: the paper's baseline)")
     args = ap.parse_args()
-    try:
-        bounds = parse_bounds(args.stale)
-    except ValueError:
-        ap.error(f"--stale: expected SOURCE=SECONDS,…, got {args.stale!r}")
-    if args.period <= 0 or args.settle < 1 or args.retries < 0 or (args.max_ticks is not None and args.max_ticks < 1):
-        ap.error("--period must be > 0, --settle ≥ 1, --retries ≥ 0, --max-ticks ≥ 1")
-    raise SystemExit(main(config_from_args(args), args.ns, args.mission, args.period, args.out,
-                          tuple(filter(None, args.wait_for.split(","))), bounds, video=args.video,
-                          max_ticks=args.max_ticks, settle=args.settle, retries=args.retries))
+    opts = mission_options(ap, args)
+    if args.settle < 1 or args.retries < 0:
+        ap.error("--settle must be ≥ 1 and --retries ≥ 0")
+    raise SystemExit(main(config_from_args(args), args.ns, args.mission, **opts, settle=args.settle,
+                          retries=args.retries))

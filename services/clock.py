@@ -141,6 +141,16 @@ class Pacer:
         self.wall = wall
         self.next = wall()
 
+    def due(self) -> bool:
+        """For a loop that does other work between steps (and sleeps on its own): whether the
+        next step is due now — the first one period after the pacer was made — and, if so,
+        the step after it is scheduled (a step late by more than a period is not made up)."""
+        now = self.wall()
+        if now < self.next + self.period:
+            return False
+        self.next = now if now - self.next > 2 * self.period else self.next + self.period
+        return True
+
     def wait(self, stop) -> None:
         """After one step: sleep (on ``stop``) until the next one is due."""
         if not self.period:

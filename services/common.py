@@ -1,6 +1,8 @@
-"""What every service shares: Zenoh configuration from the command line, logging, and a
+"""What every service shares: Zenoh configuration from the command line, logging, a
 SIGTERM/SIGINT flag that lets the main loop leave its ``with zenoh.open(...)`` block (an
-unclosed session hangs interpreter exit).
+unclosed session hangs interpreter exit), and :class:`Service`, the skeleton of every
+service's ``main`` (logging, keys, stop flag, rejects; the session with its liveliness token
+and health beat, closed in order; the polling loop; the ``sim/control`` answer).
 
 A config file comes from ``--config FILE`` or, for a process started by a supervisor or
 :class:`services.launch.Stack`, from ``$LTLFBT_ZENOH_CONFIG`` (one file per process: the
@@ -18,14 +20,18 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-from .keys import DEFAULT_NS, DEFAULT_PORT
+from .health import Health
+from .keys import DEFAULT_NS, DEFAULT_PORT, Keys, Rejects, encode
 
-__all__ = ["CONFIG_ENV", "ConfigError", "Stop", "add_config_arguments", "config_from_args", "make_config",
+__all__ = ["CONFIG_ENV", "ConfigError", "Service", "Stop", "add_config_arguments", "config_from_args", "make_config",
            "open_when_up", "setup_logging"]
+
+T = TypeVar("T")
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
@@ -158,3 +164,67 @@ class Stop:
 
     def wait(self, seconds: float) -> bool:
         return self.event.wait(max(0.0, seconds))
+
+
+class Service:
+    """The skeleton of a service's ``main``, written once.
+
+    ``Service(name, ns)`` sets up logging (``label``, default ``name``) and Zenoh's own log
+    level, and holds the process's :class:`~services.keys.Keys`, :class:`Stop` and
+    :class:`~services.keys.Rejects`. ``with svc.session(conf, instance) as session:`` opens
+    the session and, given an ``instance``, declares ``<ns>/@alive/<name>/<instance>`` and
+    starts :attr:`health`; both end before the session closes, however the block is left.
+    """
+
+    def __init__(self, name: str, ns: str, label: str | None = None) -> None:
+        import zenoh
+
+        self.name = name
+        self.log = setup_logging(label or name)
+        zenoh.init_log_from_env_or("error")
+        self.keys, self.stop, self.rejects = Keys(ns), Stop(), Rejects(self.log)
+        self.health: Health | None = None
+        self._owned: list[Any] = []
+
+    def own(self, thing: T) -> T:
+        """``thing`` (anything with ``close()``: a goal desk, an env) is closed when the session
+        block is left, last owned first, before the health beat and the token end."""
+        self._owned.append(thing)
+        return thing
+
+    @contextmanager
+    def session(self, conf, instance: str | None = None) -> Iterator[Any]:
+        """The Zenoh session; with ``instance``, this process's liveliness token and health beat too."""
+        import zenoh
+
+        with zenoh.open(conf) as session:
+            token = session.liveliness().declare_token(self.keys.alive(self.name, instance)) if instance else None
+            self.health = Health(session, self.keys, self.name, instance, self.rejects) if instance else None
+            try:
+                yield session
+            finally:
+                while self._owned:
+                    self._owned.pop().close()
+                if self.health is not None:
+                    self.health.close()
+                if token is not None:
+                    token.undeclare()
+
+    def spin(self, turn: Callable[[], bool], idle: float = 0.002) -> None:
+        """Call ``turn`` until stopped; after a turn that found nothing to do (returned False),
+        sleep ``idle`` seconds (woken early by a stop)."""
+        while not self.stop:
+            if not turn():
+                self.stop.wait(idle)
+
+    def serve_control(self, query, control: Callable[[dict], tuple[bool, str]], events: list[str]) -> None:
+        """Answer one ``<ns>/sim/control`` query with ``control(request)`` → (ok, what happened)
+        and the last 20 ``events``; a malformed request is answered ``ok: false`` and counted."""
+        if self.health is not None:
+            self.health.got("control")
+        with query:
+            msg = self.rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
+            ok, text = control(msg) if msg is not None else (False, "malformed control request")
+            if ok:
+                self.log.info("control: %s", text)
+            query.reply(self.keys.sim_control, encode("control_reply", ok=ok, msg=text, events=events[-20:]))

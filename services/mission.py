@@ -1,29 +1,74 @@
 """The Zenoh side of a mission run, shared by the ticker and the baseline service.
 
 :class:`MissionIO` owns what both mains need around the pure :class:`~services.loop.MissionLoop`:
-the liveliness token, health beats, the proposition feed, the simulation clock, the
-``<ns>/bt/status`` and ``<ns>/bt/trace`` publishers, and at the end ``summary.json`` and a
-``<ns>/bt/result`` repeated for ``linger`` seconds (a late subscriber still sees it;
-``ltlfbt watch`` ends on it). A main only wires config, session, runner and loop.
+the liveliness token, health beats, the proposition feed, the simulation clock, the trace
+file, the ``<ns>/bt/status`` and ``<ns>/bt/trace`` publishers, and at the end
+``summary.json`` and a ``<ns>/bt/result`` repeated for ``linger`` seconds (a late subscriber
+still sees it; ``ltlfbt watch`` ends on it); :meth:`MissionIO.execute` is the whole run,
+from waiting for the sources to the exit code. :func:`load_for_service` and the shared
+command line (:func:`add_mission_arguments`, :func:`mission_options`) are here too. A main
+only wires config, session, runner and loop.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TypeVar
 
 from .clock import SimClock, WallClock
+from .common import add_config_arguments
 from .health import Health
 from .keys import Keys, Rejects, encode
 from .loop import MissionLoop, Result, Runner, TickReport
-from .state import PropFeed, PropStore
+from .state import PropFeed, PropStore, parse_bounds
 
-__all__ = ["MissionIO", "keep_earlier", "open_trace"]
+__all__ = ["MissionIO", "add_mission_arguments", "keep_earlier", "load_for_service", "mission_options", "open_trace"]
+
+T = TypeVar("T")
+
+
+def add_mission_arguments(ap: argparse.ArgumentParser, video: str) -> None:
+    """The command line the ticker and the baseline share (``video``: what the video shows)."""
+    add_config_arguments(ap)
+    ap.add_argument("mission", help="mission file (missions/keydoor.toml) or a shipped mission's name")
+    ap.add_argument("--period", type=float, default=0.5, help="tick period in sim seconds (default 0.5)")
+    ap.add_argument("--out", help="directory for trace.jsonl and summary.json")
+    ap.add_argument("--wait-for", default="perception,planner", help="sources to hear from before the first tick")
+    ap.add_argument("--stale", default="perception=3,planner=10", help="staleness bound per source, wall seconds")
+    ap.add_argument("--video", action="store_true", help=f"write OUT/video.mp4 ({video})")
+    ap.add_argument("--max-ticks", type=int, help="stop after N ticks (default: the mission's time limit)")
+
+
+def mission_options(ap: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:
+    """The shared arguments checked (a bad one exits 2 through ``ap.error``), as keyword
+    arguments of the ticker's and the baseline's ``main``."""
+    try:
+        bounds = parse_bounds(args.stale)
+    except ValueError:
+        ap.error(f"--stale: expected SOURCE=SECONDS,…, got {args.stale!r}")
+    if not args.period > 0 or (args.max_ticks is not None and args.max_ticks < 1):
+        ap.error("--period must be > 0 and --max-ticks ≥ 1")
+    return dict(period=args.period, out=args.out, wait_for=tuple(filter(None, args.wait_for.split(","))),
+                bounds=bounds, video=args.video and bool(args.out), max_ticks=args.max_ticks)
+
+
+def load_for_service(mission: str, log: logging.Logger):
+    """The mission (a file or a shipped mission's name), or None after logging why it cannot be
+    loaded (the service then exits 2: bad input, no traceback)."""
+    from bt_engine import load_mission
+    from bt_engine.errors import LtlfbtError
+
+    try:
+        return load_mission(mission)
+    except (LtlfbtError, OSError) as exc:
+        log.error("cannot load the mission: %s", exc)
+        return None
 
 
 def keep_earlier(path: Path, log: logging.Logger, what: str) -> None:
@@ -56,6 +101,8 @@ class MissionIO:
                  outdir: Path | None = None, sim_time: bool = True, stall: float = 5.0) -> None:
         self.session, self.keys, self.mission, self.store, self.log = session, keys, mission, store, log
         self.outdir = outdir
+        self.sink = open_trace(outdir, log)  # the trace file the runner writes (None without outdir)
+        self._owned: list[Any] = []
         self.rejects = Rejects(log)
         self.token = session.liveliness().declare_token(keys.alive(service))
         self.health = Health(session, keys, service, mission.name, self.rejects)
@@ -74,6 +121,23 @@ class MissionIO:
 
         self.remotes = {a: RemotePlanner(self.session, self.keys, a, self.rejects, defer=defer) for a in actions}
         return self.remotes
+
+    def own(self, thing: T) -> T:
+        """``thing`` (a video) is closed with this IO."""
+        self._owned.append(thing)
+        return thing
+
+    def execute(self, runner: Runner, period: float, limit: int, stop, wait_for: tuple[str, ...], wait_timeout: float,
+                linger: float, halt: Callable[[], None], summary: Callable[[], dict[str, Any]] = dict,
+                on_tick: Callable[[TickReport], None] | None = None, wake: threading.Event | None = None) -> int:
+        """The whole run: :meth:`run`, then :meth:`finish` with the fields of ``summary()``
+        (asked only when the mission ended); ``halt()`` however it ends (the goals still out
+        are cancelled). The exit code: 0 SUCCESS, 1 FAILURE, 3 stopped first."""
+        try:
+            result = self.run(runner, period, limit, stop, wait_for, wait_timeout, on_tick or (lambda _r: None), wake)
+            return 3 if result is None else self.finish(result, linger, stop, **summary())
+        finally:
+            halt()
 
     def report(self, runner: Runner, r: TickReport) -> None:
         """``bt/trace`` for a tick taken, and ``bt/status`` for every turn."""
@@ -123,11 +187,17 @@ class MissionIO:
                 break
         return 0 if result.outcome == "SUCCESS" else 1
 
-    def close(self, *more) -> None:
-        """Close the remote planners, then ``more`` (the video, the trace file…), then the rest."""
-        for c in (*self.remotes.values(), *more):
+    def close(self) -> None:
+        """Close the remote planners, what :meth:`own` was given, the trace file, then the rest."""
+        for c in (*self.remotes.values(), *self._owned, self.sink):
             if c is not None:
                 c.close()
         self.health.close()
         self.clock.close()
         self.token.undeclare()
+
+    def __enter__(self) -> MissionIO:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -10,11 +10,41 @@ import time
 
 import numpy as np
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
-from .health import Health
-from .keys import Keys, Rejects, encode
+from .common import Service, add_config_arguments, config_from_args
+from .keys import Rejects, encode
 
-__all__ = ["main"]
+__all__ = ["FrameToProps", "main"]
+
+
+class FrameToProps:
+    """The service's work without Zenoh: a decoded ``camera`` message in, the fields of the
+    ``props`` and ``detections`` messages out (none before the first frame without the arm
+    in view: nothing is known to say yet)."""
+
+    def __init__(self, perception, rejects: Rejects) -> None:
+        self.perception, self.rejects = perception, rejects
+        self.seq = 0
+
+    def take(self, msg: dict, now: float, where: str = "camera") -> dict[str, dict]:
+        """``{"props": fields, "detections": fields}`` for one frame, or ``{}``; a frame that fits
+        the schema but breaks the maths is counted as rejected (``where``) and gives ``{}``."""
+        p = self.perception
+        try:
+            h, w = msg["height"], msg["width"]
+            rgb = np.frombuffer(msg["rgb"], np.uint8).reshape(h, w, 3)
+            depth = np.frombuffer(msg["depth"], "<f4").reshape(h, w)
+            K = np.asarray(msg["intrinsic"], float).reshape(3, 3)
+            ext = np.asarray(msg["extrinsic"], float).reshape(4, 4)
+            props = p.update(rgb, depth, K, ext, float(msg["t"]), bool(msg["arm_in_view"]))
+        except Exception as exc:  # noqa: BLE001 - whatever the maths raises, the process goes on
+            self.rejects.add(f"{where} (unusable frame)", exc)
+            return {}
+        if p.valid_at is None:
+            return {}  # no frame without the arm in view yet (a restart mid-action)
+        self.seq += 1
+        dets = {n: d.to_wire() for n, d in p.detections.items()}
+        return {"props": dict(seq=self.seq, t=now, props=dict(props), valid_at=p.valid_at),
+                "detections": dict(seq=self.seq, t=now, dets=dets, valid_at=p.valid_at)}
 
 
 def main(conf, ns: str) -> None:
@@ -22,52 +52,25 @@ def main(conf, ns: str) -> None:
 
     from perception.keydoor import Perception
 
-    log = setup_logging("perception")
-    zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
-    rejects = Rejects(log)
-    perception = Perception()
-    seq = 0
-    with zenoh.open(conf) as session:
-        sub = session.declare_subscriber(keys.camera("head"), zenoh.handlers.RingChannel(1))
-        props_pub = session.declare_publisher(keys.props("perception"))
-        dets_pub = session.declare_publisher(keys.detections)
-        token = session.liveliness().declare_token(keys.alive("perception", "keydoor"))
-        health = Health(session, keys, "perception", "keydoor", rejects)
-        log.info("perception up")
-        try:
-            while not stop:
-                s = sub.try_recv()
-                if s is None:
-                    stop.wait(0.005)
-                    continue
-                health.got("camera")
-                msg = rejects.decode("camera", s.payload, str(s.key_expr))
-                if msg is None:
-                    continue
-                h, w = msg["height"], msg["width"]
-                rgb = np.frombuffer(msg["rgb"], np.uint8).reshape(h, w, 3)
-                depth = np.frombuffer(msg["depth"], "<f4").reshape(h, w)
-                K = np.asarray(msg["intrinsic"], float).reshape(3, 3)
-                ext = np.asarray(msg["extrinsic"], float).reshape(4, 4)
-                try:
-                    props = perception.update(rgb, depth, K, ext, float(msg["t"]), bool(msg["arm_in_view"]))
-                except Exception as exc:  # noqa: BLE001 - a frame that fits the schema but breaks the maths
-                    rejects.add(f"{s.key_expr} (unusable frame)", exc)
-                    continue
-                if perception.valid_at is None:
-                    continue  # no frame without the arm in view yet (a restart mid-action): nothing known to say
-                seq += 1
-                props_pub.put(encode("props", seq=seq, t=time.time(), props=dict(props), valid_at=perception.valid_at))
-                dets = {n: d.to_wire() for n, d in perception.detections.items()}
-                dets_pub.put(encode("detections", seq=seq, t=time.time(), dets=dets, valid_at=perception.valid_at))
-                health.sent("props")
-                health.sent("detections")
-        finally:
-            health.close()
-            token.undeclare()
-    log.info("perception stopped after %d frames (%d with the arm in view)", perception.frames, perception.skipped)
+    svc = Service("perception", ns)
+    frames = FrameToProps(Perception(), svc.rejects)
+    with svc.session(conf, "keydoor") as session:
+        sub = session.declare_subscriber(svc.keys.camera("head"), zenoh.handlers.RingChannel(1))
+        pubs = {"props": session.declare_publisher(svc.keys.props("perception")),
+                "detections": session.declare_publisher(svc.keys.detections)}
+        svc.log.info("perception up")
+
+        def turn() -> bool:
+            if (msg := svc.health.latest(sub, "camera")) is None:
+                return False
+            for kind, fields in frames.take(msg, time.time(), svc.keys.camera("head")).items():
+                pubs[kind].put(encode(kind, **fields))
+                svc.health.sent(kind)
+            return True
+
+        svc.spin(turn, idle=0.005)
+    p = frames.perception
+    svc.log.info("perception stopped after %d frames (%d with the arm in view)", p.frames, p.skipped)
 
 
 if __name__ == "__main__":

@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .common import Service, add_config_arguments, config_from_args
 from .goals import GoalDesk
-from .keys import Keys, Rejects, encode
+from .keys import encode
 
 __all__ = ["FetchArm", "main"]
 
@@ -109,38 +109,36 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
 
     from planners.fetch.skills import SKILLS
 
-    log = setup_logging(f"planner[{strategy}]")
-    zenoh.init_log_from_env_or("error")
-    keys, stop, rejects = Keys(ns), Stop(), Rejects(log)
-    actions, instance = tuple(actions or SKILLS), instance or f"{strategy}-{os.getpid()}"
-    arm = FetchArm(actions, strategy, log.info, poll_every)
-    with zenoh.open(conf) as session:
+    svc = Service("planner", ns, f"planner[{strategy}]")
+    keys, actions, instance = svc.keys, tuple(actions or SKILLS), instance or f"{strategy}-{os.getpid()}"
+    arm = FetchArm(actions, strategy, svc.log.info, poll_every)
+    with svc.session(conf) as session:
         joints_sub = session.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(64))
         dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
         cmd_pub, props_pub = session.declare_publisher(keys.sim_cmd), session.declare_publisher(keys.props("planner"))
-        desk = GoalDesk(session, keys, actions, instance, rejects, log, on_end=lambda a, _g, why: arm.end(a, why))
-        log.info("serving %s as %s", ", ".join(actions), instance)
+        desk = svc.own(GoalDesk(session, keys, actions, instance, svc.rejects, svc.log,
+                                on_end=lambda a, _g, why: arm.end(a, why)))
+        svc.log.info("serving %s as %s", ", ".join(actions), instance)
         beat = _Beat(desk, arm, props_pub)
-        try:
-            while not stop:
-                busy = desk.serve_pending()
-                if (msg := desk.health.latest(dets_sub, "detections")) is not None:
-                    arm.detections(msg)
-                if (msg := desk.health.latest(joints_sub, "joints")) is not None:
-                    busy = True
-                    cmd, due = arm.joints(msg)
-                    if cmd is not None:
-                        cmd_pub.put(encode("cmd", arm=[float(x) for x in cmd[0]], gripper=float(cmd[1]), source=instance,
-                                           step=msg["step"]))
-                        desk.health.sent("cmd")
-                    if due:
-                        beat.now()
-                beat.if_quiet()  # no sim steps: keep NoErr (and feedback) alive in wall time
-                if not busy:
-                    stop.wait(0.002)
-        finally:
-            desk.close()
-    log.info("planner %s stopped", instance)
+
+        def turn() -> bool:
+            busy = desk.serve_pending()
+            if (msg := desk.health.latest(dets_sub, "detections")) is not None:
+                arm.detections(msg)
+            if (msg := desk.health.latest(joints_sub, "joints")) is not None:
+                busy = True
+                cmd, due = arm.joints(msg)
+                if cmd is not None:
+                    cmd_pub.put(encode("cmd", arm=[float(x) for x in cmd[0]], gripper=float(cmd[1]), source=instance,
+                                       step=msg["step"]))
+                    desk.health.sent("cmd")
+                if due:
+                    beat.now()
+            beat.if_quiet()  # no sim steps: keep NoErr (and feedback) alive in wall time
+            return busy
+
+        svc.spin(turn)
+    svc.log.info("planner %s stopped", instance)
 
 
 class _Beat:

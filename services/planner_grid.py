@@ -26,12 +26,13 @@ import argparse
 import os
 import random
 import time
+from collections.abc import Callable
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .common import Service, add_config_arguments, config_from_args
 from .goals import GoalDesk
-from .keys import Keys, Rejects, encode
+from .keys import Rejects, encode
 
-__all__ = ["ACTIONS_SERVED", "learned_policies", "main", "pi_policies"]
+__all__ = ["ACTIONS_SERVED", "GridMover", "learned_policies", "main", "pi_policies"]
 
 ACTIONS_SERVED = ("Action_Cheese", "Action_Home")
 
@@ -62,55 +63,72 @@ def learned_policies(p_in: float, episodes: int = 300, seed: int = 1) -> dict[st
             "Action_Home": [int(a) for a in learner.home.table.argmax(axis=1)]}
 
 
+class GridMover:
+    """The grid planner's work without Zenoh: for each new sim state while a goal is active,
+    the policy's move for the mouse's cell (none on the task's goal cell or the fire: those
+    are terminal for the task), and when a ``running`` feedback is due — with every state,
+    and every ``beat`` seconds of ``clock`` while no state comes."""
+
+    def __init__(self, policies: dict[str, list[int]], instance: str, rejects: Rejects, where: str = "props/sim",
+                 beat: float = 0.5, clock: Callable[[], float] = time.monotonic) -> None:
+        from sim.gridworld import CHEESE_CELL, FIRE_CELL, HOME_CELL
+
+        self.policies, self.instance, self.rejects, self.where = policies, instance, rejects, where
+        self.terminal = {"Action_Cheese": {CHEESE_CELL, FIRE_CELL}, "Action_Home": {HOME_CELL, FIRE_CELL}}
+        self.beat, self.clock = beat, clock
+        self.next_feedback = clock()
+
+    def turn(self, action: str | None, state: dict | None) -> tuple[dict | None, bool]:
+        """For the active ``action`` (None: no goal) and the newest ``props`` message (None:
+        none new): (the fields of the ``move`` to send, or None; whether feedback is due)."""
+        from sim.gridworld import ACTIONS, cell_of
+
+        now = self.clock()
+        if action is None or state is None and now < self.next_feedback:
+            return None, False
+        self.next_feedback = now + self.beat
+        if state is None:
+            return None, True
+        try:
+            cell = cell_of(state["props"])
+        except ValueError as exc:
+            self.rejects.add(self.where, exc)
+            return None, True
+        if cell in self.terminal[action]:
+            return None, True
+        return dict(action=ACTIONS[self.policies[action][cell]], step=state["seq"], source=self.instance), True
+
+
 def main(conf, ns: str, kind: str = "pi", p_in: float = 0.9, rewards: tuple[float, float, float] = (-0.04, 1.0, -10.0),
          episodes: int = 300, seed: int = 1, instance: str | None = None) -> None:
     import zenoh
 
-    from sim.gridworld import ACTIONS, CHEESE_CELL, FIRE_CELL, HOME_CELL, cell_of, render
+    from sim.gridworld import render
 
-    log = setup_logging(f"planner-grid[{kind}]")
-    zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
-    rejects = Rejects(log)
-    instance = instance or f"{kind}-{os.getpid()}"
+    svc, instance = Service("planner", ns, f"planner-grid[{kind}]"), instance or f"{kind}-{os.getpid()}"
     policies = pi_policies(p_in, rewards) if kind == "pi" else learned_policies(p_in, episodes, seed)
     for a, pol in policies.items():
-        log.info("%s policy:\n%s", a, render(["↑↓←→"[x] for x in pol]))
-    terminal = {"Action_Cheese": {CHEESE_CELL, FIRE_CELL}, "Action_Home": {HOME_CELL, FIRE_CELL}}
-    with zenoh.open(conf) as session:
-        props_sub = session.declare_subscriber(keys.props("sim"), zenoh.handlers.RingChannel(16))
-        move_pub = session.declare_publisher(keys.sim_move)
-        desk = GoalDesk(session, keys, ACTIONS_SERVED, instance, rejects, log)
-        log.info("serving %s as %s", ", ".join(ACTIONS_SERVED), instance)
+        svc.log.info("%s policy:\n%s", a, render(["↑↓←→"[x] for x in pol]))
+    mover = GridMover(policies, instance, svc.rejects, svc.keys.props("sim"))
+    with svc.session(conf) as session:
+        props_sub = session.declare_subscriber(svc.keys.props("sim"), zenoh.handlers.RingChannel(16))
+        move_pub = session.declare_publisher(svc.keys.sim_move)
+        desk = svc.own(GoalDesk(session, svc.keys, ACTIONS_SERVED, instance, svc.rejects, svc.log))
+        svc.log.info("serving %s as %s", ", ".join(ACTIONS_SERVED), instance)
 
-        next_fb = time.monotonic()
-        try:
-            while not stop:
-                busy = desk.serve_pending()
-                latest = desk.health.latest(props_sub, "props")
-                a, gid = desk.active, (desk.goal.goal_id if desk.goal else None)
-                if latest is not None and a is not None:
-                    busy = True
-                    try:
-                        cell = cell_of(latest["props"])
-                    except ValueError as exc:
-                        rejects.add(keys.props("sim"), exc)
-                        cell = None
-                    if cell is not None and cell not in terminal[a]:
-                        move_pub.put(encode("move", action=ACTIONS[policies[a][cell]], step=latest["seq"],
-                                            source=instance))
-                        desk.health.sent("move")
-                    desk.feedback(a, gid, "running", t=time.time())
-                    next_fb = time.monotonic() + 0.5
-                elif a is not None and time.monotonic() >= next_fb:
-                    desk.feedback(a, gid, "running", t=time.time())
-                    next_fb = time.monotonic() + 0.5
-                if not busy:
-                    stop.wait(0.002)
-        finally:
-            desk.close()
-    log.info("planner %s stopped", instance)
+        def turn() -> bool:
+            busy = desk.serve_pending()
+            latest = desk.health.latest(props_sub, "props")
+            move, due = mover.turn(desk.active, latest)
+            if move is not None:
+                move_pub.put(encode("move", **move))
+                desk.health.sent("move")
+            if due:
+                desk.feedback(desk.active, desk.goal.goal_id, "running", t=time.time())
+            return busy or latest is not None and desk.active is not None
+
+        svc.spin(turn)
+    svc.log.info("planner %s stopped", instance)
 
 
 def _triple(text: str) -> tuple[float, float, float]:

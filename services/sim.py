@@ -16,9 +16,8 @@ import argparse
 import numpy as np
 
 from .clock import Pacer, speed_arg
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
-from .health import Health
-from .keys import Keys, Rejects, encode
+from .common import Service, add_config_arguments, config_from_args
+from .keys import encode
 
 __all__ = ["CONTROL_HZ", "KeydoorSim", "main"]
 
@@ -103,52 +102,37 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
 
     from sim.keydoor.env import make_env
 
-    log = setup_logging("sim")
-    zenoh.init_log_from_env_or("error")
-    keys, stop, rejects = Keys(ns), Stop(), Rejects(log)
-    sim = KeydoorSim(make_env(), seed)
-    with zenoh.open(conf) as session:
+    svc = Service("sim", ns)
+    sim, keys = KeydoorSim(make_env(), seed), svc.keys
+    with svc.session(conf, "keydoor") as session:
+        svc.own(sim.env)
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
         pubs = {k: session.declare_publisher(key) for k, key in (("camera", keys.camera("head")), ("clock", keys.sim_clock),
                                                                   ("joints", keys.sim_joints), ("state", keys.sim_state))}
-        token = session.liveliness().declare_token(keys.alive("sim", "keydoor"))
-        health = Health(session, keys, "sim", "keydoor", rejects)
-        log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps", seed,
-                 "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
-                 camera_every)
-        pace = Pacer(speed, CONTROL_HZ)
-        try:
-            while not stop:
-                while (q := control.try_recv()) is not None:
-                    _serve(q, sim, keys, rejects, health, log)
-                if (latest := health.latest(cmd_sub, "cmd")) is not None:
-                    sim.command(latest)
-                sim.advance()
-                for kind, msg in (("clock", dict(step=sim.step, t=sim.t, speed=speed)), ("joints", sim.joints())):
-                    pubs[kind].put(encode(kind, **msg))
-                health.sent("joints")
-                if sim.step % camera_every == 0:
-                    for kind in ("camera", "state"):
-                        pubs[kind].put(encode(kind, **getattr(sim, kind)()))
-                        health.sent(kind)
-                pace.wait(stop)
-        finally:
-            health.close()
-            token.undeclare()
-            sim.env.close()
-    log.info("sim stopped after %d steps, %d frames", sim.step, sim.frames)
+        svc.log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps", seed,
+                     "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
+                     camera_every)
+        pace, health = Pacer(speed, CONTROL_HZ), svc.health
 
+        def turn() -> bool:
+            while (q := control.try_recv()) is not None:
+                svc.serve_control(q, sim.control, sim.events)
+            if (latest := health.latest(cmd_sub, "cmd")) is not None:
+                sim.command(latest)
+            sim.advance()
+            for kind, msg in (("clock", dict(step=sim.step, t=sim.t, speed=speed)), ("joints", sim.joints())):
+                pubs[kind].put(encode(kind, **msg))
+            health.sent("joints")
+            if sim.step % camera_every == 0:
+                for kind in ("camera", "state"):
+                    pubs[kind].put(encode(kind, **getattr(sim, kind)()))
+                    health.sent(kind)
+            pace.wait(svc.stop)
+            return True
 
-def _serve(query, sim: KeydoorSim, keys: Keys, rejects: Rejects, health: Health, log) -> None:
-    """One ``sim/control`` query (always answered)."""
-    health.got("control")
-    with query:
-        msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
-        ok, text = sim.control(msg) if msg is not None else (False, "malformed control request")
-        if ok:
-            log.info("control: %s", text)
-        query.reply(keys.sim_control, encode("control_reply", ok=ok, msg=text, events=sim.events[-20:]))
+        svc.spin(turn)
+    svc.log.info("sim stopped after %d steps, %d frames", sim.step, sim.frames)
 
 
 if __name__ == "__main__":

@@ -16,100 +16,105 @@ import argparse
 import random
 import time
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
-from .health import Health
-from .keys import Keys, Rejects, encode
+from .clock import Pacer
+from .common import Service, add_config_arguments, config_from_args
+from .keys import encode
 
-__all__ = ["main"]
+__all__ = ["GridSim", "main"]
+
+
+class GridSim:
+    """The grid sim's work without Zenoh: the world and its step (the grid's clock), the
+    planners' moves, control requests, and the ``props`` message of each new state."""
+
+    def __init__(self, p_in: float, seed: int = 1, start: str = "s31") -> None:
+        from sim.gridworld import GridWorld, parse_cell
+
+        self.seed, self.start = seed, parse_cell(start)
+        self.world = GridWorld(p_in, seed=seed, start=self.start)
+        self.step = 0
+        self.events: list[str] = []
+        self.action: int | None = None  # the move chosen for the current step
+        self.fresh = True  # a state not yet published
+
+    def move(self, msg: dict) -> None:
+        """A planner's move: taken when chosen for the current step (a move for an older state
+        no longer applies)."""
+        from sim.gridworld import ACTIONS
+
+        if msg["step"] == self.step:
+            self.action = ACTIONS.index(msg["action"])
+
+    def advance(self) -> str:
+        """One step with the move taken in (none: the mouse stays); what happened."""
+        from sim.gridworld import ACTIONS, CELLS
+
+        before, action = self.world.cell, self.action
+        self.world.step(action)
+        self.step, self.action, self.fresh = self.step + 1, None, True
+        return "no move" if action is None else f"{ACTIONS[action]} {CELLS[before]} -> {CELLS[self.world.cell]}"
+
+    def control(self, msg: dict) -> tuple[bool, str]:
+        """``reset`` (``seed``, ``start``), ``disturb`` (``kind``: the cell to put the mouse on),
+        ``state``: (done, what happened). A reset or disturbance is a new step."""
+        from sim.gridworld import CELLS, CHEESE_CELL, parse_cell
+
+        w = self.world
+        try:
+            if msg["op"] == "reset":
+                cell = parse_cell(msg["start"]) if "start" in msg else self.start
+                w.rng = random.Random(int(msg.get("seed", self.seed)))
+                w.reset(cell)
+                text = f"step {self.step}: reset seed {msg.get('seed', self.seed)}, mouse on {CELLS[cell]}"
+            elif msg["op"] == "disturb":
+                w.cell = parse_cell(msg["kind"])
+                w.cheese = w.cheese or w.cell == CHEESE_CELL  # the cheese, once picked up, stays with the mouse
+                text = f"step {self.step}: mouse put on {CELLS[w.cell]}"
+            else:
+                return True, f"step {self.step}: mouse on {CELLS[w.cell]}{' with cheese' if w.cheese else ''}"
+        except (ValueError, KeyError) as exc:
+            return False, str(exc)
+        self.events.append(text)
+        self.step, self.action, self.fresh = self.step + 1, None, True  # moves chosen for the old state no longer apply
+        return True, text
+
+    def props(self) -> dict:
+        """The fields of the ``props`` message of the current state (no longer fresh)."""
+        self.fresh = False
+        return dict(seq=self.step, t=time.time(), props={k: bool(v) for k, v in self.world.state.items()},
+                    valid_at=float(self.step))  # the grid's clock is its step
 
 
 def main(conf, ns: str, seed: int = 1, rate: float = 4.0, p_in: float = 0.9, start: str = "s31") -> None:
     import zenoh
 
-    from sim.gridworld import ACTIONS, CELLS, CHEESE_CELL, GridWorld, parse_cell
+    from sim.gridworld import CELLS
 
-    log = setup_logging("sim-grid")
-    zenoh.init_log_from_env_or("error")
-    keys = Keys(ns)
-    stop = Stop()
-    rejects = Rejects(log)
-    start_cell = parse_cell(start)
-    world = GridWorld(p_in, seed=seed, start=start_cell)
-    step = 0
-    events: list[str] = []
-    with zenoh.open(conf) as session:
-        move_sub = session.declare_subscriber(keys.sim_move, zenoh.handlers.RingChannel(16))
-        control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
-        props_pub = session.declare_publisher(keys.props("sim"))
-        token = session.liveliness().declare_token(keys.alive("sim", "gridworld"))
-        health = Health(session, keys, "sim", "gridworld", rejects)
-        log.info("grid world p_in %.2f seed %d, %.1f steps/s, mouse on %s", p_in, seed, rate, CELLS[world.cell])
+    svc, sim = Service("sim", ns, "sim-grid"), GridSim(p_in, seed, start)
+    with svc.session(conf, "gridworld") as session:
+        move_sub = session.declare_subscriber(svc.keys.sim_move, zenoh.handlers.RingChannel(16))
+        control = session.declare_queryable(svc.keys.sim_control, zenoh.handlers.FifoChannel(16))
+        props_pub = session.declare_publisher(svc.keys.props("sim"))
+        svc.log.info("grid world p_in %.2f seed %d, %.1f steps/s, mouse on %s", p_in, seed, rate, CELLS[sim.world.cell])
+        pace = Pacer(1.0, rate)
 
-        def publish() -> None:
-            props_pub.put(encode("props", seq=step, t=time.time(), props={k: bool(v) for k, v in world.state.items()},
-                                 valid_at=float(step)))  # the grid's clock is its step
-            health.sent("props")
-
-        def serve(query) -> None:
-            nonlocal step
-            health.got("control")
-            with query:
-                msg = rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
-                if msg is None:
-                    query.reply(keys.sim_control, encode("control_reply", ok=False, msg="malformed control request"))
-                    return
-                try:
-                    if msg["op"] == "reset":
-                        cell = parse_cell(msg["start"]) if "start" in msg else start_cell
-                        world.rng = random.Random(int(msg.get("seed", seed)))
-                        world.reset(cell)
-                        text = f"step {step}: reset seed {msg.get('seed', seed)}, mouse on {CELLS[cell]}"
-                    elif msg["op"] == "disturb":
-                        cell = parse_cell(msg["kind"])
-                        world.cell = cell  # the cheese, once picked up, stays with the mouse
-                        world.cheese = world.cheese or cell == CHEESE_CELL
-                        text = f"step {step}: mouse put on {CELLS[cell]}"
-                    else:
-                        text = f"step {step}: mouse on {CELLS[world.cell]}{' with cheese' if world.cheese else ''}"
-                except ValueError as exc:
-                    query.reply(keys.sim_control, encode("control_reply", ok=False, msg=str(exc)))
-                    return
-                if msg["op"] != "state":
-                    events.append(text)
-                    step += 1  # moves chosen for the old state no longer apply
-                    publish()
-                log.info("control: %s", text)
-                query.reply(keys.sim_control, encode("control_reply", ok=True, msg=text, events=events[-20:]))
-
-        period = 1.0 / rate
-        next_t = time.monotonic()
-        publish()
-        try:
-            while not stop:
-                next_t += period
-                while not stop:  # collect moves and control requests until the step is due
-                    while (q := control.try_recv()) is not None:
-                        serve(q)
-                    if stop.wait(min(0.005, next_t - time.monotonic())) or time.monotonic() >= next_t:
-                        break
-                action = None
+        def turn() -> bool:
+            while (q := control.try_recv()) is not None:
+                svc.serve_control(q, sim.control, sim.events)
+            stepped = pace.due()
+            if stepped:
                 while (s := move_sub.try_recv()) is not None:
-                    health.got("move")
-                    m = rejects.decode("move", s.payload, str(s.key_expr))
-                    if m is not None and m["step"] == step:
-                        action = ACTIONS.index(m["action"])
-                before = world.cell
-                world.step(action)
-                step += 1
-                if action is not None:
-                    log.debug("step %d: %s %s -> %s", step, ACTIONS[action], CELLS[before], CELLS[world.cell])
-                publish()
-                if time.monotonic() - next_t > period:
-                    next_t = time.monotonic()
-        finally:
-            health.close()
-            token.undeclare()
-    log.info("grid sim stopped after %d steps", step)
+                    svc.health.got("move")
+                    if (m := svc.rejects.decode("move", s.payload, str(s.key_expr))) is not None:
+                        sim.move(m)
+                svc.log.debug("step %d: %s", sim.step + 1, sim.advance())
+            if sim.fresh:
+                props_pub.put(encode("props", **sim.props()))
+                svc.health.sent("props")
+            return stepped
+
+        svc.spin(turn, idle=0.005)
+    svc.log.info("grid sim stopped after %d steps", sim.step)
 
 
 if __name__ == "__main__":

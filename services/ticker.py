@@ -18,11 +18,11 @@ import logging
 import threading
 from pathlib import Path
 
-from .common import Stop, add_config_arguments, config_from_args, setup_logging
+from .common import Service, config_from_args
 from .keys import Keys, Rejects
 from .loop import TreeRunner
-from .mission import MissionIO, keep_earlier, open_trace
-from .state import DEFAULT_BOUNDS, PropStore, parse_bounds
+from .mission import MissionIO, add_mission_arguments, keep_earlier, load_for_service, mission_options
+from .state import DEFAULT_BOUNDS, PropStore
 
 __all__ = ["main"]
 
@@ -31,35 +31,34 @@ def main(conf, ns: str, mission: str, period: float = 0.5, out: str | None = Non
          wait_for: tuple[str, ...] = ("perception", "planner"), bounds: dict[str, float] | None = None,
          wait_timeout: float = 300.0, video: bool = False, max_ticks: int | None = None,
          linger: float = 1.0, react: bool = False, hold: float = 30.0, construction: str | None = None) -> int:
-    import zenoh
+    from bt_engine import compile_mission
+    from bt_engine.errors import LtlfbtError
 
-    from bt_engine import compile_mission, load_mission
-
-    log = setup_logging("ticker")
-    zenoh.init_log_from_env_or("error")
-    keys, stop = Keys(ns), Stop()
-    m = load_mission(mission)
-    tree = compile_mission(m, construction)  # None: the mission file's construction, else sound
-    outdir = Path(out) if out else None
-    sink = open_trace(outdir, log)
-    tree.record(sink)
-    rc = 3
-    with zenoh.open(conf) as session:
-        io = MissionIO(session, keys, "ticker", m, PropStore(m.formula, bounds or DEFAULT_BOUNDS, hold=hold), log, outdir)
+    svc = Service("ticker", ns)
+    if (m := load_for_service(mission, svc.log)) is None:
+        return 2
+    try:
+        tree = compile_mission(m, construction)  # None: the mission file's construction, else sound
+    except LtlfbtError as exc:
+        svc.log.error("cannot compile the mission: %s", exc)
+        return 2
+    store = PropStore(m.formula, bounds or DEFAULT_BOUNDS, hold=hold)
+    with svc.session(conf) as session, MissionIO(session, svc.keys, "ticker", m, store, svc.log,
+                                                  Path(out) if out else None) as io:
+        tree.record(io.sink)
         io.status_extra = lambda: {"construction": tree.construction, "notes": tree.notes()}
         runner = TreeRunner(tree, io.remote_planners([a.name for a in tree.actions], defer=True))
-        vid = VideoTap(session, keys, outdir / "video.mp4", tree) if video and outdir else None
-        try:
-            result = io.run(runner, period, max_ticks or m.time_limit, stop, wait_for, wait_timeout,
-                            on_tick=(lambda r: vid.add(tree, r.stale)) if vid else (lambda _r: None),
-                            wake=_wake_on_props(session, keys) if react else None)
-            if result is not None:
-                rc = io.finish(result, linger, stop, construction=tree.construction,
-                               recoveries=[e.as_dict() for e in tree.recovery.events] if tree.recovery else [])
-        finally:
-            runner.stop_actions()
-            io.close(vid, sink)
-    return rc
+        vid = io.own(VideoTap(session, svc.keys, io.outdir / "video.mp4")) if video and io.outdir else None
+        return io.execute(runner, period, max_ticks or m.time_limit, svc.stop, wait_for, wait_timeout, linger,
+                          halt=runner.stop_actions, summary=lambda: _summary(tree),
+                          on_tick=(lambda r: vid.add(tree, r.stale)) if vid else None,
+                          wake=_wake_on_props(session, svc.keys) if react else None)
+
+
+def _summary(tree) -> dict:
+    """The ticker's fields of summary.json beyond the result."""
+    return {"construction": tree.construction,
+            "recoveries": [e.as_dict() for e in tree.recovery.events] if tree.recovery else []}
 
 
 def _wake_on_props(session, keys: Keys) -> threading.Event:
@@ -73,7 +72,7 @@ def _wake_on_props(session, keys: Keys) -> threading.Event:
 class VideoTap:
     """The head camera beside the tree's live statuses (perception.video.VideoWriter)."""
 
-    def __init__(self, session, keys: Keys, path: Path, tree) -> None:
+    def __init__(self, session, keys: Keys, path: Path) -> None:
         import zenoh
 
         from perception.video import VideoWriter
@@ -123,24 +122,12 @@ class VideoTap:
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_config_arguments(ap)
-    ap.add_argument("mission", help="mission file (missions/keydoor.toml)")
-    ap.add_argument("--period", type=float, default=0.5, help="tick period in sim seconds (default 0.5)")
-    ap.add_argument("--out", help="directory for trace.jsonl and summary.json")
-    ap.add_argument("--wait-for", default="perception,planner", help="sources to hear from before the first tick")
-    ap.add_argument("--stale", default="perception=3,planner=10", help="staleness bound per source, wall seconds")
+    add_mission_arguments(ap, video="head camera + live tree")
     ap.add_argument("--hold", type=float, default=30.0,
                     help="wall seconds a stale source pauses the ticking before its conservative values apply (default 30)")
-    ap.add_argument("--video", action="store_true", help="write OUT/video.mp4 (head camera + live tree)")
-    ap.add_argument("--max-ticks", type=int)
     ap.add_argument("--react", action="store_true", help="also tick at once when propositions arrive")
     ap.add_argument("--construction", help="the tree construction (default: the mission file's, else sound)")
     args = ap.parse_args()
-    try:
-        bounds = parse_bounds(args.stale)
-    except ValueError:
-        ap.error(f"--stale: expected SOURCE=SECONDS,…, got {args.stale!r}")
-    raise SystemExit(main(config_from_args(args), args.ns, args.mission, args.period, args.out,
-                          tuple(filter(None, args.wait_for.split(","))), bounds,
-                          video=args.video and bool(args.out), max_ticks=args.max_ticks, react=args.react,
-                          hold=args.hold, construction=args.construction))
+    opts = mission_options(ap, args)
+    raise SystemExit(main(config_from_args(args), args.ns, args.mission, **opts, react=args.react, hold=args.hold,
+                          construction=args.construction))
