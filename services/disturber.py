@@ -16,20 +16,17 @@ from __future__ import annotations
 import argparse
 import time
 
-from .common import Stop, add_config_arguments, config_from_args, open_when_up, setup_logging
+from .common import Service, add_config_arguments, config_from_args, open_when_up
 from .keys import Keys, Rejects, encode
 
 __all__ = ["main"]
 
 
 def main(conf, ns: str, stage: str, kind: str, delay: float = 2.0, seed: int = 0, timeout: float = 900.0) -> int:
-    import zenoh
-
     from sim.keydoor.disturb import STAGES
 
-    log = setup_logging("disturber")
-    zenoh.init_log_from_env_or("error")
-    keys, stop, rejects = Keys(ns), Stop(), Rejects()
+    svc = Service("disturber", ns)
+    log, keys, stop, rejects = svc.log, svc.keys, svc.stop, svc.rejects
     action = STAGES[stage]
     end = time.monotonic() + timeout
     session = open_when_up(lambda: conf, end, log.info)

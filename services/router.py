@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import argparse
 
-from .common import Stop, add_config_arguments, make_config, setup_logging
+from .common import Service, add_config_arguments, make_config
 from .health import Health
-from .keys import DEFAULT_PORT, Keys, Rejects
+from .keys import DEFAULT_PORT
 
 __all__ = ["main"]
 
@@ -16,23 +16,21 @@ __all__ = ["main"]
 def main(conf, ns: str) -> None:
     import zenoh
 
-    log = setup_logging("router")
-    zenoh.init_log_from_env_or("error")
-    stop = Stop()
+    svc = Service("router", ns)
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:  # an address that does not exist here, a port in use…
-        log.error("cannot start the router on %s: %s", conf.get_json("listen/endpoints"), exc)
+        svc.log.error("cannot start the router on %s: %s", conf.get_json("listen/endpoints"), exc)
         raise SystemExit(2) from None
     with session:
-        token = session.liveliness().declare_token(Keys(ns).alive("router"))
-        health = Health(session, Keys(ns), "router", str(session.zid()), Rejects(log))
-        log.info("router %s up: %s", session.zid(), conf.get_json("listen/endpoints"))
-        while not stop.wait(1.0):
+        token = session.liveliness().declare_token(svc.keys.alive("router"))
+        health = Health(session, svc.keys, "router", str(session.zid()), svc.rejects)
+        svc.log.info("router %s up: %s", session.zid(), conf.get_json("listen/endpoints"))
+        while not svc.stop.wait(1.0):
             pass
         health.close()
         token.undeclare()
-    log.info("router stopped")
+    svc.log.info("router stopped")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,13 @@ def _goal(n: int = 1) -> Goal:
     return Goal("Action_a", "task", "a", goal_id=n)
 
 
+def _sent(p: GoalPolicy, n: int = 1) -> None:
+    """Planner p1 alive, goal ``n`` started and polled once (so sent, unless deferred)."""
+    p.token(TOKEN + "p1", True)
+    p.start(_goal(n), {})
+    p.poll({})
+
+
 def test_first_send_waits_for_a_planner_and_goes_out_once():
     p, wire, clock = _policy()
     p.start(_goal(), {})
@@ -51,9 +58,7 @@ def test_first_send_waits_for_a_planner_and_goes_out_once():
 
 def test_resent_when_the_planner_comes_back_while_the_goal_is_active():
     p, wire, _clock = _policy()
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     p.reply(BASE + 1, BASE + 1, True, "p1")
     p.token(TOKEN + "p1", False)  # the planner that accepted it was killed
     assert p.poll({}) is Feedback.RUNNING and p.state == "waiting" and len(wire) == 1  # nobody to send to
@@ -66,9 +71,7 @@ def test_resent_when_the_planner_comes_back_while_the_goal_is_active():
 
 def test_a_new_token_resends_a_start_nobody_answered_yet():
     p, wire, _clock = _policy()
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     p.token(TOKEN + "p2", True)  # another planner appears before any reply
     p.poll({})
     assert wire == [("start", BASE + 1)] * 2
@@ -92,9 +95,7 @@ def test_a_token_of_another_planner_going_away_changes_nothing():
 
 def test_no_resend_for_a_finished_goal():
     p, wire, clock = _policy()
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     p.feedback(BASE + 1, "done", "p1")
     assert p.poll({}) is Feedback.DONE
     clock.t += 60.0  # long silent, planner restarted: a done goal is not sent again
@@ -110,9 +111,7 @@ def test_no_resend_for_a_finished_goal():
 
 def test_cancel_on_halt():
     p, wire, _clock = _policy()
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(7), {})
-    p.poll({})
+    _sent(p, 7)
     p.cancel()
     assert wire == [("start", BASE + 7), ("cancel", BASE + 7)] and p.goal is None
     p.cancel()  # a second halt: nothing to cancel
@@ -121,9 +120,7 @@ def test_cancel_on_halt():
 
 def test_stale_feedback_and_replies_are_ignored():
     p, wire, _clock = _policy()
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(1), {})
-    p.poll({})
+    _sent(p)
     p.cancel()
     p.start(_goal(2), {})
     p.poll({})
@@ -140,9 +137,7 @@ def test_stale_feedback_and_replies_are_ignored():
 
 def test_resent_after_reply_timeout_and_after_silence_then_failed():
     p, wire, clock = _policy(reply_timeout=2.0, feedback_timeout=5.0, max_resends=2)
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     clock.t += 1.9
     p.poll({})
     assert len(wire) == 1  # within the reply time-out
@@ -162,9 +157,7 @@ def test_resent_after_reply_timeout_and_after_silence_then_failed():
 
 def test_feedback_resets_the_silence_count():
     p, wire, clock = _policy(feedback_timeout=5.0, max_resends=1)
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     p.reply(BASE + 1, BASE + 1, True, "p1")
     clock.t += 5.1
     p.poll({})
@@ -177,9 +170,7 @@ def test_feedback_resets_the_silence_count():
 
 def test_a_rejected_goal_is_sent_again_after_the_reply_timeout():
     p, wire, clock = _policy(reply_timeout=2.0)
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(), {})
-    p.poll({})
+    _sent(p)
     p.reply(BASE + 1, BASE + 1, False, "p1", "malformed goal")
     assert p.state == "rejected" and p.error == "malformed goal" and p.poll({}) is Feedback.RUNNING
     clock.t += 2.1
@@ -189,9 +180,7 @@ def test_a_rejected_goal_is_sent_again_after_the_reply_timeout():
 
 def test_deferred_sends_go_out_at_flush():
     p, wire, _clock = _policy(defer=True)
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(1), {})
-    p.poll({})
+    _sent(p)
     assert wire == []  # nothing inside the tick
     p.flush()
     assert wire == [("start", BASE + 1)]
@@ -203,9 +192,7 @@ def test_deferred_sends_go_out_at_flush():
 
 def test_deferred_start_and_halt_in_one_tick_never_reach_the_wire():
     p, wire, _clock = _policy(defer=True)
-    p.token(TOKEN + "p1", True)
-    p.start(_goal(1), {})
-    p.poll({})
+    _sent(p)
     p.cancel()
     p.flush()
     assert wire == [] and p.sends == 0
