@@ -173,7 +173,9 @@ class Service:
     level, and holds the process's :class:`~services.keys.Keys`, :class:`Stop` and
     :class:`~services.keys.Rejects`. ``with svc.session(conf, instance) as session:`` opens
     the session and, given an ``instance``, declares ``<ns>/@alive/<name>/<instance>`` and
-    starts :attr:`health`; both end before the session closes, however the block is left.
+    starts :attr:`health`; however the block is left, what :meth:`own` was given is closed,
+    then both end, before the session closes. :meth:`spin` is the polling loop and
+    :meth:`serve_control` the sims' answer to ``<ns>/sim/control``.
     """
 
     def __init__(self, name: str, ns: str, label: str | None = None) -> None:
@@ -183,8 +185,15 @@ class Service:
         self.log = setup_logging(label or name)
         zenoh.init_log_from_env_or("error")
         self.keys, self.stop, self.rejects = Keys(ns), Stop(), Rejects(self.log)
-        self.health: Health | None = None
+        self._health: Health | None = None
         self._owned: list[Any] = []
+
+    @property
+    def health(self) -> Health:
+        """This process's health beat (inside ``session(conf, instance)`` only)."""
+        if self._health is None:
+            raise RuntimeError(f"{self.name}: no health beat outside session(conf, instance)")
+        return self._health
 
     def own(self, thing: T) -> T:
         """``thing`` (anything with ``close()``: a goal desk, an env) is closed when the session
@@ -199,14 +208,15 @@ class Service:
 
         with zenoh.open(conf) as session:
             token = session.liveliness().declare_token(self.keys.alive(self.name, instance)) if instance else None
-            self.health = Health(session, self.keys, self.name, instance, self.rejects) if instance else None
+            self._health = Health(session, self.keys, self.name, instance, self.rejects) if instance else None
             try:
                 yield session
             finally:
                 while self._owned:
                     self._owned.pop().close()
-                if self.health is not None:
-                    self.health.close()
+                if self._health is not None:
+                    self._health.close()
+                    self._health = None
                 if token is not None:
                     token.undeclare()
 
@@ -220,8 +230,8 @@ class Service:
     def serve_control(self, query, control: Callable[[dict], tuple[bool, str]], events: list[str]) -> None:
         """Answer one ``<ns>/sim/control`` query with ``control(request)`` → (ok, what happened)
         and the last 20 ``events``; a malformed request is answered ``ok: false`` and counted."""
-        if self.health is not None:
-            self.health.got("control")
+        if self._health is not None:
+            self._health.got("control")
         with query:
             msg = self.rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
             ok, text = control(msg) if msg is not None else (False, "malformed control request")
