@@ -151,3 +151,18 @@ def test_the_ticker_refuses_a_mission_it_cannot_load_or_compile(tmp_path):
     assert p.returncode == 2 and "cannot load the mission" in p.stderr and "Traceback" not in p.stderr, p.stderr
     p = _service("ticker", "keydoor", "--construction", "magic")
     assert p.returncode == 2 and "unknown construction" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_every_service_main_only_wires():
+    """Issue 13's measure of a thin service: no ``main`` in services/ is longer than 40 lines
+    (def through its last line); the work lives in classes the tests above drive."""
+    import ast
+
+    lengths = {}
+    for path in sorted((ROOT / "services").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef) and node.name == "main":
+                lengths[path.name] = node.end_lineno - node.lineno + 1
+    assert {"sim.py", "sim_grid.py", "perception.py", "planner.py", "planner_grid.py", "ticker.py",
+            "baseline.py"} <= set(lengths)
+    assert all(n <= 40 for n in lengths.values()), lengths
