@@ -1,7 +1,7 @@
 """``ltlfbt experiment …``: the paper's studies as commands.
 
-Registering imports nothing heavy; each handler imports numpy, matplotlib and the
-experiment module when it runs.
+Registering imports nothing heavy (the key-door study's tables of kinds, for its --help);
+each handler imports matplotlib, the simulator and the rest of its experiment when it runs.
 """
 
 from __future__ import annotations
@@ -138,13 +138,15 @@ def _replot(outdir: Path, out: IO[str]) -> int:
 
 
 def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
-    """Run the key-door study (Table 3) on the distributed stack; write results.csv and table.md."""
+    """Run the key-door study (Table 3 and the table per kind) on the distributed stack."""
     from experiments import keydoor_study as ks
 
     def bad(message: str) -> LtlfbtError:
         return LtlfbtError(f"keydoor: error: {message}")
 
     outdir = Path(args.out)
+    to_docs = args.to_docs if args.to_docs is not None else not args.quick
+    docs = ks.DOCS_IMG if to_docs else None
     if args.table_only:
         csv_path = outdir / "results.csv"
         if not csv_path.is_file():
@@ -156,17 +158,20 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         mission = _mission(args.mission, ks.KEYDOOR)
         rows = ks.reexplain(outdir, rows, mission)
         ks.write_csv(rows, csv_path)
-        (outdir / "table.md").write_text(ks.render_report(rows), encoding="utf-8")
+        files = ks.write_outputs(outdir, rows, docs if args.to_docs else None, lambda s: out.write(s + "\n"))
         out.write(ks.render_table(rows, with_paper=True))
-        out.write(f"wrote {outdir / 'table.md'}\n")
+        for f in files:
+            out.write(f"wrote {f}\n")
         return EXIT_OK
-    modes = tuple(dict.fromkeys(m.strip() for m in args.modes.split(",") if m.strip()))
+    modes = tuple(dict.fromkeys(ks.LEGACY_MODES.get(m.strip(), m.strip()) for m in args.modes.split(",") if m.strip()))
     unknown = [m for m in modes if m not in ks.MODES]
     if not modes or unknown:
         raise bad(f"--modes: give some of {', '.join(ks.MODES)}" + (f" (not {', '.join(unknown)})" if unknown else ""))
     if args.trials is not None and args.trials < 1:
         raise bad(f"--trials must be at least 1, got {args.trials}")
-    if args.delay < 0:
+    if args.per_kind is not None and args.per_kind < 0:
+        raise bad(f"--per-kind must be ≥ 0, got {args.per_kind}")
+    if args.delay is not None and not 0 <= args.delay:
         raise bad(f"--delay must be ≥ 0, got {args.delay}")
     if not args.period > 0:
         raise bad("--period must be positive")
@@ -180,34 +185,42 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
     if not mission.is_file():
         raise bad(f"no mission file {mission}")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
-    cfg = ks.Config(out=outdir, trials=args.trials or 25, modes=modes, seed=args.seed, delay=args.delay,
-                    speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds, cells=cells,
-                    trial_timeout=args.trial_timeout, mission=mission.resolve())
-    specs = ks.plan_trials(cfg.cells or ks.cell_counts(cfg.trials), cfg.seed, cfg.modes, cfg.kinds)
+    per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
+    cfg = ks.Config(out=outdir, trials=args.trials or 100, per_kind=per_kind, modes=modes, seed=args.seed,
+                    delay=args.delay, speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds,
+                    cells=cells, trial_timeout=args.trial_timeout, mission=mission.resolve(), docs=docs)
+    try:
+        specs = ks.plan(cfg)
+        todo, _done = ks.pending(outdir, specs)
+    except ValueError as exc:
+        raise bad(str(exc)) from None
+    paper = cfg.cells or ks.cell_counts(cfg.trials)
+    n_kind = sum(s.table == "kind" for s in specs) // len(modes)
+    out.write(f"keydoor: {len(specs)} trials ({', '.join(modes)}; per mode the paper's table "
+              + ", ".join(f"{c} {n}" for c, n in paper.items())
+              + f", and {n_kind} more for ≥ {per_kind} per kind cell) on the distributed stack at --speed "
+              + ("max" if cfg.speed is None else f"{cfg.speed:g}") + f", results in {outdir}; "
+              + f"{len(specs) - len(todo)} already there\n")
+    out.flush()
     show = args.progress if args.progress is not None else sys.stderr.isatty()
     bar = None
     if show:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(specs), desc="keydoor", unit="trial", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="keydoor", unit="trial", file=sys.stderr,
+                   dynamic_ncols=True, smoothing=0.05)
 
     def progress(row) -> None:
-        line = (f"  {row.mode:8s} #{row.index:<3d} seed {row.seed:<4d} {row.stage:6s} {row.kind or '-':12s} "
+        line = (f"  {row.mode:8s} #{row.index:<3d} seed {row.seed:<4d} {row.label:18s} "
                 f"{row.outcome:8s} {row.ticks:4d} ticks {row.wall_s:6.1f} s  {row.reason}")
         if bar is not None:
             bar.write(line, file=sys.stderr)
             bar.update(1)
-            bar.set_postfix_str(f"{row.mode} {row.stage}{':' + row.kind if row.kind else ''} {row.outcome}")
+            bar.set_postfix_str(f"{row.mode} {row.label} {row.outcome}")
         else:
             out.write(line + "\n")
             out.flush()
 
-    out.write(f"keydoor: {len(specs)} trials ({', '.join(modes)}; per mode "
-              + ", ".join(f"{c} {n}" for c, n in (cfg.cells or ks.cell_counts(cfg.trials)).items())
-              + f") on the distributed stack, results in {outdir}\n")
-    out.flush()
-    if bar is not None:
-        bar.update(0)
     try:
         try:
             res = ks.run(cfg, specs, progress=progress,
@@ -221,11 +234,15 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         if bar is not None:
             bar.close()
     out.write(ks.render_table(res.rows, with_paper=True))
-    out.write(f"wrote {outdir / 'results.csv'} ({len(res.rows)} rows), {outdir / 'table.md'}\n")
-    out.write(f"wall time {_wall(res.wall)} for {res.ran} trial(s) run now\n")
-    broken = [r for r in res.rows if r.mode == "bt" and r.outcome == "SUCCESS" and r.trace_satisfies is False]
+    out.write(f"wrote {outdir / 'results.csv'} ({len(res.rows)} rows)\n")
+    for f in res.files:
+        out.write(f"wrote {f}\n")
+    ran = [r.wall_s for r in res.rows if r.dir and r.wall_s]
+    out.write(f"wall time {_wall(res.wall)} for {res.ran} trial(s) run now"
+              + (f"; mean {sum(ran) / len(ran):.1f} s per trial over the {len(ran)} in the CSV" if ran else "") + "\n")
+    broken = [r for r in res.rows if r.mode in ks.TREE_MODES and r.outcome == "SUCCESS" and r.trace_satisfies is False]
     if broken:
-        out.write(f"{len(broken)} successful BT trace(s) violate Ψ^KD — the construction is broken, please report\n")
+        out.write(f"{len(broken)} successful tree trace(s) violate Ψ^KD — the construction is broken, please report\n")
         return EXIT_FALSE
     return EXIT_OK
 
@@ -287,35 +304,57 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="progress bar on stderr (default: when stderr is a terminal)")
     q.set_defaults(func=cmd_mouse_cheese, extras=("experiments",))
 
-    k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7), on the distributed stack",
+    from sim.keydoor.disturb import STAGE_TICKS
+
+    from experiments.keydoor_study import KIND_CELLS, MODES, STAGE_KINDS
+
+    k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7) and per kind, on the distributed stack",
                         formatter_class=fmt, description=(
-        "The paper's §7 study: per mode (baseline = the if-else chain, bt = the compiled Ψ^KD tree)\n"
-        "25 trials: 10 undisturbed and 5 with one disturbance in each task stage (key, door, prize),\n"
-        "θ = 1. Router, sim, perception and planner start once; per trial the sim is reset with the\n"
-        "trial's seed and a fresh ticker (or services.baseline) process runs the mission; the study\n"
-        "watches <ns>/bt/status and asks the sim for the disturbance DELAY ticks after the stage's\n"
-        "action first runs. Writes OUT/results.csv, OUT/table.md (the paper's layout, Wilson 95 %\n"
-        "intervals), OUT/videos/<mode>-<cell>.mp4 and OUT/trials/<trial>/ (trace, summary, status\n"
-        "log). Trials already in OUT/results.csv are not run again. About 1–2 minutes per trial."),
+        "The paper's §7 study in three modes, on the same scenes: baseline (the if-else chain,\n"
+        "services.baseline), sound (the paper's compiled Ψ^KD tree: services.ticker --construction\n"
+        "sound) and recover (the tree that re-runs an earlier task a disturbance has undone:\n"
+        "--construction recover); θ = 1. Router, sim, perception and planner start once; per trial\n"
+        "the sim is reset with the trial's seed (trial i: seed S + i in every mode), a fresh process\n"
+        "runs the mission, and the study fires the trial's disturbance at its moment — drawn from\n"
+        f"the seed uniformly over the stage's action, 1 … {STAGE_TICKS - 1} ticks after it first runs.\n\n"
+        "Two tables:\n"
+        "  the paper's table  per mode 40 undisturbed and 20 per stage (--trials N: the 10:5:5:5\n"
+        "                     proportions), each kind drawn uniformly from the person's kinds of the\n"
+        "                     stage (the moves and snatches that undo no finished task);\n"
+        "  per kind           every stage × kind cell below with ≥ --per-kind trials per mode (the\n"
+        "                     paper's table's trials of a cell count; the study adds the rest).\n"
+        "Every failure is explained from its trace; the prediction of docs/keydoor-study.md is\n"
+        "checked cell by cell. Writes OUT/results.csv, OUT/table.md, OUT/keydoor-study-kinds.png\n"
+        "and .svg (copied to docs/img/ unless --quick), OUT/videos/<mode>-<cell>.mp4 (the first\n"
+        "trial of each cell) and OUT/trials/<trial>/. Resumable: trials already in OUT/results.csv\n"
+        "are not run again (interrupt with Ctrl-C, run the same command to go on). The full study\n"
+        "is 630 trials: hours; see the wall time the last run printed."),
         epilog=(
-        "disturbance kinds per stage (default; the blocks the stage's action handles):\n"
-        "  key:   move-key move-door remove-key remove-door\n"
-        "  door:  knock-key move-door move-key remove-key remove-door\n"
-        "  prize: move-prize remove-prize\n\n"
-        "examples:\n"
-        "  ltlfbt experiment keydoor --out runs/kd-study                  # the paper's 50 trials\n"
-        "  ltlfbt experiment keydoor --quick --out runs/kd-quick          # one trial per cell and mode\n"
-        "  ltlfbt experiment keydoor --trials 100 --modes bt --out runs/kd100\n"
-        "  ltlfbt experiment keydoor --kinds 'door=knock-key,move-door' --out runs/kd-door\n"
-        "  ltlfbt experiment keydoor --table-only --out runs/kd-study     # redo table.md from the CSV"))
+        "the paper's table, kinds drawn per stage (--kinds to change):\n"
+        + "".join(f"  {s + ':':7s}{' '.join(ks)}\n" for s, ks in STAGE_KINDS.items())
+        + "the cells per kind (sim.keydoor.disturb.KINDS as they apply to each stage):\n"
+        + "".join(f"  {s + ':':7s}{' '.join(ks)}\n" for s, ks in KIND_CELLS.items())
+        + "\nexamples:\n"
+        "  ltlfbt experiment keydoor --out runs/kd-study                  # the full study, 630 trials\n"
+        "  ltlfbt experiment keydoor --quick --out runs/kd-quick          # 1 trial per cell and mode (51)\n"
+        "  ltlfbt experiment keydoor --quick --per-kind 0 --out runs/kd-q # the paper's 4 cells only (12)\n"
+        "  ltlfbt experiment keydoor --modes sound,recover --per-kind 20 --out runs/kd-trees\n"
+        "  ltlfbt experiment keydoor --kinds 'door=move-stack,snatch' --out runs/kd-snatch\n"
+        "  ltlfbt experiment keydoor --table-only --out runs/kd-study     # explain again, redo table.md\n"
+        "  ltlfbt experiment keydoor --out runs/kd-study                  # after Ctrl-C: resumes"))
     k.add_argument("--out", default="runs/keydoor-study", metavar="DIR", help="output directory (default runs/keydoor-study)")
-    k.add_argument("--trials", type=int, metavar="N", help="trials per mode (default 25, split 10:5:5:5 in proportion)")
-    k.add_argument("--quick", action="store_true", help="one trial per cell and mode (4 per mode)")
-    k.add_argument("--modes", default="baseline,bt", metavar="M,…", help="modes to run (default baseline,bt)")
+    k.add_argument("--quick", action="store_true",
+                   help="1 trial per cell of the paper's table and per kind cell (per mode); writes nothing to docs/")
+    k.add_argument("--modes", default=",".join(MODES), metavar="M,…",
+                   help=f"modes to run (default {','.join(MODES)}; bt is read as sound)")
+    k.add_argument("--trials", type=int, metavar="N", help="the paper's table per mode (default 100: 40:20:20:20)")
+    k.add_argument("--per-kind", type=int, metavar="N",
+                   help="at least N disturbed trials per mode in every stage × kind cell (default 10; quick 1; 0: none added)")
     k.add_argument("--seed", type=int, default=1, metavar="S", help="scene seed of trial 0; trial i uses S + i (default 1)")
-    k.add_argument("--delay", type=int, default=2, metavar="TICKS",
-                   help="ticks after the stage's action first runs before the disturbance (default 2)")
-    k.add_argument("--kinds", metavar="SPEC", help="disturbance kinds per stage, e.g. 'key=move-key,move-door;door=knock-key'")
+    k.add_argument("--delay", type=int, default=None, metavar="TICKS",
+                   help="fire every disturbance TICKS after the stage's action first runs (default: drawn per trial)")
+    k.add_argument("--kinds", metavar="SPEC",
+                   help="the paper's table's kinds per stage, e.g. 'door=move-stack,snatch;prize=move-prize'")
     k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
                    help="sim seconds per wall second (default max: as fast as the machine allows)")
     k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in sim seconds (default 0.5)")
@@ -323,9 +362,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
     k.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default keydoor)")
     k.add_argument("--no-video", action="store_true", help="record no videos")
+    k.add_argument("--to-docs", action=argparse.BooleanOptionalAction, default=None,
+                   help="copy the figure into docs/img/ (default: yes, unless --quick; --table-only: only when given)")
     k.add_argument("--table-only", action="store_true",
                    help="run nothing: explain the trials of OUT/results.csv again from their directories, "
-                        "rewrite the CSV's reasons and OUT/table.md")
+                        "rewrite the CSV's reasons, OUT/table.md and the figure")
     k.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+                   help="progress bar with the time left on stderr (default: when stderr is a terminal)")
     k.set_defaults(func=cmd_keydoor, extras=("sim", "stack", "experiments"))
