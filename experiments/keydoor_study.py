@@ -430,14 +430,28 @@ def render_kind_table(rows: Sequence[Row]) -> str:
     with Wilson 95 % intervals; the undisturbed trials as the first line."""
     t = _tally(rows, lambda r: r.label)
     modes = _modes(rows)
-    lines = ["| stage | kind | " + " | ".join(modes) + " |", "|---|---|" + "---|" * len(modes)]
+    missed = Counter(r.label for r in rows if missed_moment(r))
+    lines = ["| stage | kind | " + " | ".join(modes) + " | missed |", "|---|---|" + "---|" * (len(modes) + 1)]
     for cell in ["normal", *_kind_cells(rows)]:
         if not any(cell in t[m] for m in modes):
             continue
         stage, _, kind = cell.partition(":")
+        n = sum(t[m].get(cell, (0, 0))[1] for m in modes)
         lines.append(f"| {stage} | {kind or '(undisturbed)'} | "
-                     + " | ".join(_rate(*t[m].get(cell, (0, 0))) for m in modes) + " |")
+                     + " | ".join(_rate(*t[m].get(cell, (0, 0))) for m in modes)
+                     + (f" | {missed[cell]} of {n} |" if kind else " | |"))
+    lines += ["", "Missed: trials (all modes) whose disturbance came after the stage's action had ended, found "
+              "nothing to snatch, was refused or never fired — the cell's rate then also counts scenes the person "
+              "did not disturb."]
     return "\n".join(lines) + "\n"
+
+
+def missed_moment(r: Row) -> bool:
+    """Did the disturbance of this trial miss the stage's action (after it, nothing to snatch, refused, never)?"""
+    if not r.kind:
+        return False
+    e = r.effect
+    return r.fired_at is None or "had ended" in e or "nothing in the gripper" in e or e.startswith("refused")
 
 
 def agreement(predicted: str, k: int, n: int) -> str:

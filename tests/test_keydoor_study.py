@@ -233,10 +233,13 @@ def test_per_kind_table_counts_both_tables_with_intervals():
     rows = [_row("sound", 1, "door", "FAILURE", "knock-key"), _row("sound", 7, "door", "FAILURE", "knock-key", "kind"),
             _row("recover", 1, "door", "SUCCESS", "knock-key"), _row("recover", 7, "door", "SUCCESS", "knock-key", "kind"),
             _row("sound", 0, "normal", "SUCCESS"), _row("recover", 0, "normal", "SUCCESS")]
+    rows[1].fired_at, rows[1].effect = 30, "nothing in the gripper to snatch"
+    rows[3].fired_at, rows[3].effect = 30, "knocked the key off the door (after Action_KeyDoorPassive had ended)"
+    rows[0].fired_at, rows[0].effect = 12, "knocked the key off the door"
     text = ks.render_kind_table(rows)
-    assert text.splitlines()[0] == "| stage | kind | sound | recover |"
-    assert "| door | knock-key | 0/2 [0.00, 0.66] | 2/2 [0.34, 1.00] |" in text
-    assert "| normal | (undisturbed) | 1/1 [0.21, 1.00] | 1/1 [0.21, 1.00] |" in text
+    assert text.splitlines()[0] == "| stage | kind | sound | recover | missed |"
+    assert "| door | knock-key | 0/2 [0.00, 0.66] | 2/2 [0.34, 1.00] | 3 of 4 |" in text  # rows[2] never fired
+    assert "| normal | (undisturbed) | 1/1 [0.21, 1.00] | 1/1 [0.21, 1.00] | |" in text
     assert "move-stack" not in text  # cells without trials are left out
 
 
@@ -535,7 +538,8 @@ def test_study_on_the_stack(tmp_path):
     assert not list((out / "trials").glob("*/video.mp4"))
     table = (out / "table.md").read_text()
     assert (out / "keydoor-study-kinds.png").exists() and "## The prediction checked" in table
-    base_part, trees = table.split("**Behavior Tree Conditions (sound: the paper's tree)**")
+    assert ks.render_table(res.rows, with_paper=True) in table
+    base_part, trees = ks.render_table(res.rows).split("**Behavior Tree Conditions (sound: the paper's tree)**")
     sound_part, rec_part = trees.split("**Behavior Tree Conditions (recover)**")
     assert "| **Success** | 0 | 0 | 0 | 0 |" in base_part and "| **Failure** | 0 | 1 | 0 | 0 |" in base_part
     ok = int(sound_moved.outcome == "SUCCESS")
