@@ -596,11 +596,12 @@ def write_figure(rows: Sequence[Row], out: Path) -> list[Path]:
                error_kw={"elinewidth": 0.8, "ecolor": "#333"})
     ns = [max(t[m].get(c, (0, 0))[1] for m in modes) for c in cells]
     ax.set_xticks(range(len(cells)), [f"{c}\nn={n}" for c, n in zip(cells, ns)], rotation=60, ha="right", fontsize=7)
-    ax.set_ylim(0, 1.05)
+    ax.set_ylim(0, 1.2)
+    ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
     ax.set_ylabel("success rate (Wilson 95 %)")
     ax.set_title("Key-door study: success per disturbance cell", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncols=len(modes), loc="upper right")
+    ax.legend(fontsize=7, ncols=len(modes), loc="upper center", frameon=False)
     fig.tight_layout()
     paths = [Path(out) / f"{FIGURE}.png", Path(out) / f"{FIGURE}.svg"]
     for p in paths:
