@@ -327,15 +327,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "checked cell by cell. Writes OUT/results.csv, OUT/table.md, OUT/keydoor-study-kinds.png\n"
         "and .svg (copied to docs/img/ unless --quick), OUT/videos/<mode>-<cell>.mp4 (the first\n"
         "trial of each cell) and OUT/trials/<trial>/. Resumable: trials already in OUT/results.csv\n"
-        "are not run again (interrupt with Ctrl-C, run the same command to go on). The full study\n"
-        "is 630 trials: hours; see the wall time the last run printed."),
+        "are not run again (interrupt with Ctrl-C, run the same command to go on). About 10 s per\n"
+        "trial at --speed max on a 2-core machine: the full study (630 trials) about 2 h, --quick\n"
+        "(51) about 9 min."),
         epilog=(
         "the paper's table, kinds drawn per stage (--kinds to change):\n"
         + "".join(f"  {s + ':':7s}{' '.join(ks)}\n" for s, ks in STAGE_KINDS.items())
         + "the cells per kind (sim.keydoor.disturb.KINDS as they apply to each stage):\n"
         + "".join(f"  {s + ':':7s}{' '.join(ks)}\n" for s, ks in KIND_CELLS.items())
         + "\nexamples:\n"
-        "  ltlfbt experiment keydoor --out runs/kd-study                  # the full study, 630 trials\n"
+        "  ltlfbt experiment keydoor --out runs/kd-study                  # the full study, 630 trials (~2 h)\n"
         "  ltlfbt experiment keydoor --quick --out runs/kd-quick          # 1 trial per cell and mode (51)\n"
         "  ltlfbt experiment keydoor --quick --per-kind 0 --out runs/kd-q # the paper's 4 cells only (12)\n"
         "  ltlfbt experiment keydoor --modes sound,recover --per-kind 20 --out runs/kd-trees\n"
