@@ -73,7 +73,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from bt_engine.mission import mission_file
-from sim.keydoor.disturb import KINDS, STAGE_TICKS, STAGES, parse_disturbance
+from sim.keydoor.disturb import KINDS, NOTHING_HELD, STAGE_TICKS, STAGES, parse_disturbance
 
 ROOT = Path(__file__).resolve().parent.parent  # the checkout: the stack's processes start there
 KEYDOOR = mission_file("keydoor")
@@ -958,6 +958,9 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
                     dist.fired_at = msg["tick"]
                     rep = ss.control(op="disturb", kind=dist.kind, seed=spec.seed)
                     text = str(rep.get("msg", ""))
+                    if rep.get("ok") and text.endswith(NOTHING_HELD):
+                        dist.fired_at = None  # a snatch waits for the grasp: ask again next tick
+                        continue
                     head, sep, rest = text.partition(": ")  # the sim says "tick <its step>: what it did"
                     if sep and head.startswith("tick "):
                         text = f"(sim step {head[5:]}) {rest}"

@@ -141,8 +141,8 @@ def run_trial(
                     progress(f"tick {ticks} {status.value} running={','.join(sorted(running)) or '-'}")
                 if status is not Status.RUNNING:
                     break
-                if disturbance is not None and disturbance.due(ticks, running):
-                    events.append(disturbance.apply(u, ticks))
+                if disturbance is not None and disturbance.due(ticks, running) and (e := disturbance.apply(u, ticks)):
+                    events.append(e)
                 control(TICK_STEPS)
             trace = tree.trace or []
             outcome = status.value
@@ -204,8 +204,8 @@ def _baseline(runner: IfElseRunner, u: Any, perception: Any, observe: Callable[[
             progress(f"tick {ticks} baseline running={','.join(running) or '-'}")
         if runner.done:
             break
-        if disturbance is not None and disturbance.due(ticks, set(running)):
-            events.append(disturbance.apply(u, ticks))
+        if disturbance is not None and disturbance.due(ticks, set(running)) and (e := disturbance.apply(u, ticks)):
+            events.append(e)
         control(TICK_STEPS)
     for r in runner.runs:
         if r.how != "postcondition":

@@ -53,7 +53,7 @@ class KeydoorSim:
 
     def control(self, msg: dict) -> tuple[bool, str]:
         """``reset`` (seed), ``disturb`` (kind), ``state``: (done, what happened)."""
-        from sim.keydoor.disturb import parse_disturbance
+        from sim.keydoor.disturb import NOTHING_HELD, parse_disturbance
 
         if msg["op"] == "reset":
             self.env.reset(seed=int(msg.get("seed", self.seed)))
@@ -65,7 +65,10 @@ class KeydoorSim:
                 d = parse_disturbance(f"@0:{msg['kind']}", seed=int(msg.get("seed", self.seed)))
             except (ValueError, KeyError) as exc:
                 return False, str(exc)
-            self.events.append(d.apply(self.u, self.step))
+            what = d.apply(self.u, self.step)
+            if what is None:  # a snatch with nothing in the gripper: the caller may ask again
+                return True, f"tick {self.step}: {NOTHING_HELD}"
+            self.events.append(what)
             return True, self.events[-1]
         return True, "state"
 

@@ -243,3 +243,71 @@ def test_the_stack_is_carried_as_one_piece_on_perturbed_scenes(env, perturb):
         env.unwrapped.perturb(Perturbation())  # the module's other tests use the nominal scene
     assert r["ok"], r["why"]
     assert ev["KeyDoorPassive"] and ev["KeyStacked"]
+
+
+def test_every_disturbance_kind_does_what_it_says(env):
+    """Each KIND on the real sim: moves land upright in the active region ≥ MIN_MOVE away, the stack
+    moves as one, a knock unstacks, a removal takes the block off the table; a snatch with the
+    gripper empty does nothing and stays due, and fires once the pads hold the block."""
+    from perception.keydoor import detect
+    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.planner import ArmDriver
+    from planners.fetch.skills import plan_skill
+    from sim.keydoor import env as kd
+    from sim.keydoor.disturb import KINDS, MIN_MOVE, parse_disturbance
+    from sim.keydoor.layout import ACTIVE
+
+    u = env.unwrapped
+
+    def stacked_scene() -> dict:
+        env.reset(seed=41)
+        p = u.block_poses()
+        u.set_block("key", float(p["door"][0]), float(p["door"][1]), 0.0,
+                    z=2 * u.half["door"][2] + u.half["key"][2] + 0.001)
+        settle(env, 15)
+        return u.block_poses()
+
+    for kind in KINDS:
+        before = stacked_scene()
+        d = parse_disturbance(f"key:{kind}", seed=3, delay=1)
+        assert not d.due(0, set()) and not d.due(1, {"Action_KeyStacked"})  # the stage starts at tick 1
+        assert d.due(2, {"Action_KeyStacked"})
+        what = d.apply(u, 2)
+        settle(env, 15)
+        after, ev = u.block_poses(), {k: bool(v[0]) for k, v in u.evaluate().items()}
+        verb, _, block = kind.partition("-")
+        if kind == "snatch":
+            assert what is None and d.fired_at is None and d.due(3, {"Action_KeyStacked"})  # empty gripper: waits
+            assert not d.due(4, set())  # … only while the stage's action runs
+            continue
+        assert what and d.fired_at == 2
+        if verb == "move":
+            for b in (["key", "door"] if block == "stack" else [block]):
+                assert np.hypot(*(after[b][:2] - before[b][:2])) >= MIN_MOVE - 0.01, kind
+                assert ACTIVE.contains(float(after[b][0]), float(after[b][1])), kind
+            if block == "stack":
+                assert ev["KeyStacked"]
+        elif verb == "knock":
+            assert not ev["KeyStacked"] and ev["IsKeyDoor"]
+        elif verb == "remove":
+            assert after[block][2] < 0 and not ev["IsKeyDoor" if block != "prize" else "PrizeVisible"]
+
+    # snatch, with the pads closed on the stack's door (MoveKeyDoorPassive's grasp)
+    stacked_scene()
+    kin = ArmKinematics(u)
+    f = u.capture_head()
+    driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
+    driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(f.rgb, f.depth, f.intrinsic,
+                                                                                      f.extrinsic), kd.ARM_CLEAR)[0])
+    d = parse_disturbance("door:snatch", seed=3, delay=1)
+    fired, ticks = None, 0
+    while driver.busy and fired is None:
+        for _ in range(10):
+            arm, g = driver.next()
+            env.step(u.action(arm, g))
+        ticks += 1
+        if d.due(ticks, {"Action_KeyDoorPassive"}):
+            fired = d.apply(u, ticks)
+    assert fired and "snatched the door" in fired and d.fired_at == ticks > 2  # waited for the grasp
+    door = u.block_poses()["door"]
+    assert ACTIVE.contains(float(door[0]), float(door[1])) and u.held_block() != "door"  # set down, out of the hand

@@ -26,10 +26,11 @@ import numpy as np
 
 from .layout import ACTIVE, BLOCKS
 
-__all__ = ["KINDS", "MIN_MOVE", "STAGES", "STAGE_TICKS", "Disturbance", "parse_disturbance"]
+__all__ = ["KINDS", "MIN_MOVE", "NOTHING_HELD", "STAGES", "STAGE_TICKS", "Disturbance", "parse_disturbance"]
 
 STAGES = {"key": "Action_KeyStacked", "door": "Action_KeyDoorPassive", "prize": "Action_PrizePassive"}
 MIN_MOVE = 0.08  # m: a moved block lands at least this far from where it was
+NOTHING_HELD = "nothing in the gripper to snatch"  # what the sim answers a snatch that must wait
 STAGE_TICKS = 40  # ticks a stage's action takes, about (a skill is ~45 ticks undisturbed): the window of a drawn moment
 KINDS = ("move-key", "move-door", "move-prize", "move-stack", "snatch", "knock-key", "remove-key", "remove-door",
          "remove-prize")
@@ -56,12 +57,17 @@ class Disturbance:
             return False
         if self.stage.startswith("@"):
             return tick >= int(self.stage[1:])
-        if self.started_at is None and STAGES[self.stage] in running_actions:
+        running = STAGES[self.stage] in running_actions
+        if self.started_at is None and running:
             self.started_at = tick
+        if self.kind == "snatch" and not running:
+            return False  # a person snatches from the hand while the stage's action works
         return self.started_at is not None and tick >= self.started_at + self.delay
 
-    def apply(self, env, tick: int) -> str:
-        """Do it to the scene; a line saying what happened."""
+    def apply(self, env, tick: int) -> str | None:
+        """Do it to the scene; a line saying what happened. A ``snatch`` while the gripper holds
+        nothing does nothing and returns None: it stays due, and fires at the first later tick
+        the gripper holds a block while the stage's action runs (the person waits for the grasp)."""
         self.fired_at = tick
         rng = np.random.default_rng(self.seed + 7919)
         poses = env.block_poses()
@@ -78,7 +84,8 @@ class Disturbance:
         if verb == "snatch":
             held = env.held_block()
             if held is None:
-                return f"tick {tick}: nothing in the gripper to snatch"
+                self.fired_at = None
+                return None
             x, y = _free_spot(rng, poses, [held], poses[held])
             env.set_block(held, x, y, float(rng.uniform(-0.6, 0.6)))
             return f"tick {tick}: snatched the {held} from the gripper, set it down at ({x:.2f}, {y:.2f})"
