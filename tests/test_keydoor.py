@@ -311,3 +311,41 @@ def test_every_disturbance_kind_does_what_it_says(env):
     assert fired and "snatched the door" in fired and d.fired_at == ticks > 2  # waited for the grasp
     door = u.block_poses()["door"]
     assert ACTIVE.contains(float(door[0]), float(door[1])) and u.held_block() != "door"  # set down, out of the hand
+
+
+def test_a_carry_stopped_on_its_way_puts_the_stack_back_where_it_was_picked(env):
+    """ArmDriver.retreat mid-carry (the tree halted MoveKeyDoorPassive): the stack goes back to
+    its pick spot in the active region, key still on the door, not dropped between the regions."""
+    from perception.keydoor import detect
+    from planners.fetch.motion import ArmKinematics
+    from planners.fetch.planner import ArmDriver
+    from planners.fetch.skills import plan_skill
+    from sim.keydoor import env as kd
+    from sim.keydoor.layout import ACTIVE
+
+    env.reset(seed=43)
+    u = env.unwrapped
+    p = u.block_poses()
+    u.set_block("key", float(p["door"][0]), float(p["door"][1]), 0.0, z=2 * u.half["door"][2] + u.half["key"][2] + 0.001)
+    settle(env, 15)
+    start = u.block_poses()["door"][:2].copy()
+    kin = ArmKinematics(u)
+    f = u.capture_head()
+    driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
+    plan, _t = plan_skill(kin, "MoveKeyDoorPassive", detect(f.rgb, f.depth, f.intrinsic, f.extrinsic), kd.ARM_CLEAR)
+    driver.run("Action_KeyDoorPassive", plan)
+    moved = 0.0
+    while driver.busy and moved < 0.08:  # on its way: 8 cm from the pick spot
+        arm, g = driver.next()
+        env.step(u.action(arm, g))
+        moved = float(np.hypot(*(u.block_poses()["door"][:2] - start)))
+    assert driver.carrying and moved >= 0.08
+    driver.retreat()
+    while driver.busy:
+        arm, g = driver.next()
+        env.step(u.action(arm, g))
+    settle(env, 15)
+    door = u.block_poses()["door"]
+    ev = {k: bool(v[0]) for k, v in u.evaluate().items()}
+    assert np.hypot(*(door[:2] - start)) < 0.02 and ACTIVE.contains(float(door[0]), float(door[1]))
+    assert ev["KeyStacked"] and driver.at_clear and not driver.carrying

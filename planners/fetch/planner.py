@@ -49,6 +49,8 @@ class ArmDriver:
     grip: tuple[float, float] = (EMPTY_GRIP, 0.05)  # finger opening the current plan's grasp must give
     grasp_failed_by: str | None = None  # the owner whose grasp missed (cleared by its next plan)
     grasp_opening: float = 0.0  # the finger opening that made it miss
+    put_back: tuple = ()  # the current plan's way back to its pick spot (Plan.put_back)
+    carry_from: int | None = None  # queue index from which the current plan carries what it grasped
 
     def __post_init__(self) -> None:
         self.target = np.array(self.clear, dtype=float)
@@ -85,6 +87,7 @@ class ArmDriver:
         self.step_index = 0
         self.owner = owner
         self.check_at = check + sum(w.steps for w in pre)
+        self.put_back, self.carry_from = tuple(plan.put_back), (self.check_at if plan.put_back else None)
         self.grip = plan.grip
         self.grasp_failed_by = None
 
@@ -96,7 +99,7 @@ class ArmDriver:
         self.queue = list(interpolate(here, [Waypoint(here, GRIPPER_OPEN, 20)] + self.lift(here)
                                       + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
         self.step_index = 0
-        self.check_at = None
+        self.check_at = self.carry_from = None
         self.owner = None
 
     def hold(self) -> None:
@@ -120,9 +123,26 @@ class ArmDriver:
             return []
         return [Waypoint(q, GRIPPER_CLOSED, 10) for q in qs] + [Waypoint(qs[-1], GRIPPER_OPEN, 20)]
 
+    @property
+    def carrying(self) -> bool:
+        """Past the current plan's grasp check with the gripper closed on something."""
+        return (self.carry_from is not None and self.step_index >= self.carry_from and self.gripper == GRIPPER_CLOSED
+                and float(np.mean(self.kin.qpos()[-2:])) >= EMPTY_GRIP)
+
     def retreat(self) -> None:
         """Abandon the current plan: put down what the gripper holds, up if low, then to the
-        clear pose with the gripper open."""
+        clear pose with the gripper open. A carry stopped on its way (the goal cancelled: a
+        task condition went false, or the planner failed) takes the object back to where it
+        was picked — inside the region it came from, where the earlier tasks left it — rather
+        than letting go of it wherever the arm happens to be."""
+        if self.carrying:
+            up = self.lift(self.target)
+            path = up + list(self.put_back) + [Waypoint(self.clear, GRIPPER_OPEN, 60)]
+            self.queue = list(interpolate(self.target, path))
+            self.step_index = 0
+            self.check_at = self.carry_from = None
+            self.owner = None
+            return
         down = self.put_down(self.target)
         here = down[-1].arm if down else self.target
         gripper, self.gripper = self.gripper, (GRIPPER_OPEN if down else self.gripper)
@@ -130,7 +150,7 @@ class ArmDriver:
         self.gripper = gripper
         self.queue = list(interpolate(self.target, down + up + [Waypoint(self.clear, GRIPPER_OPEN, 60)]))
         self.step_index = 0
-        self.check_at = None
+        self.check_at = self.carry_from = None
         self.owner = None
 
     @property
@@ -166,7 +186,8 @@ def retime(plan: Plan, factor: float) -> Plan:
             check = sum(x.steps for x in wps)
         total += w.steps
         wps.append(Waypoint(w.arm, w.gripper, max(1, round(w.steps * factor))))
-    return Plan(wps, check if check is not None else sum(x.steps for x in wps), plan.grip)
+    back = tuple(Waypoint(w.arm, w.gripper, max(1, round(w.steps * factor))) for w in plan.put_back)
+    return Plan(wps, check if check is not None else sum(x.steps for x in wps), plan.grip, back)
 
 
 @dataclass(frozen=True, slots=True)

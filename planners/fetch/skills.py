@@ -57,6 +57,9 @@ class Plan:
     waypoints: list[Waypoint]
     grasp_check_after: int
     grip: tuple[float, float] = (0.004, OPEN_HALF)
+    put_back: tuple[Waypoint, ...] = ()
+    """From above the pick spot (gripper closed) down to the grasp pose, open, and up again: how
+    a carry stopped on its way returns the object to where it was picked (ArmDriver.retreat)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,7 +107,10 @@ def plan_pick_place(kin: ArmKinematics, pick: Place, pick_z: float, drop: Place,
     wps += [Waypoint(last[0], GRIPPER_OPEN, 20)]
     wps += [Waypoint(q, GRIPPER_OPEN, 8) for q in (raise_ or [])]
     wps += [Waypoint(clear, GRIPPER_OPEN, 60)]
-    return Plan(wps, check, grip)
+    back = ([Waypoint(hover_pick, GRIPPER_CLOSED, 60)] + [Waypoint(q, GRIPPER_CLOSED, 8) for q in descend]
+            + [Waypoint(descend[-1], GRIPPER_CLOSED, SLOW), Waypoint(descend[-1], GRIPPER_OPEN, 20)]
+            + [Waypoint(q, GRIPPER_OPEN, 8) for q in lift])
+    return Plan(wps, check, grip, tuple(back))
 
 
 def _fold(yaw: float) -> float:
