@@ -62,9 +62,11 @@ def run_trial(
     max_ticks: int | None = None,
     speed: float | None = None,
     perturbation=None,
+    construction: str | None = None,
 ) -> TrialSummary:
     """One trial; ``env`` may be reused across trials (it is reset with ``seed``). ``speed``:
-    at most that many sim seconds per wall second (None: as fast as the machine allows)."""
+    at most that many sim seconds per wall second (None: as fast as the machine allows);
+    ``construction``: the tree's (``sound``, ``recover``, ``paper``; None: the mission file's)."""
     from perception.keydoor import Perception
     from perception.video import VideoWriter
     from planners.fetch.motion import ArmKinematics
@@ -126,7 +128,7 @@ def run_trial(
 
     try:
         if mode == "bt":
-            source = tree = compile_mission(m)
+            source = tree = compile_mission(m, construction)
             reg = PlannerRegistry()
             for action, planner in planners_for(driver, view, errors, clock, log=say).items():
                 reg.register(action, planner)

@@ -38,7 +38,7 @@ def cmd_run_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
 
     pert = Perturbation.draw(args.perturb) if args.perturb is not None else None
     s = run_trial(args.mode, args.seed, dist, outdir, progress=progress, max_ticks=args.max_ticks, speed=args.speed,
-                  perturbation=pert)
+                  perturbation=pert, construction=args.construction)
     if tty:
         sys.stderr.write("\r\033[K")
     if s.perturbation != "nominal":
@@ -68,10 +68,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "  ltlfbt run keydoor --seed 1 --out runs/kd1\n"
         "  ltlfbt run keydoor --mode baseline --disturb key:move-door\n"
         "  ltlfbt run keydoor --disturb door:knock-key --seed 3\n"
+        "  ltlfbt run keydoor --construction recover --disturb door:knock-key --delay 5\n"
         "  ltlfbt run keydoor --perturb 7 --speed 1   # a perturbed scene, at real time"))
     rs = p.add_subparsers(dest="world", required=True, metavar="WORLD")
     k = rs.add_parser("keydoor", help="the Fetch key-door task (the paper's Ψ^KD)")
     k.add_argument("--mode", choices=("bt", "baseline"), default="bt", help="the mission tree (default) or the if-else baseline")
+    k.add_argument("--construction", choices=("sound", "recover", "paper"),
+                   help="the tree's construction (default: the mission file's, sound): recover re-runs an earlier "
+                        "task a disturbance has undone (docs/soundness.md)")
     k.add_argument("--disturb", metavar="STAGE:KIND", help="one disturbance, e.g. key:move-door")
     k.add_argument("--delay", type=int, default=2, metavar="TICKS", help="ticks into the stage before it fires (default 2)")
     k.add_argument("--seed", type=int, default=1, help="scene seed (default 1)")

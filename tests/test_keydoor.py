@@ -212,6 +212,18 @@ def test_bt_recovers_from_a_disturbance_during_the_key_task(env, tmp_path):
     assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
 
 
+def test_recover_stacks_a_knocked_key_again_and_finishes(env, tmp_path):
+    """door:knock-key while MoveKeyDoorPassive looks at the table: the recover tree re-opens ψKey
+    (StackKey runs a second time), retries ψDoor, and the mission succeeds on the real robot."""
+    from experiments.keydoor_trial import run_trial
+    from sim.keydoor.disturb import parse_disturbance
+
+    s = run_trial("bt", 10, parse_disturbance("door:knock-key", 10, delay=5), tmp_path, env=env, construction="recover")
+    assert any("knocked the key" in e for e in s.events)
+    assert sum("StackKey: attempt 1" in e for e in s.events) == 2
+    assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
+
+
 def test_bad_disturbance_is_a_clear_error():
     """A malformed --disturb names the choices."""
     from sim.keydoor.disturb import parse_disturbance
