@@ -90,7 +90,7 @@ class World:
             return
         for p, q in self.flip.items():
             if q and rng.random() < q:
-                st[p] = not st[p]
+                st[p] = self.flipped(p)
         for a in sorted(self.active):  # sorted: a set of str iterates by hash, which differs per process
             if self.make_true[a] and rng.random() < self.effect[a]:
                 st.update(rng.choice(self.make_true[a]))
@@ -98,6 +98,11 @@ class World:
             a = rng.choice(sorted(self.make_false))
             if self.make_false[a]:
                 st.update(rng.choice(self.make_false[a]))
+
+
+    def flipped(self, p: str) -> bool:
+        """The new value of ``p`` when it flips (a subclass may redraw it instead)."""
+        return not self.state[p]
 
 
 class _WorldPlanner:

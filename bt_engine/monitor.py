@@ -14,12 +14,13 @@ though it may notice a final verdict later than an exact automaton would.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
 
-__all__ = ["Monitor", "Verdict", "bounded_witness"]
+__all__ = ["Monitor", "MonitorDfa", "Verdict", "bounded_witness", "explicit_dfa"]
 
 # Internal terms are tuples, hashed and compared structurally.
 _T = ("T",)
@@ -333,8 +334,6 @@ def bounded_witness(
     ``derive`` adds propositions fixed by the others (a mission's ``Action_X`` ⇔ PoC).
     Raises ValueError when the search's states grow past :data:`MAX_CLAUSES` clauses.
     """
-    import itertools
-
     steps = []
     for bits in itertools.product((False, True), repeat=len(names)):
         s = dict(zip(names, bits))
@@ -362,3 +361,136 @@ def bounded_witness(
             return None
         frontier = nxt
     return None
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorDfa:
+    """The :class:`Monitor` of a formula as an explicit automaton: every state it can reach,
+    numbered ``0`` (the start) … ``len(states) - 1``, the states whose verdict is *satisfied*
+    last (``satisfied_from`` on), and per state its successor as a decision tree over the
+    propositions it reads (:func:`explicit_dfa`)."""
+
+    states: int
+    satisfied_from: int
+    """States ``>= satisfied_from`` satisfy the formula if the trace ends there."""
+    false_state: int | None
+    """The state whose verdict is final and false (no continuation can satisfy), if reachable."""
+    true_state: int | None
+    """The state whose verdict is final and true, if reachable."""
+    step: tuple[object, ...]
+    """Per state: its successor as an int, or ``(proposition, then, else)`` decision nodes."""
+    propositions: tuple[str, ...]
+    """Every proposition a transition reads (sorted)."""
+
+
+def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None, max_states: int = 256,
+                 max_inputs: int = 14) -> MonitorDfa:
+    """Every state :class:`Monitor` ``(formula)`` can reach, over every state of the world,
+    with its transitions: the same verdicts, step for step, as the monitor (same
+    progression, same states, so the same "final" as it notices it).
+
+    ``derived`` gives atoms that are functions of others (a δMonitor reads ``Action_X`` as
+    X's postcondition): such an atom is never an input, its formula's atoms are. Raises
+    ValueError when more than ``max_states`` states are reachable, when one state's
+    transition reads more than ``max_inputs`` propositions, or when a state grows past
+    :data:`MAX_CLAUSES` clauses (where the monitor falls back to the DP semantics, which
+    no finite automaton of its states describes).
+    """
+    from .compiler import compile_condition
+    from .formula import atoms as atoms_of
+
+    derived = dict(derived or {})
+    auto = _Automaton(formula)  # a private one: the enumeration must not evict the shared memo
+    fns = {a: compile_condition(f) for a, f in derived.items()}
+    term_atoms: dict[int, frozenset[str]] = {}
+
+    def atoms_of_term(term: int) -> frozenset[str]:
+        got = term_atoms.get(term)
+        if got is None:
+            node = auto.nodes[term]
+            if node[0] == "p":
+                got = frozenset((auto.atoms[node[1]],))
+            else:
+                got = frozenset().union(*(atoms_of_term(t) for t in node[1:]))
+            term_atoms[term] = got
+        return got
+
+    def inputs(state: frozenset) -> tuple[str, ...]:
+        names: set[str] = set()
+        for clause in state:
+            for o in clause:
+                for a in atoms_of_term(o >> 1):
+                    names |= atoms_of(derived[a]) if a in derived else {a}
+        return tuple(sorted(names))
+
+    ids: dict[frozenset, int] = {auto.start: 0}
+    order = [auto.start]
+    raw: list[tuple[tuple[str, ...], list[int]]] = []
+    k = 0
+    while k < len(order):
+        state = order[k]
+        k += 1
+        names = inputs(state)
+        if len(names) > max_inputs:
+            raise ValueError(f"a monitor state reads {len(names)} propositions (more than {max_inputs})")
+        succ: list[int] = []
+        for bits in itertools.product((False, True), repeat=len(names)):
+            s = dict(zip(names, bits))
+            letter = 0
+            for i, a in enumerate(auto.atoms):
+                fn = fns.get(a)
+                if (fn(s) if fn is not None else s.get(a, False)):
+                    letter |= 1 << i
+            try:
+                nxt = auto.advance(state, letter)
+            except _TooBig:
+                raise ValueError(f"a monitor state grows past {MAX_CLAUSES} clauses") from None
+            j = ids.get(nxt)
+            if j is None:
+                if len(order) >= max_states:
+                    raise ValueError(f"the monitor has more than {max_states} states")
+                j = ids[nxt] = len(order)
+                order.append(nxt)
+            succ.append(j)
+        raw.append((names, succ))
+    # Minimise (Moore): states with the same verdict whose transitions lead to the same
+    # classes are one. The verdict is (satisfied, final-true, final-false); a reduced
+    # decision tree over the sorted names is canonical, so equal functions compare equal.
+    label = [(auto.at_end(st), st == _TRUE, not st) for st in order]
+    cls = _classes(label)
+    while True:
+        sig = [(cls[i], _decide(names, [cls[j] for j in succ])) for i, (names, succ) in enumerate(raw)]
+        new_cls = _classes(sig)
+        if max(new_cls) == max(cls):
+            break
+        cls = new_cls
+    # Number the classes: the start's is 0 (it never satisfies: its one obligation is
+    # strong), then the other unsatisfied ones, then the satisfied ones.
+    first = {}
+    for i, c in enumerate(cls):
+        first.setdefault(c, i)
+    ranked = sorted(first, key=lambda c: (label[first[c]][0], c != cls[0], first[c]))
+    num = {c: k for k, c in enumerate(ranked)}
+    steps = tuple(_decide(raw[first[c]][0], [num[cls[j]] for j in raw[first[c]][1]]) for c in ranked)
+    read = sorted({n for names, _ in raw for n in names})
+    return MonitorDfa(
+        states=len(ranked), satisfied_from=sum(1 for c in ranked if not label[first[c]][0]),
+        false_state=num[cls[ids[_FALSE]]] if _FALSE in ids else None,
+        true_state=num[cls[ids[_TRUE]]] if _TRUE in ids else None,
+        step=steps, propositions=tuple(read))
+
+
+def _classes(keys: list) -> list[int]:
+    """Class number per item: equal keys, equal numbers (numbered by first occurrence)."""
+    seen: dict = {}
+    return [seen.setdefault(k, len(seen)) for k in keys]
+
+
+def _decide(names: tuple[str, ...], succ: list[int]) -> object:
+    """The successor table (index: the bits of ``names``, the first name most significant)
+    as a decision tree: an int, or ``(name, then, else)``; equal halves merge."""
+    if not names:
+        return succ[0]
+    half = len(succ) // 2
+    low, high = _decide(names[1:], succ[:half]), _decide(names[1:], succ[half:])
+    return low if low == high else (names[0], high, low)

@@ -23,11 +23,13 @@ from bt_engine.export.btcpp import BtcppExport, to_btcpp
 from bt_engine.formula import atoms
 from bt_engine.fuzz import World
 from bt_engine.grammar import iter_tasks
+from bt_engine.guard import MonitorMode
 from bt_engine.mission import Mission
 from bt_engine.planning import Feedback, Goal, PlannerRegistry
 from bt_engine.status import Status
+from bt_engine.tree import BehaviorTree
 
-__all__ = ["DiffWorld", "Mismatch", "load", "run_episode"]
+__all__ = ["DiffWorld", "Mismatch", "Outcome", "load", "ltlfbt_episode", "run_episode"]
 
 
 class DiffWorld(World):
@@ -54,19 +56,9 @@ class DiffWorld(World):
         self.state = {p: rng.random() < self.bias[p] for p in self.props}
         self.effect = {a: rng.choice((0.005, 0.03, 0.1, 0.5)) for a in self.effect}
 
-    def step(self) -> None:
-        """Flips redraw an atom from its bias; running actions and disturbances as in World."""
-        rng, st = self.rng, self.state
-        for p, q in self.flip.items():
-            if q and rng.random() < q:
-                st[p] = rng.random() < self.bias[p]
-        for a in sorted(self.active):
-            if self.make_true[a] and rng.random() < self.effect[a]:
-                st.update(rng.choice(self.make_true[a]))
-        if self.disturb and rng.random() < self.disturb:
-            a = rng.choice(sorted(self.make_false))
-            if self.make_false[a]:
-                st.update(rng.choice(self.make_false[a]))
+    def flipped(self, p: str) -> bool:
+        """A flip redraws the atom from its bias (World.step does the rest: actions, disturbances)."""
+        return self.rng.random() < self.bias[p]
 
 
 def _good_assignment(tasks: list, posts: set[str], rng: random.Random) -> dict[str, bool] | None:
@@ -131,15 +123,33 @@ def load(export: BtcppExport, active: set[str] | None = None) -> tuple[object, o
     return factory.create_tree_from_text(export.xml, board), board
 
 
-def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExport | None = None) -> tuple[Status, int, Mismatch | None]:
-    """One lockstep episode; (ltlfbt's final status, ticks, the first mismatch or None)."""
+@dataclass(slots=True)
+class Outcome:
+    """One lockstep episode: ltlfbt's final status, the ticks, the first mismatch (None: none),
+    and how many re-openings the ``recover`` construction made (0 for the others)."""
+
+    status: Status
+    ticks: int
+    mismatch: Mismatch | None
+    reopenings: int = 0
+
+
+def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExport | None = None,
+                monitor: MonitorMode = "auto") -> Outcome:
+    """One lockstep episode of ``mission`` compiled with ``construction`` and ``monitor``."""
     rng = random.Random(seed)
     world = DiffWorld(mission, rng)
-    tree = bt.compile_mission(mission, construction)  # type: ignore[arg-type]
+    tree = bt.compile_mission(mission, construction, monitor)  # type: ignore[arg-type]
+    st, ticks, bad = _lockstep(mission, tree, world, export or to_btcpp(tree), seed)
+    return Outcome(st, ticks, bad, len(tree.recovery) if tree.recovery is not None else 0)
+
+
+def _lockstep(mission: Mission, tree: BehaviorTree, world: World, export: BtcppExport,
+              seed: int) -> tuple[Status, int, Mismatch | None]:
+    """Tick ``tree`` and the BT.CPP tree of ``export`` side by side in ``world``."""
     reg = PlannerRegistry()
     reg.register("*", lambda a: _Planner(world, a))
     tree.bind(reg)
-    export = export or to_btcpp(tree)
     active: set[str] = set()
     cpp, board = load(export, active)
     props = export.propositions
@@ -163,12 +173,13 @@ def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExp
     return st, mission.time_limit + 2, None
 
 
-def ltlfbt_episode(mission: Mission, construction: str, seed: int) -> tuple[list[dict], list[str], list[set[str]]]:
+def ltlfbt_episode(mission: Mission, construction: str, seed: int,
+                   monitor: MonitorMode = "auto") -> tuple[list[dict], list[str], list[set[str]]]:
     """ltlfbt alone on the world of ``seed`` (as :func:`run_episode` draws it): the states,
     the root status after each tick, and the running actions after each tick."""
     rng = random.Random(seed)
     world = DiffWorld(mission, rng)
-    tree = bt.compile_mission(mission, construction)  # type: ignore[arg-type]
+    tree = bt.compile_mission(mission, construction, monitor)  # type: ignore[arg-type]
     reg = PlannerRegistry()
     reg.register("*", lambda a: _Planner(world, a))
     tree.bind(reg)

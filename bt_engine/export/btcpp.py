@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 
 from ..errors import CompileError
 from ..formula import And, Atom, Const, Formula, Not, Or, atoms
+from ..guard import MonitorDecorator
+from ..monitor import MonitorDfa, explicit_dfa
 from ..nodes import (
     Action,
     Condition,
@@ -48,6 +50,7 @@ from ..nodes import (
     TaskDecorator,
 )
 from ..printer import to_infix
+from ..recover import RecoverFinally, RecoverTask, conjuncts
 from ..tree import BehaviorTree
 from ._labels import label
 
@@ -74,7 +77,18 @@ _KNOWN: dict[type, frozenset[str]] = {
     FinallyDecorator: frozenset(_BASE | {"done", "resets", "sound", "tasks", "theta"}),
     PreconditionMemory: frozenset(_BASE | {"latched"}),
     LateGuard: frozenset(_BASE | {"task"}),
+    RecoverTask: frozenset(_BASE | {"obligations", "sound", "start", "task", "witnessed", "failed_at", "succeeded_at",
+                                    "cause", "parts", "fins", "links"}),
+    RecoverFinally: frozenset(_BASE | {"done", "resets", "sound", "tasks", "theta", "subtasks", "waiting", "chains",
+                                       "reopens", "reopened_for", "index", "log"}),
+    MonitorDecorator: frozenset(_BASE | {"formula", "unkept", "monitor", "verdict", "_step"}),
 }
+
+MONITOR_MAX_STATES = 64
+"""The largest δMonitor automaton (after minimisation) the export writes; a larger one is refused."""
+MONITOR_MAX_INPUTS = 12
+"""The most propositions one monitor state's transition may read (its script is a decision
+tree over them, up to 2^n leaves)."""
 
 
 def _slots(cls: type) -> frozenset[str]:
@@ -90,12 +104,11 @@ _BUILTIN_IDS = frozenset(
     "RunOnce TryCatch EntryUpdated".split())
 
 
-_UNMAPPED_WHY: dict[str, str] = {
-    "monitor": "; a δMonitor (bt_engine.guard) checks the mission formula by progression at every tick, which "
-    "no BT.CPP built-in node or script can: export a tree without one (--monitor auto puts it only on a U whose "
-    "right side is a task not under F; write U … F (…) there)",
-}
+_UNMAPPED_WHY: dict[str, str] = {}
 """Why a node kind has no mapping, where there is more to say than that it has none."""
+
+_OWN = re.compile(r"_[a-z][0-9_]*")
+"""The form of the export's own blackboard variables (``_t``, ``_s0_1``, ``_q0__0_1``, …)."""
 
 
 class ExportError(CompileError):
@@ -133,6 +146,22 @@ def status_var(node: Node) -> str:
 def _var(prefix: str, node: Node) -> str:
     """The export's blackboard entry ``prefix`` of ``node``: ``_s0_1_0`` for status of ``0.1.0``."""
     return prefix + node.id.replace(".", "_")
+
+
+def _pair(prefix: str, node: Node, other: Node | str) -> str:
+    """A variable of ``node`` about ``other`` (a node, or a number): ``_q0_1__0_0``."""
+    tail = other if isinstance(other, str) else other.id.replace(".", "_")
+    return f"{_var(prefix, node)}__{tail}"
+
+
+def _any(parts: Iterable[str]) -> str:
+    ps = list(parts)
+    return "(" + " || ".join(ps) + ")" if ps else "false"
+
+
+def _all(parts: Iterable[str]) -> str:
+    ps = list(parts)
+    return "(" + " && ".join(ps) + ")" if ps else "true"
 
 
 def _join(*parts: str) -> str:
@@ -174,6 +203,50 @@ def _identifier(name: str) -> str:
     return f"{tid}_mission" if tid.lower() == "root" else tid
 
 
+@dataclass(slots=True)
+class _Pair:
+    """One way to meet a needed conjunct: re-open δF ``fins[index]`` above ``provider``."""
+
+    provider: RecoverTask
+    index: int
+    fins: tuple[RecoverFinally, ...]
+    """The provider's δF, innermost first, up to (not including) the branch point with D."""
+
+
+class _Recovery:
+    """What a recover δF ``D`` reads to decide a re-opening (RecoverFinally._recovered and
+    _target), worked out once: the conjuncts its tasks may lack, for each the (provider,
+    target) pairs in the order _target tries them, and every δF that may be a target."""
+
+    def __init__(self, d: RecoverFinally) -> None:
+        mine = d.id + "."
+        self.d = d
+        self.needs: dict[Formula, list[_Pair]] = {}
+        for task in d.subtasks:
+            for c in conjuncts(task.task.precondition) + conjuncts(task.task.task_constraint):
+                if c in self.needs:
+                    continue
+                pairs: list[_Pair] = []
+                for p in d.index.get(c, ()):
+                    if p.id.startswith(mine):
+                        continue
+                    fins = p.fins
+                    top = next((i for i, f in enumerate(fins) if d.id.startswith(f.id + ".")), len(fins))
+                    pairs += [_Pair(p, i, fins[:top]) for i in range(top)]
+                self.needs[c] = pairs
+        self.chains: dict[int, tuple[RecoverFinally, ...]] = {}
+        """id(target) → the δF from it out to (not including) the branch point with D: if
+        one of them fails for good, the provider will not be redone (the same for every
+        pair with that target)."""
+        self.targets: list[RecoverFinally] = []
+        for ps in self.needs.values():
+            for q in ps:
+                t = q.fins[q.index]
+                if id(t) not in self.chains:
+                    self.chains[id(t)] = q.fins[q.index:]
+                    self.targets.append(t)
+
+
 class _Emitter:
     """One export: walks the tree once, writes elements, collects variables."""
 
@@ -184,6 +257,8 @@ class _Emitter:
         self.rep: dict[int, ET.Element] = {}  # id(node) → its element
         self.late_tasks: set[int] = set()  # tasks whose start tick a LateGuard reads
         self.nonfloating: set[int] = set()  # nodes whose IDLE-ness a selector reads
+        self.recovery: dict[int, _Recovery] = {}  # id(RecoverFinally) → what its re-opening reads
+        self.dfas: dict[int, MonitorDfa] = {}  # id(MonitorDecorator) → its automaton
         self._pure: dict[int, bool] = {}
         self._check()
 
@@ -228,6 +303,10 @@ class _Emitter:
                 for t in n.tasks:
                     if id(t) not in inside:
                         raise ExportError(f"δF {n.id} guards a task outside its subtree")
+                if isinstance(n, RecoverFinally):
+                    self.recovery[id(n)] = _Recovery(n)
+            elif isinstance(n, MonitorDecorator):
+                self.dfas[id(n)] = self.monitor_dfa(n)
         for p in sorted(self.props):
             # BT.CPP's script lexer reads a leading `true`/`false` as the literal (4.8: `false_alarm`
             # is `false` then an error), and `_`-names could meet the export's own variables.
@@ -235,9 +314,27 @@ class _Emitter:
                 raise ExportError(f"proposition {p!r} begins with {re.match(r'(true|false)', p).group(1)!r}: "
                                   "BehaviorTree.CPP's script parser reads that as the literal and rejects the name; "
                                   "rename the proposition")
-            if p.startswith("_") and re.fullmatch(r"_[stwldr][0-9_]*", p):
+            if _OWN.fullmatch(p):
                 raise ExportError(f"proposition {p!r} has the form of one of the export's own blackboard "
-                                  "variables (_t, _s<id>, …); rename it")
+                                  "variables (_t, _s<id>, …: `_`, a lowercase letter, digits and `_`); rename it")
+
+    def monitor_dfa(self, n: MonitorDecorator) -> MonitorDfa:
+        """The δMonitor's progression monitor as an explicit automaton, or the refusal."""
+        acts = [a for a in n.walk() if isinstance(a, Action)]
+        derived = {a.name: a.post_formula for a in acts}
+        fns = n._step.acts
+        if set(fns) != set(derived) or any(not any(fns[k] is a.poc for a in acts if a.name == k) for k in fns):
+            raise ExportError(f"δMonitor {n.id} reads actions other than its subtree's postconditions")
+        try:
+            dfa = explicit_dfa(n.formula, derived, MONITOR_MAX_STATES, MONITOR_MAX_INPUTS)
+        except ValueError as exc:
+            raise ExportError(
+                f"δMonitor {n.id}: its LTLf monitor is too large to write as a BehaviorTree.CPP script ({exc}; the "
+                f"export writes automata of up to {MONITOR_MAX_STATES} states whose steps each read at most "
+                f"{MONITOR_MAX_INPUTS} propositions): export a tree without it (--monitor never, or write U … F (…) "
+                "where a bare task is right of U)") from None
+        self.props |= set(dfa.propositions)
+        return dfa
 
     def obligations(self, task: TaskDecorator) -> list[Formula]:
         """The G constraints a finished task guards, as formulas (the compiler keeps closures)."""
@@ -292,11 +389,96 @@ class _Emitter:
         out = [] if self.two_valued(n) else [status_var(n)]
         if isinstance(n, TaskDecorator):
             out.append(_var("_w", n))
+            if isinstance(n, RecoverTask):
+                out += [_var("_f", n), _var("_u", n)]
         elif isinstance(n, PreconditionMemory):
             out.append(_var("_l", n))
         elif isinstance(n, FinallyDecorator):
             out += [_var("_d", n), _var("_r", n)]
+            rec = self.recovery.get(id(n))
+            if rec is not None:
+                out += [_pair("_q", n, t) for t in rec.targets]
+        elif isinstance(n, MonitorDecorator):
+            out.append(_var("_m", n))
         return out
+
+    # ------------------------------------------------------------ recover: re-opening
+
+    def waiting(self, n: RecoverFinally, rec: _Recovery, parent: ET.Element, on_s: str, on_f: str) -> ET.Element:
+        """The part of a recover δF's tick before the sound δF's (RecoverFinally.tick): while
+        it waits for re-opened δF it returns RUNNING; it stops waiting when they have all
+        succeeded again, or when one of them (or a δF out to the branch point) failed for
+        good. ``_q<D>__<T>``: D waits for T. Returns the element the δF's own goes in."""
+        K = _var("_k", n)
+        qs = [(t, _pair("_q", n, t)) for t in rec.targets]
+        failed = _any(f"({q} == 1 && {_any(f'{status_var(f)} == 3' for f in rec.chains[id(t)])})" for t, q in qs)
+        redone = _all(f"({q} == 0 || {_var('_d', t)} == 1)" for t, q in qs)
+        w = self.el(parent, "Sequence", "↺ not waiting for re-opened δF", on_s, on_f)
+        self.el(w, "Script", "stop waiting: redone, or failed for good",
+                code=_join(f"{K} := ({failed} || {redone}) ? 1 : 0", *(f"{q} := ({K} == 1) ? 0 : {q}" for _, q in qs)))
+        self.el(w, "ScriptCondition", "not waiting", code=_all(f"{q} == 0" for _, q in qs))
+        return w
+
+    def reopen(self, n: RecoverFinally, rec: _Recovery) -> str:
+        """Script run after the child of recover δF ``n`` returned: on FAILURE, what
+        RecoverFinally._recovered decides and does (re-open targets, reset the child, wait),
+        with ``_k<D>`` = 1 when it recovered. Temporaries: ``_n<D>__i`` conjunct i is needed,
+        ``_b<D>__i`` the pair chosen for it (0: none), ``_v<D>`` that pair's success tick,
+        ``_o<D>__<T>`` T chosen."""
+        V, K, U = status_var(n), _var("_k", n), _var("_v", n)
+        t1 = f"{TICK} + 1"
+        failed, ok, need = [], [], {c: [] for c in rec.needs}  # type: ignore[var-annotated]
+        for k in n.subtasks:
+            p = k.parts
+            fk = f"({_var('_f', k)} == {t1})"  # parenthesised: BT.CPP refuses math and ! side by side
+            L, tc = _var("_l", p.memory), _expr(p.tc.formula)
+            missing = [(c, f"{L} == 0") for c in conjuncts(p.prc.formula)] + [(c, _neg(tc)) for c in conjuncts(p.tc.formula)]
+            for c, why in missing:
+                need[c].append(f"({fk} && {why} && {_neg(_expr(c))})")
+            failed.append(fk)
+            ok.append(f"(({_var('_f', k)} != {t1}) || ({status_var(k.children[0])} == 3 && {_expr(p.gc.formula)} && "
+                      f"!({tc} && ({status_var(p.action)} == 3 || {_neg(_expr(p.hc.formula))})) && "
+                      f"{_any(f'({why} && {_neg(_expr(c))})' for c, why in missing)}))")
+        out = [f"{K} := ({V} == 3 && {_any(failed)} && {_all(ok)}) ? 1 : 0"]
+        names = {c: _pair("_n", n, str(i)) for i, c in enumerate(rec.needs)}
+        best = {c: _pair("_b", n, str(i)) for i, c in enumerate(rec.needs)}
+        out += [f"{names[c]} := ({K} == 1 && {_any(need[c])}) ? 1 : 0" for c in rec.needs]
+        chosen: dict[int, list[str]] = {id(t): [] for t in rec.targets}
+        for c, pairs in rec.needs.items():
+            if not pairs:
+                continue
+            B = best[c]
+            out += [f"{B} := 0", f"{U} := 0"]
+            for j, q in enumerate(pairs, 1):
+                pt = q.provider.parts
+                rem = [f"({_var('_d', f)} == 1 && {status_var(f)} != 3)" for f in q.fins]
+                target = q.fins[q.index]
+                elig = _all([f"{_var('_w', q.provider)} == 1", _expr(pt.gc.formula), _expr(pt.prc.formula), rem[q.index],
+                             *(f"!{r}" for r in rem[q.index + 1:]), f"{_var('_r', target)} < {target.theta}"])
+                u = _var("_u", q.provider)
+                out += [f"{B} := ({elig} && {u} > {U}) ? {j} : {B}", f"{U} := ({B} == {j}) ? {u} : {U}"]
+                chosen[id(target)].append(f"({names[c]} == 1 && {B} == {j})")
+        out.append(f"{K} := ({K} == 1 && "
+                   + _all(f"({names[c]} == 0 || {best[c]} != 0)" if pairs else f"{names[c]} == 0"
+                          for c, pairs in rec.needs.items()) + ") ? 1 : 0")
+        picked = {id(t): _pair("_o", n, t) for t in rec.targets}
+        out += [f"{picked[id(t)]} := ({K} == 1 && {_any(chosen[id(t)])}) ? 1 : 0" for t in rec.targets]
+        for t in rec.targets:  # a target inside another chosen target is reset with it
+            outer = [picked[id(o)] for o in rec.targets if t.id.startswith(o.id + ".")]
+            out.append(f"{_pair('_q', n, t)} := ({_all([f'{picked[id(t)]} == 1', *(f'{o} == 0' for o in outer)])}) ? 1 : 0")
+        for t in rec.targets:  # RecoverFinally.reopen: a reset spent, the memory and the child cleared, RUNNING
+            q = f"{_pair('_q', n, t)} == 1"
+            R = _var("_r", t)
+            out += [f"{R} := ({q}) ? {R} + 1 : {R}", f"{_var('_d', t)} := ({q}) ? 0 : {_var('_d', t)}"]
+            out += [f"{v} := ({q}) ? 0 : {v}" for v in self.variables(t.children)]
+            out.append(f"{status_var(t)} := ({q}) ? 1 : {status_var(t)}")
+        out += [f"{v} := ({K} == 1) ? 0 : {v}" for v in self.variables(n.children)]
+        out.append(f"{V} := ({K} == 1) ? 1 : {V}")
+        return "; ".join(out)
+
+    def variables(self, nodes: Iterable[Node]) -> list[str]:
+        """Every variable of the subtrees of ``nodes`` (what a reset sets to 0)."""
+        return [v for top in nodes for n in top.walk() for v in self.memory(n)]
 
     # ------------------------------------------------------------ elements
 
@@ -371,7 +553,11 @@ class _Emitter:
             self.emit(c, e, "", f"{V} := {self.st(c)}")
         elif isinstance(n, TaskDecorator):
             c, W = n.children[0], _var("_w", n)
-            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", f"{W} := 1", on_s), on_f,
+            # recover: the tick of a success (_u) and of the first failure (_f), as t + 1 (0: none)
+            rec = isinstance(n, RecoverTask)
+            F = _var("_f", n)
+            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", f"{W} := 1", f"{_var('_u', n)} := {TICK} + 1" if rec else "",
+                                                       on_s), on_f,
                         _failureIf=f"{V} == 3" if n.sound else "")
             if id(n) in self.late_tasks:
                 T = _var("_t", n)
@@ -380,12 +566,30 @@ class _Emitter:
                 obs = " && ".join(_expr(f) for f in self.obligations(n))
                 fb = self.el(e, "Fallback", "G constraints kept")
                 self.el(fb, "ScriptCondition", "not done, or they hold", code=f"{W} == 0 || ({obs})")
-                self.el(self.el(fb, "ForceFailure", "broken"), "Script", "reset, FAILURE", code=_join(self.reset([c]), f"{V} := 3"))
-            self.emit(c, e, "", f"{V} := {self.st(c)}")
+                self.el(self.el(fb, "ForceFailure", "broken"), "Script", "reset, FAILURE",
+                        code=_join(self.reset([c]), f"{F} := {TICK} + 1" if rec else "", f"{V} := 3"))
+            sc = self.st(c)
+            self.emit(c, e, "", _join(f"{F} := ({sc} == 3) ? {TICK} + 1 : {F}" if rec else "", f"{V} := {sc}"))
+        elif isinstance(n, MonitorDecorator):
+            c, M, X = n.children[0], _var("_m", n), _var("_x", n)
+            dfa = self.dfas[id(n)]
+            e = self.el(parent, "Sequence", lab, on_s, on_f)
+            self.emit(c, self.el(e, "ForceSuccess", "tick"), f"{V} := 2", f"{V} := {self.st(c)}")
+            steps = [f"{X} := {M}"] + [f"{M} := ({X} == {q}) ? {_decision(tree)} : {M}"
+                                       for q, tree in enumerate(dfa.step) if tree != q]
+            lost = "false" if dfa.false_state is None else f"{M} == {dfa.false_state}"
+            verdict = (f"{V} := ({V} == 2) ? (({M} >= {dfa.satisfied_from}) ? 2 : (({lost}) ? 3 : 1)) : "
+                       f"(({V} == 1 && {lost}) ? 3 : {V})")
+            self.el(e, "Script", f"Ψ's monitor: one step ({dfa.states} states)", code=_join(*steps, verdict))
+            self.el(e, "ScriptCondition", "δMonitor succeeded", code=f"{V} == 2")
         elif isinstance(n, FinallyDecorator):
             c, D, R = n.children[0], _var("_d", n), _var("_r", n)
             broken = " || ".join(f"({_var('_w', t)} == 1 && !({' && '.join(_expr(f) for f in self.obligations(t))}))"
                                  for t in n.tasks) if n.sound else ""
+            rec = self.recovery.get(id(n))
+            if rec is not None and rec.targets:
+                parent = self.waiting(n, rec, parent, on_s, on_f)
+                on_s = on_f = ""
             e = self.el(parent, "Fallback", lab, on_s, on_f, _failureIf=f"{V} == 3")
             self.el(e, "ScriptCondition", "succeeded before", code=f"{D} == 1" + (f" && !({broken})" if broken else ""),
                     on_s=f"{V} := 2")
@@ -393,7 +597,8 @@ class _Emitter:
             fb1 = self.el(seq, "Fallback", "child status")
             if broken:
                 self.el(fb1, "ScriptCondition", "a G constraint broke", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
-            self.emit(c, self.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", f"{V} := {self.st(c)}")
+            reopen = self.reopen(n, rec) if rec is not None and rec.targets else ""
+            self.emit(c, self.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", _join(f"{V} := {self.st(c)}", reopen))
             fb2 = self.el(seq, "Fallback", "on FAILURE")
             self.el(fb2, "ScriptCondition", "did not fail", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
             self.el(fb2, "Script", "reset the child; retry or FAILURE", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
@@ -415,6 +620,19 @@ class _Emitter:
         else:  # pragma: no cover - _check refused it
             raise ExportError(f"node {n.id}: {n.kind}")
         self.rep[id(n)] = e
+
+
+def _decision(tree: object) -> str:
+    """A monitor state's successor (an int or ``(proposition, then, else)``) as a script expression."""
+    if isinstance(tree, int):
+        return str(tree)
+    name, then, other = tree  # type: ignore[misc]
+    return f"({name} ? {_decision(then)} : {_decision(other)})"
+
+
+def _neg(code: str) -> str:
+    """``!code`` that BT.CPP parses whatever ``code`` is."""
+    return f"!{code}" if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", code) else f"!({code})"
 
 
 def to_btcpp(tree: BehaviorTree) -> BtcppExport:
