@@ -384,14 +384,17 @@ class MonitorDfa:
 
 
 def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None, max_states: int = 256,
-                 max_inputs: int = 14) -> MonitorDfa:
+                 max_inputs: int = 14, max_explored: int = 4096, max_transitions: int = 100_000) -> MonitorDfa:
     """Every state :class:`Monitor` ``(formula)`` can reach, over every state of the world,
     with its transitions: the same verdicts, step for step, as the monitor (same
     progression, same states, so the same "final" as it notices it).
 
     ``derived`` gives atoms that are functions of others (a δMonitor reads ``Action_X`` as
-    X's postcondition): such an atom is never an input, its formula's atoms are. Raises
-    ValueError when more than ``max_states`` states are reachable, when one state's
+    X's postcondition): such an atom is never an input, its formula's atoms are. The
+    automaton is minimised (equivalent states, same verdicts, merged). Raises ValueError
+    when more than ``max_explored`` monitor states are reachable or more than
+    ``max_states`` remain after minimising, when enumerating them takes more than
+    ``max_transitions`` progression steps (each costs up to a millisecond), when one state's
     transition reads more than ``max_inputs`` propositions, or when a state grows past
     :data:`MAX_CLAUSES` clauses (where the monitor falls back to the DP semantics, which
     no finite automaton of its states describes).
@@ -423,16 +426,57 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
                     names |= atoms_of(derived[a]) if a in derived else {a}
         return tuple(sorted(names))
 
+    ands: dict[tuple, frozenset] = {}
+    ors: dict[tuple, frozenset] = {}
+
+    def advance(clauses: list[list[int]], letter: int) -> frozenset:
+        """_Automaton.advance, memoised on what the letter makes of each obligation (many
+        valuations progress the obligations alike). The monitor folds a clause's
+        obligations in its frozenset's order, so whether an intermediate product passes
+        MAX_CLAUSES (its fallback to the DP semantics) could depend on that order: a clause
+        whose progressed parts could multiply past it in *some* order is refused."""
+        parts = []
+        for clause in clauses:
+            key = tuple(auto.prog(o >> 1, letter) for o in clause)
+            got = ands.get(key)
+            if got is None:
+                bound = 1
+                for r in key:
+                    bound *= len(r) or 1
+                if bound > MAX_CLAUSES:
+                    raise _TooBig
+                got = _TRUE
+                for r in key:
+                    got = _and(got, r)
+                    if not got:
+                        break
+                ands[key] = got
+            parts.append(got)
+        key2 = tuple(parts)
+        out = ors.get(key2)
+        if out is None:
+            out = _FALSE
+            for c in parts:
+                out = _or(out, c)
+                if out == _TRUE:
+                    break
+            ors[key2] = out
+        return out
+
     ids: dict[frozenset, int] = {auto.start: 0}
     order = [auto.start]
     raw: list[tuple[tuple[str, ...], list[int]]] = []
-    k = 0
+    k = spent = 0
     while k < len(order):
         state = order[k]
         k += 1
         names = inputs(state)
+        clauses = [sorted(c) for c in state]
         if len(names) > max_inputs:
             raise ValueError(f"a monitor state reads {len(names)} propositions (more than {max_inputs})")
+        spent += 1 << len(names)
+        if spent > max_transitions:
+            raise ValueError(f"enumerating the monitor's states takes more than {max_transitions} progression steps")
         succ: list[int] = []
         for bits in itertools.product((False, True), repeat=len(names)):
             s = dict(zip(names, bits))
@@ -442,13 +486,13 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
                 if (fn(s) if fn is not None else s.get(a, False)):
                     letter |= 1 << i
             try:
-                nxt = auto.advance(state, letter)
+                nxt = advance(clauses, letter)
             except _TooBig:
-                raise ValueError(f"a monitor state grows past {MAX_CLAUSES} clauses") from None
+                raise ValueError(f"a monitor state may grow past {MAX_CLAUSES} clauses") from None
             j = ids.get(nxt)
             if j is None:
-                if len(order) >= max_states:
-                    raise ValueError(f"the monitor has more than {max_states} states")
+                if len(order) >= max_explored:
+                    raise ValueError(f"the monitor reaches more than {max_explored} states")
                 j = ids[nxt] = len(order)
                 order.append(nxt)
             succ.append(j)
@@ -469,6 +513,8 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
     first = {}
     for i, c in enumerate(cls):
         first.setdefault(c, i)
+    if len(first) > max_states:
+        raise ValueError(f"the monitor has {len(first)} states after minimising (more than {max_states})")
     ranked = sorted(first, key=lambda c: (label[first[c]][0], c != cls[0], first[c]))
     num = {c: k for k, c in enumerate(ranked)}
     steps = tuple(_decide(raw[first[c]][0], [num[cls[j]] for j in raw[first[c]][1]]) for c in ranked)

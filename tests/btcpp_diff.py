@@ -23,13 +23,15 @@ from bt_engine.export.btcpp import BtcppExport, to_btcpp
 from bt_engine.formula import atoms
 from bt_engine.fuzz import World
 from bt_engine.grammar import iter_tasks
-from bt_engine.guard import MonitorMode
+from bt_engine.guard import MonitorDecorator, MonitorMode
 from bt_engine.mission import Mission
 from bt_engine.planning import Feedback, Goal, PlannerRegistry
 from bt_engine.status import Status
 from bt_engine.tree import BehaviorTree
 
-__all__ = ["DiffWorld", "Mismatch", "Outcome", "load", "ltlfbt_episode", "run_episode"]
+IDLE = Status.IDLE
+
+__all__ = ["DiffWorld", "Mismatch", "Outcome", "load", "ltlfbt_episode", "replay", "run_episode"]
 
 
 class DiffWorld(World):
@@ -38,14 +40,15 @@ class DiffWorld(World):
     *calm* (60 %): postcondition atoms start false and change only by actions and
     disturbances; the other atoms mostly keep values under which every task's global and
     holding constraints hold (one such assignment, drawn at random) — tasks get done, and δF retries, T_TaskMax and the mission time
-    limit are reached. *noisy*: every atom has a random bias and flip rate.
+    limit are reached. *noisy* (the rest, or every world with ``noisy``): every atom has a
+    random bias and flip rate — where a δMonitor finds the traces its subtree's shape lets by.
     """
 
-    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.02) -> None:
+    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.02, noisy: bool = False) -> None:
         World.__init__(self, mission, rng, disturb)
         tasks = list(iter_tasks(mission.expr))
         posts = set().union(*(atoms(t.postcondition) for t in tasks))
-        calm = rng.random() < 0.6
+        calm = rng.random() < 0.6 and not noisy
         good = _good_assignment(tasks, posts, rng) if calm else None
         if good is not None:
             self.bias = {p: 0.0 if p in posts else (0.97 if good.get(p, True) else 0.03) for p in self.props}
@@ -125,60 +128,83 @@ def load(export: BtcppExport, active: set[str] | None = None) -> tuple[object, o
 
 @dataclass(slots=True)
 class Outcome:
-    """One lockstep episode: ltlfbt's final status, the ticks, the first mismatch (None: none),
-    and how many re-openings the ``recover`` construction made (0 for the others)."""
+    """One lockstep episode: ltlfbt's final status, the ticks, the first mismatch (None:
+    none), the re-openings the ``recover`` construction made, and the ticks on which a
+    δMonitor overrode its subtree's status (SUCCESS held back, or RUNNING turned FAILURE)."""
 
     status: Status
     ticks: int
     mismatch: Mismatch | None
     reopenings: int = 0
+    overrides: int = 0
 
 
 def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExport | None = None,
-                monitor: MonitorMode = "auto") -> Outcome:
-    """One lockstep episode of ``mission`` compiled with ``construction`` and ``monitor``."""
-    rng = random.Random(seed)
-    world = DiffWorld(mission, rng)
+                monitor: MonitorMode = "auto", disturb: float = 0.02, noisy: bool = False) -> Outcome:
+    """One lockstep episode of ``mission`` compiled with ``construction`` and ``monitor``, in
+    the world of ``seed`` (:class:`DiffWorld`); the export of that tree unless ``export`` is given."""
+    world = DiffWorld(mission, random.Random(seed), disturb, noisy)
     tree = bt.compile_mission(mission, construction, monitor)  # type: ignore[arg-type]
-    st, ticks, bad = _lockstep(mission, tree, world, export or to_btcpp(tree), seed)
-    return Outcome(st, ticks, bad, len(tree.recovery) if tree.recovery is not None else 0)
-
-
-def _lockstep(mission: Mission, tree: BehaviorTree, world: World, export: BtcppExport,
-              seed: int) -> tuple[Status, int, Mismatch | None]:
-    """Tick ``tree`` and the BT.CPP tree of ``export`` side by side in ``world``."""
+    export = export or to_btcpp(tree)
     reg = PlannerRegistry()
     reg.register("*", lambda a: _Planner(world, a))
     tree.bind(reg)
+    mon = tree.root.children[0] if isinstance(tree.root.children[0], MonitorDecorator) else None
     active: set[str] = set()
     cpp, board = load(export, active)
     props = export.propositions
-    st = Status.RUNNING
+    out = Outcome(Status.RUNNING, 0, None)
     for k in range(mission.time_limit + 2):
         s = dict(world.state)
         for p in props:
             board.set_bool(p, bool(s.get(p, False)))  # type: ignore[attr-defined]
-        st = tree.tick(s)
+        st = out.status = tree.tick(s)
+        out.ticks = k + 1
+        out.reopenings = len(tree.recovery) if tree.recovery is not None else 0
+        out.overrides += mon is not None and mon.status is not IDLE and mon.status is not mon.children[0].status
         got = cpp.tick_once().name  # type: ignore[attr-defined]
         if got != st.value:
-            return st, k + 1, Mismatch(seed, k, f"root: ltlfbt {st.value}, BT.CPP {got}")
-        if active != world.active:
-            return st, k + 1, Mismatch(seed, k, f"running actions: ltlfbt {sorted(world.active)}, BT.CPP {sorted(active)}")
-        if st is not Status.RUNNING:  # once more: both stay where they halted
+            out.mismatch = Mismatch(seed, k, f"root: ltlfbt {st.value}, BT.CPP {got}")
+        elif active != world.active:
+            out.mismatch = Mismatch(seed, k, f"running actions: ltlfbt {sorted(world.active)}, BT.CPP {sorted(active)}")
+        elif st is not Status.RUNNING:  # once more: both stay where they halted
             again = cpp.tick_once().name  # type: ignore[attr-defined]
             if again != st.value or active:
-                return st, k + 1, Mismatch(seed, k + 1, f"after the end: BT.CPP {again}, running {sorted(active)}")
-            return st, k + 1, None
+                out.mismatch = Mismatch(seed, k + 1, f"after the end: BT.CPP {again}, running {sorted(active)}")
+        if out.mismatch is not None or st is not Status.RUNNING:
+            return out
         world.step()
-    return st, mission.time_limit + 2, None
+    return out
 
 
-def ltlfbt_episode(mission: Mission, construction: str, seed: int,
-                   monitor: MonitorMode = "auto") -> tuple[list[dict], list[str], list[set[str]]]:
+def replay(tree: BehaviorTree, states: list[dict[str, bool]], export: BtcppExport | None = None) -> Outcome:
+    """Tick ``tree`` (actions passive: no planners) and its export side by side on ``states``;
+    compares the root status and which actions run (ltlfbt: the α that are RUNNING)."""
+    export = export or to_btcpp(tree)
+    mon = tree.root.children[0] if isinstance(tree.root.children[0], MonitorDecorator) else None
+    active: set[str] = set()
+    cpp, board = load(export, active)
+    out = Outcome(Status.RUNNING, 0, None)
+    for k, s in enumerate(states):
+        for p in export.propositions:
+            board.set_bool(p, bool(s.get(p, False)))  # type: ignore[attr-defined]
+        st = out.status = tree.tick(s)
+        out.ticks = k + 1
+        out.overrides += mon is not None and mon.status is not IDLE and mon.status is not mon.children[0].status
+        running = {a.name for a in tree.actions if a.status is Status.RUNNING} if st is Status.RUNNING else set()
+        got = cpp.tick_once().name  # type: ignore[attr-defined]
+        if got != st.value or active != running:
+            out.mismatch = Mismatch(-1, k, f"ltlfbt {st.value} running {sorted(running)}, BT.CPP {got} running {sorted(active)}")
+        if out.mismatch is not None or st is not Status.RUNNING:
+            return out
+    return out
+
+
+def ltlfbt_episode(mission: Mission, construction: str, seed: int, monitor: MonitorMode = "auto",
+                   disturb: float = 0.02) -> tuple[list[dict], list[str], list[set[str]]]:
     """ltlfbt alone on the world of ``seed`` (as :func:`run_episode` draws it): the states,
     the root status after each tick, and the running actions after each tick."""
-    rng = random.Random(seed)
-    world = DiffWorld(mission, rng)
+    world = DiffWorld(mission, random.Random(seed), disturb)
     tree = bt.compile_mission(mission, construction, monitor)  # type: ignore[arg-type]
     reg = PlannerRegistry()
     reg.register("*", lambda a: _Planner(world, a))

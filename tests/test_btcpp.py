@@ -1,12 +1,14 @@
 """The BehaviorTree.CPP export is the tree: loaded with ``behaviortreepy`` (BT.CPP 4.8.2) it
-returns ltlfbt's root status at every tick, both constructions, shipped and random
-missions; it refuses what it cannot express; it validates against BT.CPP's own XSD.
+returns ltlfbt's root status at every tick, in all three constructions (``recover``'s
+re-opening included) and with the δMonitor, on shipped and random missions; it refuses what
+it cannot express; it validates against BT.CPP's own XSD.
 
 Sizes: ``make test`` runs a few hundred episodes per case; ``make chaos`` (LTLFBT_CHAOS=1)
-runs 10⁴ episodes per shipped mission, variant and construction and 10⁴ per construction
-on random missions. The XSD and C++ checks need a BT.CPP build (``LTLFBT_BTCPP_PREFIX``:
-an install prefix with ``include/behaviortree_cpp`` and ``lib/libbehaviortree_cpp.so``)
-and skip only when there is none.
+runs 10⁴ episodes per shipped mission, variant, construction and monitor mode and 10⁴ per
+construction on random missions (and on the recover shapes, and on random monitored
+missions). The XSD and C++ checks need a BT.CPP build (``LTLFBT_BTCPP_PREFIX``: an install
+prefix with ``include/behaviortree_cpp`` and ``lib/libbehaviortree_cpp.so``) and skip only
+when there is none.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import random
+import re
 import shutil
 import subprocess
 import sys
@@ -30,14 +33,15 @@ from bt_engine.export import export
 from bt_engine.export.btcpp import ExportError, to_btcpp
 from bt_engine.fuzz import random_mission
 from bt_engine.nodes import Node, Sequence
+from bt_engine.soundness import CLASSES, RECOVER_SHAPES, RecoverShape, UnsoundClass, find_counterexample
 from bt_engine.status import Status
 from bt_engine.tree import BehaviorTree
 
-from .btcpp_diff import load, ltlfbt_episode, run_episode
+from .btcpp_diff import load, ltlfbt_episode, replay, run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
-CONSTRUCTIONS = ("sound", "paper")
+CONSTRUCTIONS = ("sound", "paper", "recover")
 CHAOS = os.environ.get("LTLFBT_CHAOS") == "1"
 
 
@@ -48,16 +52,21 @@ def shipped(name: str, variant: str) -> bt.Mission:
     return dataclasses.replace(m, t_task_max=6, time_limit=40) if variant == "short" else m
 
 
-def differential(mission: bt.Mission, construction: str, episodes: int, seed: int = 0) -> Counter:
-    """Run ``episodes`` lockstep episodes; fail on the first mismatch; count outcomes."""
-    ex = to_btcpp(bt.compile_mission(mission, construction))  # type: ignore[arg-type]
+def differential(mission: bt.Mission, construction: str, episodes: int, seed: int = 0, monitor: str = "auto",
+                 disturb: float = 0.02, noisy: bool = False) -> Counter:
+    """Run ``episodes`` lockstep episodes; fail on the first mismatch; count outcomes,
+    re-openings and δMonitor overrides."""
+    ex = to_btcpp(bt.compile_mission(mission, construction, monitor))  # type: ignore[arg-type]
     seen: Counter = Counter()
     for i in range(episodes):
-        st, ticks, bad = run_episode(mission, construction, seed * 1_000_003 + i, ex)
-        assert bad is None, f"{mission.name} ({construction}) episode seed {bad.seed}, tick {bad.tick}: {bad.what}"
-        seen[st] += 1
-        seen["ticks"] += ticks
-        seen["long"] += ticks >= 20
+        o = run_episode(mission, construction, seed * 1_000_003 + i, ex, monitor, disturb, noisy)  # type: ignore[arg-type]
+        bad = o.mismatch
+        assert bad is None, f"{mission.name} ({construction}, monitor {monitor}) episode seed {bad.seed}, tick {bad.tick}: {bad.what}"
+        seen[o.status] += 1
+        seen["ticks"] += o.ticks
+        seen["long"] += o.ticks >= 20
+        seen["reopenings"] += o.reopenings
+        seen["overrides"] += o.overrides
     return seen
 
 
@@ -69,6 +78,8 @@ def test_shipped_missions_tick_alike(name: str, variant: str, construction: str)
     """Root status (and running actions) equal at every tick, on 150 episodes per case."""
     seen = differential(shipped(name, variant), construction, 150)
     assert seen[Status.SUCCESS] and seen[Status.FAILURE] and seen["long"], seen  # the episodes are not all trivial
+    if (name, variant, construction) == ("keydoor", "shipped", "recover"):  # not the sound tree in disguise
+        assert seen["reopenings"] > 0, seen
 
 
 @pytest.mark.chaos
@@ -78,17 +89,58 @@ def test_shipped_missions_tick_alike_long(name: str, variant: str, construction:
     differential(shipped(name, variant), construction, 10_000, seed=1)
 
 
-def random_missions(count: int, construction: str, seed: int, **kw: object) -> list[bt.Mission]:
-    """``count`` random missions from the grammar that ``construction`` compiles without a
-    δMonitor (BT.CPP has no node for one; its refusal is tested in tests/test_export.py)."""
+@pytest.mark.parametrize("name,variant,construction", SHIPPED, ids=["-".join(x) for x in SHIPPED])
+def test_monitored_shipped_missions_tick_alike(name: str, variant: str, construction: str) -> None:
+    """``monitor="always"``: the δMonitor's automaton in the export agrees at every tick (60 episodes per case)."""
+    seen = differential(shipped(name, variant), construction, 60, monitor="always")
+    assert seen[Status.SUCCESS] and seen[Status.FAILURE], seen
+
+
+@pytest.mark.chaos
+@pytest.mark.parametrize("name,variant,construction", SHIPPED, ids=["-".join(x) for x in SHIPPED])
+def test_monitored_shipped_missions_tick_alike_long(name: str, variant: str, construction: str) -> None:
+    """The same on 10⁴ episodes per case."""
+    differential(shipped(name, variant), construction, 10_000, seed=2, monitor="always")
+
+
+def test_recover_shapes_tick_alike() -> None:
+    """The shapes on which recover re-opens (docs/soundness.md § recover), disturbance 0.1: equal
+    at every tick, 40 episodes each, and the re-opening is exercised on most of them
+    (``bare-provider`` never may: nothing there to re-open)."""
+    reopened = {sh.key: differential(sh.mission(), "recover", 40, disturb=0.1)["reopenings"] for sh in RECOVER_SHAPES}
+    assert reopened["bare-provider"] == 0
+    assert sum(v > 0 for v in reopened.values()) >= len(RECOVER_SHAPES) - 3, reopened
+
+
+@pytest.mark.chaos
+@pytest.mark.parametrize("shape", RECOVER_SHAPES, ids=[s.key for s in RECOVER_SHAPES])
+def test_recover_shapes_tick_alike_long(shape: RecoverShape) -> None:
+    """10⁴ episodes per shape."""
+    differential(shape.mission(), "recover", 10_000, seed=3, disturb=0.1)
+
+
+def random_missions(count: int, construction: str, seed: int, monitored: bool = False, **kw: object) -> list[bt.Mission]:
+    """``count`` random missions from the grammar (``recover``: linked, as the fuzzer draws
+    them for it); ``monitored``: only missions that get a δMonitor under ``monitor="auto"``
+    (a U with a bare right task) and whose automaton the export writes, else only missions
+    without one."""
     rng = random.Random(seed)
     out: list[bt.Mission] = []
+    links = 0.8 if construction == "recover" else 0.0
     while len(out) < count:
-        m = random_mission(rng, **kw)  # type: ignore[arg-type]
+        m = random_mission(rng, links=links, **kw)  # type: ignore[arg-type]
         try:
             bt.compile_mission(m, construction, monitor="never")  # type: ignore[arg-type]
+            if monitored:
+                continue
         except MissionGrammarError:
-            continue
+            if not monitored:
+                continue
+            try:
+                to_btcpp(bt.compile_mission(m, construction))  # type: ignore[arg-type]
+            except ExportError as exc:  # its automaton is over the export's bound: refused (counted in docs)
+                assert "too large" in str(exc)
+                continue
         out.append(m)
     return out
 
@@ -110,6 +162,45 @@ def test_random_missions_tick_alike_long(construction: str) -> None:
         differential(m, construction, 20, seed=k)
 
 
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_random_monitored_missions_tick_alike(construction: str) -> None:
+    """Random missions that get a δMonitor (``monitor="auto"``: a U with a bare right task), up to
+    3 tasks: equal at every tick, in mixed and in noisy worlds."""
+    seen: Counter = Counter()
+    for k, m in enumerate(random_missions(12, construction, seed=4, monitored=True, max_tasks=3, time_limit=30,
+                                          t_task_max=8)):
+        seen += differential(m, construction, 5, seed=k) + differential(m, construction, 5, seed=k, noisy=True)
+    assert seen[Status.SUCCESS] and seen[Status.FAILURE], seen
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=[c.key for c in CLASSES])
+def test_the_monitor_holds_back_the_papers_counterexamples_alike(cls: UnsoundClass) -> None:
+    """Where the δMonitor matters — the paper tree succeeding on a trace that breaks Ψ (the
+    shrunk counterexamples of docs/soundness.md) — the export's monitor holds the success
+    back on the same tick, and agrees on 10 fair-coin ticks after it (random worlds seldom
+    meet these traces, so they are replayed here)."""
+    ep = find_counterexample(cls, episodes=3000)
+    assert ep is not None
+    m = cls.mission()
+    rng = random.Random(len(cls.key))
+    states = ep.states + [{p: rng.random() < 0.5 for p in m.propositions} for _ in range(10)]
+    paper = replay(bt.compile_mission(m, "paper"), states)
+    assert paper.mismatch is None and paper.status is Status.SUCCESS and paper.ticks == len(ep.states)
+    for construction in ("paper", "sound", "recover"):
+        out = replay(bt.compile_mission(m, construction, monitor="always"), states)
+        assert out.mismatch is None, f"{cls.key} {construction}: tick {out.mismatch.tick}: {out.mismatch.what}"
+        if construction == "paper":
+            assert out.overrides >= 1 and (out.status is not Status.SUCCESS or out.ticks > len(ep.states))
+
+
+@pytest.mark.chaos
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_random_monitored_missions_tick_alike_long(construction: str) -> None:
+    """10⁴ episodes on 500 random monitored missions (up to 4 tasks) per construction."""
+    for k, m in enumerate(random_missions(500, construction, seed=12, monitored=True, time_limit=40, t_task_max=10)):
+        differential(m, construction, 20, seed=k)
+
+
 @pytest.mark.parametrize("construction", CONSTRUCTIONS)
 def test_200_random_missions_load_in_behaviortreepy(construction: str) -> None:
     """200 random missions (up to 6 tasks) load in BT.CPP 4.8.2 without error and tick once."""
@@ -119,13 +210,44 @@ def test_200_random_missions_load_in_behaviortreepy(construction: str) -> None:
         assert cpp.tick_once() in (btpy.NodeStatus.RUNNING, btpy.NodeStatus.SUCCESS, btpy.NodeStatus.FAILURE)
 
 
-def test_harness_catches_a_wrong_tree() -> None:
-    """The differential test has teeth: an export with δF's θ raised by one disagrees."""
-    m = shipped("keydoor", "short")
-    ex = to_btcpp(bt.compile_mission(m, "sound"))
-    wrong = dataclasses.replace(ex, xml=ex.xml.replace(f"&lt; {m.theta}) ? 1 : 3", f"&lt; {m.theta + 1}) ? 1 : 3"))
+def test_random_monitored_missions_load_in_behaviortreepy() -> None:
+    """20 random monitored missions (up to 4 tasks; those whose automaton is within the bound) load and tick once."""
+    for m in random_missions(20, "sound", seed=6, monitored=True, max_tasks=4):
+        cpp, _ = load(to_btcpp(bt.compile_mission(m)))
+        assert cpp.tick_once() in (btpy.NodeStatus.RUNNING, btpy.NodeStatus.SUCCESS, btpy.NodeStatus.FAILURE)
+
+
+def _theta_plus_one(xml: str, m: bt.Mission) -> str:
+    return xml.replace(f"&lt; {m.theta}) ? 1 : 3", f"&lt; {m.theta + 1}) ? 1 : 3")
+
+
+def _never_reopen(xml: str, m: bt.Mission) -> str:
+    return re.sub(r"(_k[0-9_]+) := \((_s[0-9_]+) == 3 &amp;&amp;", r"\1 := (false &amp;&amp; \2 == 3 &amp;&amp;", xml)
+
+
+def _stop_waiting_early(xml: str, m: bt.Mission) -> str:
+    return re.sub(r"(_q[0-9_]+) == 0 \|\| (_d[0-9_]+) == 1", r"\1 == 0 || \2 == 0", xml)
+
+
+def _monitor_never_satisfied(xml: str, m: bt.Mission) -> str:
+    return re.sub(r"\? \(\((_m[0-9_]+) &gt;= (\d+)\)", lambda g: f"? (({g[1]} &gt;= {int(g[2]) + 1})", xml)
+
+
+TEETH = [("keydoor", "sound", "auto", _theta_plus_one), ("keydoor", "recover", "auto", _never_reopen),
+         ("keydoor", "recover", "auto", _stop_waiting_early), ("c2h", "sound", "always", _monitor_never_satisfied)]
+
+
+@pytest.mark.parametrize("name,construction,monitor,mutate", TEETH, ids=[t[3].__name__.strip("_") for t in TEETH])
+def test_harness_catches_a_wrong_tree(name: str, construction: str, monitor: str, mutate) -> None:  # noqa: ANN001
+    """The differential test has teeth: an export changed in one script — δF's θ raised by
+    one; recover never re-opening; a recover δF that stops waiting before the re-opened δF
+    is redone; a δMonitor whose satisfied states are one fewer — disagrees with ltlfbt."""
+    m = shipped(name, "short" if construction == "sound" else "shipped")
+    ex = to_btcpp(bt.compile_mission(m, construction, monitor))  # type: ignore[arg-type]
+    wrong = dataclasses.replace(ex, xml=mutate(ex.xml, m))
     assert wrong.xml != ex.xml
-    assert any(run_episode(m, "sound", i, wrong)[2] is not None for i in range(300))
+    assert any(run_episode(m, construction, i, wrong, monitor).mismatch is not None  # type: ignore[arg-type]
+               for i in range(300))
 
 
 # ---------------------------------------------------------------- what the file holds

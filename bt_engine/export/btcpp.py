@@ -89,6 +89,11 @@ MONITOR_MAX_STATES = 64
 MONITOR_MAX_INPUTS = 12
 """The most propositions one monitor state's transition may read (its script is a decision
 tree over them, up to 2^n leaves)."""
+MONITOR_MAX_EXPLORED = 1024
+"""The most progression states the export enumerates before minimising."""
+MONITOR_MAX_TRANSITIONS = 20_000
+"""The most progression steps (state × valuation of the propositions it reads) the
+enumeration may take: each costs up to a millisecond, and the export should stay quick."""
 
 
 def _slots(cls: type) -> frozenset[str]:
@@ -326,11 +331,13 @@ class _Emitter:
         if set(fns) != set(derived) or any(not any(fns[k] is a.poc for a in acts if a.name == k) for k in fns):
             raise ExportError(f"δMonitor {n.id} reads actions other than its subtree's postconditions")
         try:
-            dfa = explicit_dfa(n.formula, derived, MONITOR_MAX_STATES, MONITOR_MAX_INPUTS)
+            dfa = explicit_dfa(n.formula, derived, MONITOR_MAX_STATES, MONITOR_MAX_INPUTS, MONITOR_MAX_EXPLORED,
+                               MONITOR_MAX_TRANSITIONS)
         except ValueError as exc:
             raise ExportError(
                 f"δMonitor {n.id}: its LTLf monitor is too large to write as a BehaviorTree.CPP script ({exc}; the "
-                f"export writes automata of up to {MONITOR_MAX_STATES} states whose steps each read at most "
+                f"export writes automata of up to {MONITOR_MAX_STATES} states, found within {MONITOR_MAX_EXPLORED} "
+                f"progression states and {MONITOR_MAX_TRANSITIONS} progression steps, whose steps each read at most "
                 f"{MONITOR_MAX_INPUTS} propositions): export a tree without it (--monitor never, or write U … F (…) "
                 "where a bare task is right of U)") from None
         self.props |= set(dfa.propositions)
