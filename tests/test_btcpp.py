@@ -32,7 +32,9 @@ from bt_engine.errors import MissionGrammarError
 from bt_engine.export import export
 from bt_engine.export.btcpp import ExportError, to_btcpp
 from bt_engine.fuzz import random_mission
+from bt_engine.guard import MonitorDecorator
 from bt_engine.nodes import Node, Sequence
+from bt_engine.recover import RecoverFinally, RecoverTask
 from bt_engine.soundness import CLASSES, RECOVER_SHAPES, RecoverShape, UnsoundClass, find_counterexample
 from bt_engine.status import Status
 from bt_engine.tree import BehaviorTree
@@ -297,7 +299,7 @@ def test_format_btcpp_is_groot() -> None:
 
 
 class _Monitor(Node):
-    """A node kind the exporter has no mapping for (like a runtime-verification monitor)."""
+    """A node kind the exporter has no mapping for."""
 
     __slots__ = ()
     kind = "monitor"
@@ -328,6 +330,35 @@ def test_refuses_a_subclass_of_a_known_node() -> None:
     seq.__class__ = Tweaked
     with pytest.raises(ExportError, match="Tweaked"):
         to_btcpp(tree)
+
+
+@pytest.mark.parametrize("cls", [RecoverFinally, RecoverTask, MonitorDecorator], ids=lambda c: c.__name__)
+def test_refuses_a_mapped_class_that_grew_state(cls: type, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The mapping of each node class is checked against the class's state (its slots): a
+    class with a slot the mapping was not written for is refused, never written as it was."""
+    from bt_engine.export import btcpp
+
+    known = dict(btcpp._KNOWN)
+    known[cls] = known[cls] - {sorted(known[cls] - {"children", "ctx", "id", "name", "status"})[0]}
+    monkeypatch.setattr(btcpp, "_KNOWN", known)
+    with pytest.raises(ExportError, match=f"{cls.__name__} has changed since its BehaviorTree.CPP mapping was written"):
+        to_btcpp(bt.compile_mission(str(MISSIONS / "keydoor.toml"), "recover", monitor="always"))
+
+
+def test_cli_compiles_recover_and_monitored_trees_for_btcpp(tmp_path: Path) -> None:
+    """``ltlfbt compile … --format groot --construction recover`` (and ``--monitor always``)
+    writes the export; it loads in behaviortreepy and ticks."""
+    for extra in ((), ("--monitor", "always")):
+        out = tmp_path / "t.xml"
+        p = subprocess.run([sys.executable, "-m", "ltlfbt", "compile", str(MISSIONS / "keydoor.toml"), "--format", "groot",
+                            "--construction", "recover", *extra, "-o", str(out)], capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert p.returncode == 0, p.stderr
+        tree = bt.compile_mission(str(MISSIONS / "keydoor.toml"), "recover", *(["always"] if extra else []))
+        ex = to_btcpp(tree)
+        assert out.read_text(encoding="utf-8") == ex.xml
+        cpp, _ = load(ex)
+        assert cpp.tick_once() == btpy.NodeStatus.RUNNING
 
 
 def test_refuses_propositions_that_bt_cpp_cannot_name() -> None:

@@ -124,14 +124,8 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
     tree.nodes[1].name = nasty
     svg_text = "".join(ET.fromstring(render(tree, "svg")).itertext())
     assert nasty in svg_text
-    if tree.construction == "recover":  # no BT.CPP mapping for re-opening yet: refused, never approximated
-        from bt_engine.export.btcpp import ExportError
-
-        with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
-            to_groot(tree)
-    else:
-        xml = ET.fromstring(to_groot(tree))
-        assert any(el.get("name") == nasty for el in xml.iter())
+    xml = ET.fromstring(to_groot(tree))
+    assert any(el.get("name") == nasty for el in xml.iter())
     assert json.loads(export(tree, "json"))["root"]["children"][0]["name"] == nasty
 
 
@@ -140,12 +134,6 @@ def test_special_characters_are_escaped_everywhere(tree: bt.BehaviorTree) -> Non
 
 def test_groot_is_the_btcpp_export(tree: bt.BehaviorTree) -> None:
     """``groot`` is BehaviorTree.CPP 4 XML with one named element per node (tests/test_btcpp.py ticks it)."""
-    if tree.construction == "recover":  # no mapping for re-opening yet: a refusal with the reason
-        from bt_engine.export.btcpp import ExportError
-
-        with pytest.raises(ExportError, match="RecoverFinally"):
-            to_btcpp(tree)
-        return
     ex = to_btcpp(tree)
     assert to_groot(tree) == ex.xml
     root = ET.fromstring(ex.xml)
@@ -232,21 +220,12 @@ def test_json_carries_kind_specific_fields(tree: bt.BehaviorTree) -> None:
 
 @needs_dot
 def test_export_dispatches_every_format(tree: bt.BehaviorTree) -> None:
-    """export() gives bytes for png and text for every other format, and refuses unknown ones
-    (and the BT.CPP formats for a tree they cannot express: recover's re-opening)."""
-    from bt_engine.export.btcpp import ExportError
-
-    btcpp = tree.construction != "recover"
+    """export() gives bytes for png and text for every other format, and refuses unknown ones."""
     for fmt in FORMATS:
-        if fmt in ("groot", "btcpp") and not btcpp:
-            with pytest.raises(ExportError, match="no BehaviorTree.CPP mapping"):
-                export(tree, fmt)  # type: ignore[arg-type]
-            continue
         out = export(tree, fmt)  # type: ignore[arg-type]
         assert isinstance(out, bytes if fmt == "png" else str) and out
     assert export(tree, "dot") == to_dot(tree)
-    if btcpp:
-        assert export(tree, "groot") == to_groot(tree)
+    assert export(tree, "groot") == to_groot(tree)
     assert json.loads(export(tree, "json")) == to_json(tree)
     with pytest.raises(CompileError, match="unknown export format"):
         export(tree, "pdf")  # type: ignore[arg-type]
@@ -269,16 +248,34 @@ def monitored(request: pytest.FixtureRequest) -> bt.BehaviorTree:
     return bt.compile_mission(spec, construction=construction, monitor=monitor)
 
 
-def test_btcpp_refuses_the_monitor_with_the_reason(monitored: bt.BehaviorTree) -> None:
-    """BT.CPP has no node that checks Ψ at run time: the export is refused with the node, its
-    class and what to do — never a tree without the monitor (which would not keep Ψ)."""
-    from bt_engine.export.btcpp import ExportError
-
+def test_btcpp_writes_the_monitor_as_its_automaton(monitored: bt.BehaviorTree) -> None:
+    """BT.CPP gets the δMonitor as built-ins: its element, named by its label, holds the
+    child and a Script that steps Ψ's monitor automaton (tests/test_btcpp.py ticks it)."""
     assert monitored.root.children[0].kind == "monitor"
-    for write in (to_btcpp, to_groot, lambda t: export(t, "btcpp"), lambda t: export(t, "groot")):
-        with pytest.raises(ExportError, match=r"node 0\.0 \('monitor', MonitorDecorator\) has no BehaviorTree\.CPP "
-                                              r"mapping.*δMonitor.*export a tree without one"):
-            write(monitored)
+    ex = to_btcpp(monitored)
+    assert export(monitored, "btcpp") == export(monitored, "groot") == to_groot(monitored) == ex.xml
+    elements = list(ET.fromstring(ex.xml).find("BehaviorTree").iter())[1:]  # type: ignore[union-attr]
+    mon = elements[ex.uids["0.0"] - 1]
+    assert mon.tag == "Sequence" and mon.get("name") == label(monitored.root.children[0]).text
+    step = [el for el in mon if el.tag == "Script"]
+    assert len(step) == 1 and "_m0_0 :=" in step[0].get("code", "") and "states" in step[0].get("name", "")
+
+
+# Three bare tasks in a U chain, each condition its own proposition: a monitor state reads 15.
+_WIDE = "(∨ (∧ true g{i}) (∧ (∧ q{i} p{i}) (U r{i} (∧ Action_{i} s{i}))))"
+UNTIL_WIDE = f"U {_WIDE.format(i=0)} (U {_WIDE.format(i=1)} {_WIDE.format(i=2)})"
+
+
+def test_btcpp_refuses_a_monitor_over_its_bound() -> None:
+    """A monitor whose automaton is beyond the stated bound is refused with the reason and
+    the bound — never a tree without it (which would not keep Ψ)."""
+    from bt_engine.export.btcpp import MONITOR_MAX_INPUTS, ExportError
+
+    tree = bt.compile_mission(UNTIL_WIDE)
+    for write in (to_btcpp, to_groot, lambda t: export(t, "btcpp")):
+        with pytest.raises(ExportError, match=rf"δMonitor 0\.0: its LTLf monitor is too large.*reads 15 propositions "
+                                              rf"\(more than {MONITOR_MAX_INPUTS}\).*export a tree without it"):
+            write(tree)
 
 
 def test_the_other_exports_draw_the_monitor(monitored: bt.BehaviorTree) -> None:
@@ -292,14 +289,19 @@ def test_the_other_exports_draw_the_monitor(monitored: bt.BehaviorTree) -> None:
     assert data["root"]["children"][0]["kind"] == "monitor" and data["construction"] == monitored.construction
 
 
-def test_cli_refuses_a_monitored_tree_for_btcpp_with_exit_2(tmp_path: Path) -> None:
-    """``ltlfbt compile --format btcpp`` on a mission kept by a δMonitor: exit 2, the reason, no file;
-    the same mission with ``--monitor never`` is refused by the construction, also exit 2."""
+def test_cli_writes_a_monitored_tree_and_refuses_one_over_the_bound(tmp_path: Path) -> None:
+    """``ltlfbt compile --format btcpp``: a mission kept by a δMonitor is written (exit 0); one
+    whose monitor is over the bound is refused (exit 2, the reason, no file), as is the same
+    mission with ``--monitor never`` (by the construction)."""
     import subprocess
     import sys
 
     out = tmp_path / "t.xml"
-    for extra, why in (((), "MonitorDecorator"), (("--monitor", "never"), "right operand of U")):
-        p = subprocess.run([sys.executable, "-m", "ltlfbt", "compile", UNTIL_BARE, "--format", "btcpp",
+    p = subprocess.run([sys.executable, "-m", "ltlfbt", "compile", UNTIL_BARE, "--format", "btcpp", "-o", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and "δMonitor" in out.read_text(encoding="utf-8"), p.stderr
+    out.unlink()
+    for extra, why in (((), "too large"), (("--monitor", "never"), "right operand of U")):
+        p = subprocess.run([sys.executable, "-m", "ltlfbt", "compile", UNTIL_WIDE, "--format", "btcpp",
                             "-o", str(out), *extra], capture_output=True, text=True)
         assert p.returncode == 2 and why in p.stderr and "Traceback" not in p.stderr and not out.exists(), p.stderr

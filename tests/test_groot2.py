@@ -21,6 +21,7 @@ from btview.client import Groot2Client
 from btview.protocol.groot2 import ProtocolError, RequestHeader, RequestType
 
 import bt_engine as bt
+from bt_engine.soundness import knock_key_states
 from services.groot2 import Groot2Server, status_codes, tree_xml
 from services.launch import Stack, free_port
 
@@ -49,10 +50,15 @@ def _free_pair() -> int:
             continue
 
 
-@pytest.mark.parametrize("path,construction", [(KEYDOOR, "sound"), (KEYDOOR, "paper"), (C2H, "sound")])
-def test_served_tree_has_the_uids_bt_cpp_gives_it(path, construction) -> None:
-    """FULLTREE: the export, each node's _uid, tag and name as BT.CPP's own Groot2Publisher reports them."""
-    tree = bt.compile_mission(str(path), construction)
+SERVED = [(KEYDOOR, "sound", "auto"), (KEYDOOR, "paper", "auto"), (C2H, "sound", "auto"), (KEYDOOR, "recover", "auto"),
+          (C2H, "recover", "always"), (KEYDOOR, "sound", "always")]
+
+
+@pytest.mark.parametrize("path,construction,monitor", SERVED, ids=[f"{p.stem}-{c}-{m}" for p, c, m in SERVED])
+def test_served_tree_has_the_uids_bt_cpp_gives_it(path, construction, monitor) -> None:
+    """FULLTREE: the export, each node's _uid, tag and name as BT.CPP's own Groot2Publisher
+    reports them — also for recover's re-opening and a δMonitor."""
+    tree = bt.compile_mission(str(path), construction, monitor)
     mine, theirs = _free_pair(), _free_pair()
     with Groot2Server(tree, mine) as server:
         cpp, _ = load(server.export)
@@ -70,12 +76,17 @@ def test_served_tree_has_the_uids_bt_cpp_gives_it(path, construction) -> None:
             b.close()
 
 
-def test_statuses_and_blackboard_follow_the_messages() -> None:
-    """STATUS: every ltlfbt node's status on its UID (IDLE after X as 10+X); BLACKBOARD: the last state."""
-    tree = bt.compile_mission(str(KEYDOOR))
+_SHORT = [{"NoErr": True, "IsKeyDoor": True, "VisibleKeyDoor": True}, {"NoErr": True, "KeyStacked": True},
+          {"NoErr": False}]
+FOLLOWED = [("sound", "auto", _SHORT), ("recover", "auto", knock_key_states()), ("recover", "always", knock_key_states())]
+
+
+@pytest.mark.parametrize("construction,monitor,states", FOLLOWED, ids=["sound", "recover-knocked-key", "recover-monitored"])
+def test_statuses_and_blackboard_follow_the_messages(construction, monitor, states) -> None:
+    """STATUS: every ltlfbt node's status on its UID (IDLE after X as 10+X); BLACKBOARD: the
+    last state — also through recover's re-opening (the knocked key) and under a δMonitor."""
+    tree = bt.compile_mission(str(KEYDOOR), construction, monitor)
     port = _free_pair()
-    states = [{"NoErr": True, "IsKeyDoor": True, "VisibleKeyDoor": True}, {"NoErr": True, "KeyStacked": True},
-              {"NoErr": False}]
     with Groot2Server(tree, port) as server:
         c = Groot2Client(port=port)
         try:
@@ -114,6 +125,7 @@ def test_statuses_and_blackboard_follow_the_messages() -> None:
                 assert board == {"keydoor": {**{p: bool(v) for p, v in s.items()},
                                              "Action_KeyStacked": bool(s.get("KeyStacked")), "_t": k}}
             assert seen_running
+            assert construction != "recover" or len(tree.recovery)  # the re-opening was served too
         finally:
             c.close()
 
@@ -173,14 +185,17 @@ def test_watch_refuses_a_taken_port(tmp_path) -> None:
 # ---------------------------------------------------------------- against a running stack
 
 
-def test_btview_follows_a_running_mission(tmp_path) -> None:
-    """c2h on the grid-world stack: btview fetches the export and polls statuses that follow bt/status tick by tick."""
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_btview_follows_a_running_mission(tmp_path, construction) -> None:
+    """c2h on the grid-world stack (the ticker's construction: sound, or recover, whose tree
+    ``watch`` serves from the status messages): btview fetches the export and polls statuses
+    that follow bt/status tick by tick."""
     import zenoh
 
     from services.common import make_config
     from services.keys import Keys, Rejects
 
-    tree = bt.compile_mission(str(C2H))
+    tree = bt.compile_mission(str(C2H), construction)
     gport = _free_pair()
     ticks: dict[int, dict] = {}
     snaps: list[tuple[float, dict[int, int]]] = []
@@ -202,7 +217,7 @@ def test_btview_follows_a_running_mission(tmp_path) -> None:
 
             sub = session.declare_subscriber(Keys(st.ns).bt_status, on_status)
             ticker = st.start("ticker", "ticker", str(C2H), "--out", str(tmp_path / "run"), "--period", "0.3",
-                              "--wait-for", "sim", "--stale", "sim=2")
+                              "--wait-for", "sim", "--stale", "sim=2", "--construction", construction)
             client = Groot2Client(port=gport, timeout_ms=500)
             try:
                 fetched = None
