@@ -408,11 +408,14 @@ def btcpp_main(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_exports_validate_against_the_xsd_of_writeTreeXSD(btcpp_main: Path) -> None:
-    """Shipped and 20 random missions, both constructions, validate against BT.CPP's own XSD."""
+    """Shipped (also with a δMonitor) and 10 random missions per construction, and 5 random
+    monitored ones, validate against BT.CPP's own XSD."""
     from lxml import etree
 
-    trees = [bt.compile_mission(str(MISSIONS / f"{n}.toml"), c) for n in ("keydoor", "c2h") for c in CONSTRUCTIONS]
+    trees = [bt.compile_mission(str(MISSIONS / f"{n}.toml"), c, mon) for n in ("keydoor", "c2h") for c in CONSTRUCTIONS
+             for mon in ("auto", "always")]
     trees += [bt.compile_mission(m, c) for c in CONSTRUCTIONS for m in random_missions(10, c, seed=9)]
+    trees += [bt.compile_mission(m) for m in random_missions(5, "sound", seed=9, monitored=True, max_tasks=3)]
     for tree in trees:
         ex = to_btcpp(tree)
         xsd = subprocess.run([str(btcpp_main), "--xsd", *ex.actions], capture_output=True, check=True).stdout
