@@ -13,7 +13,14 @@ re-computes the whole tick each tick with nodes that complete within the tick:
 * ``_t`` is the tick number; ``_s<id>`` the ltlfbt status of node ``<id>`` (0 IDLE,
   1 RUNNING, 2 SUCCESS, 3 FAILURE; ``<id>`` is the ltlfbt node id with ``_`` for ``.``),
   ``_t<id>`` a start tick, ``_w<id>`` a task's witness, ``_l<id>`` a precondition's latch,
-  ``_d<id>``/``_r<id>`` a δF's success memory and reset count (all numbers, 0/1 for flags).
+  ``_d<id>``/``_r<id>`` a δF's success memory and reset count; for ``recover``,
+  ``_f<id>``/``_u<id>`` a task's first failure and last success (tick + 1) and
+  ``_q<D>__<T>`` "δF D waits for re-opened T"; ``_m<id>`` a δMonitor's automaton state
+  (all numbers, 0/1 for flags).
+* recover's re-opening (RecoverFinally._recovered) is one script on the δF's child's
+  ``_onFailure`` (:meth:`_Emitter.reopen`); the δMonitor's progression monitor is an
+  explicit, minimised automaton (bt_engine.monitor.explicit_dfa) stepped by a script
+  after its child, as ltlfbt steps it — refused beyond a stated size.
 * The element of node ``n`` returns SUCCESS exactly when ``n`` returns SUCCESS, FAILURE
   otherwise (RUNNING included), and leaves ``n``'s status in ``_s<id>``; the parent's
   bookkeeping rides on the child's ``_onSuccess``/``_onFailure`` scripts.
