@@ -14,6 +14,7 @@ though it may notice a final verdict later than an exact automaton would.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -396,13 +397,24 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
     ``max_states`` remain after minimising, when enumerating them takes more than
     ``max_transitions`` progression steps (each costs up to a millisecond), when one state's
     transition reads more than ``max_inputs`` propositions, or when a state grows past
-    :data:`MAX_CLAUSES` clauses (where the monitor falls back to the DP semantics, which
-    no finite automaton of its states describes).
+    :data:`MAX_CLAUSES` clauses (there the monitor falls back to the DP semantics, whose
+    verdicts no automaton of its states gives; whether it does can depend on the order it
+    folds a clause in, so a clause that could is refused in any order). The last
+    64 automata are remembered: an export, a Groot2 server and a test of the same mission
+    enumerate it once.
     """
+    return _explicit_dfa(formula, tuple(sorted((derived or {}).items(), key=lambda kv: kv[0])), max_states, max_inputs,
+                         max_explored, max_transitions)
+
+
+@functools.lru_cache(maxsize=64)
+def _explicit_dfa(formula: Formula, derived_items: tuple[tuple[str, Formula], ...], max_states: int,
+                  max_inputs: int, max_explored: int, max_transitions: int) -> MonitorDfa:
+    """:func:`explicit_dfa` with ``derived`` as sorted pairs (hashable, for the cache)."""
     from .compiler import compile_condition
     from .formula import atoms as atoms_of
 
-    derived = dict(derived or {})
+    derived = dict(derived_items)
     auto = _Automaton(formula)  # a private one: the enumeration must not evict the shared memo
     fns = {a: compile_condition(f) for a, f in derived.items()}
     term_atoms: dict[int, frozenset[str]] = {}
