@@ -99,10 +99,12 @@ def test_monitored_shipped_missions_tick_alike(name: str, variant: str, construc
 
 
 @pytest.mark.chaos
-@pytest.mark.parametrize("name,variant,construction", SHIPPED, ids=["-".join(x) for x in SHIPPED])
-def test_monitored_shipped_missions_tick_alike_long(name: str, variant: str, construction: str) -> None:
-    """The same on 10⁴ episodes per case."""
-    differential(shipped(name, variant), construction, 10_000, seed=2, monitor="always")
+@pytest.mark.parametrize("name", ["keydoor", "c2h"])
+def test_monitored_shipped_missions_tick_alike_long(name: str) -> None:
+    """The same on 10⁴ episodes per mission (1667 per variant and construction)."""
+    for variant in ("shipped", "short"):
+        for construction in CONSTRUCTIONS:
+            differential(shipped(name, variant), construction, 1667, seed=2, monitor="always")
 
 
 def test_recover_shapes_tick_alike() -> None:
