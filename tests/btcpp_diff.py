@@ -4,8 +4,9 @@ random states.
 
 Each episode draws a world (:class:`DiffWorld`), ticks ltlfbt's tree on its state, writes
 the same propositions to the BT.CPP blackboard and ticks the BT.CPP tree, and compares the
-root statuses — and which actions are running: ltlfbt's planners against the BT.CPP action
-nodes between ``onStart`` and ``onHalted``. The world then moves on (running actions make
+root statuses, every node's status that the export keeps on the blackboard (``_s<id>``) —
+and which actions are running: ltlfbt's planners against the BT.CPP action nodes between
+``onStart`` and ``onHalted``. The world then moves on (running actions make
 their postconditions true now and then), so both trees always see the same states.
 """
 
@@ -19,7 +20,7 @@ import behaviortreepy as btpy
 
 import bt_engine as bt
 from bt_engine.compiler import compile_condition
-from bt_engine.export.btcpp import BtcppExport, to_btcpp
+from bt_engine.export.btcpp import STATUS_CODES, BtcppExport, to_btcpp
 from bt_engine.formula import atoms
 from bt_engine.fuzz import World
 from bt_engine.grammar import iter_tasks
@@ -165,6 +166,8 @@ def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExp
         got = cpp.tick_once().name  # type: ignore[attr-defined]
         if got != st.value:
             out.mismatch = Mismatch(seed, k, f"root: ltlfbt {st.value}, BT.CPP {got}")
+        elif (node := _first_other_status(tree, export, board)) is not None:
+            out.mismatch = Mismatch(seed, k, node)
         elif active != world.active:
             out.mismatch = Mismatch(seed, k, f"running actions: ltlfbt {sorted(world.active)}, BT.CPP {sorted(active)}")
         elif st is not Status.RUNNING:  # once more: both stay where they halted
@@ -175,6 +178,19 @@ def run_episode(mission: Mission, construction: str, seed: int, export: BtcppExp
             return out
         world.step()
     return out
+
+
+def _first_other_status(tree: BehaviorTree, export: BtcppExport, board: object) -> str | None:
+    """The first node whose status the export's blackboard keeps differently from ltlfbt's
+    (every node that keeps one: the whole tree agrees after each tick, not only its root)."""
+    for n in tree.nodes:
+        var = export.status_vars.get(n.id)
+        if var is not None:
+            want = STATUS_CODES[n.status.value]
+            got = int(board.get_double(var))  # type: ignore[attr-defined]
+            if got != want:
+                return f"node {n.id} ({n.kind} {n.name!r}): ltlfbt {n.status.value}, BT.CPP {var} = {got}"
+    return None
 
 
 def replay(tree: BehaviorTree, states: list[dict[str, bool]], export: BtcppExport | None = None) -> Outcome:
@@ -195,6 +211,8 @@ def replay(tree: BehaviorTree, states: list[dict[str, bool]], export: BtcppExpor
         got = cpp.tick_once().name  # type: ignore[attr-defined]
         if got != st.value or active != running:
             out.mismatch = Mismatch(-1, k, f"ltlfbt {st.value} running {sorted(running)}, BT.CPP {got} running {sorted(active)}")
+        elif (node := _first_other_status(tree, export, board)) is not None:
+            out.mismatch = Mismatch(-1, k, node)
         if out.mismatch is not None or st is not Status.RUNNING:
             return out
     return out

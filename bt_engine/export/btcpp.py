@@ -148,6 +148,9 @@ class BtcppExport:
     wrappers: dict[int, tuple[str, ...]] = field(default_factory=dict)
     """UID of a bookkeeping element on the way to ltlfbt nodes' elements → the ltlfbt node id
     whose status a monitor shows on it (``""``: the tree's), or ``α<id>`` action ids."""
+    status_vars: dict[str, str] = field(default_factory=dict)
+    """ltlfbt node id → the blackboard entry holding its status (:data:`STATUS_CODES`), for
+    the nodes that keep one (not the conditions, which are never RUNNING and read by nobody)."""
 
 
 def status_var(node: Node) -> str:
@@ -693,7 +696,8 @@ def to_btcpp(tree: BehaviorTree) -> BtcppExport:
     return BtcppExport(
         xml=xml, tree_id=tid, actions=sorted({a.name for a in tree.actions}), propositions=props, uids=uids,
         drive_uids={a.id: order[id(drive[id(a)])] for a in tree.actions}, root_uid=order[id(top)],
-        elements=len(order), wrappers=_wrappers(top, keys, order))
+        elements=len(order), wrappers=_wrappers(top, keys, order),
+        status_vars={n.id: status_var(n) for n in tree.nodes if not em.two_valued(n)})
 
 
 def _wrappers(top: ET.Element, keys: dict[int, str], order: dict[int, int]) -> dict[int, tuple[str, ...]]:
