@@ -394,12 +394,7 @@ class _Emitter:
 
     def reset(self, nodes: Iterable[Node]) -> str:
         """Script that forgets everything in the subtrees of ``nodes`` (ltlfbt's reset())."""
-        out: list[str] = []
-        for top in nodes:
-            for n in top.walk():
-                for v in self.memory(n):
-                    out.append(f"{v} := 0")
-        return "; ".join(out)
+        return "; ".join(f"{v} := 0" for v in self.variables(nodes))
 
     def memory(self, n: Node) -> list[str]:
         """The variables of ``n`` that a reset sets back to 0."""
