@@ -375,6 +375,15 @@ def test_refuses_propositions_that_bt_cpp_cannot_name() -> None:
         btpy.BehaviorTreeFactory().create_tree_from_text(xml, board).tick_once()
 
 
+@pytest.mark.parametrize("name", ["_s0", "_q0__0_1", "_m0_0"])
+def test_refuses_propositions_named_like_the_exports_variables(name: str) -> None:
+    """A proposition of the form of the export's own variables (status, recover's waiting
+    flags, a monitor's state…) would be overwritten by them: refused."""
+    m = bt.load_mission(f"F (∨ (∧ true done) (∧ (∧ true {name}) (U true (∧ Action_done true))))")
+    with pytest.raises(ExportError, match=f"{name}.*own blackboard variables"):
+        to_btcpp(bt.compile_mission(m))
+
+
 def test_cli_refuses_with_exit_2(tmp_path: Path) -> None:
     """``ltlfbt compile --format btcpp`` on such a mission: the reason on stderr, exit 2, no file."""
     out = tmp_path / "t.xml"
