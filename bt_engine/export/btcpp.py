@@ -433,8 +433,8 @@ class _Emitter:
 
     def reopen(self, n: RecoverFinally, rec: _Recovery) -> str:
         """Script run after the child of recover δF ``n`` returned: on FAILURE, what
-        RecoverFinally._recovered decides and does (re-open targets, reset the child, wait),
-        with ``_k<D>`` = 1 when it recovered. Temporaries: ``_n<D>__i`` conjunct i is needed,
+        RecoverFinally._recovered decides — ``_k<D>`` = 1 when it re-opens, ``_q<D>__<T>`` = 1
+        for each target T (what it then does: :meth:`reopened`). Temporaries: ``_n<D>__i`` conjunct i is needed,
         ``_b<D>__i`` the pair chosen for it (0: none), ``_v<D>`` that pair's success tick,
         ``_o<D>__<T>`` T chosen."""
         V, K, U = status_var(n), _var("_k", n), _var("_v", n)
@@ -478,15 +478,18 @@ class _Emitter:
         for t in rec.targets:  # a target inside another chosen target is reset with it
             outer = [picked[id(o)] for o in rec.targets if t.id.startswith(o.id + ".")]
             out.append(f"{_pair('_q', n, t)} := ({_all([f'{picked[id(t)]} == 1', *(f'{o} == 0' for o in outer)])}) ? 1 : 0")
-        for t in rec.targets:  # RecoverFinally.reopen: a reset spent, the memory and the child cleared, RUNNING
-            q = f"{_pair('_q', n, t)} == 1"
-            R = _var("_r", t)
-            out += [f"{R} := ({q}) ? {R} + 1 : {R}", f"{_var('_d', t)} := ({q}) ? 0 : {_var('_d', t)}"]
-            out += [f"{v} := ({q}) ? 0 : {v}" for v in self.variables(t.children)]
-            out.append(f"{status_var(t)} := ({q}) ? 1 : {status_var(t)}")
-        out += [f"{v} := ({K} == 1) ? 0 : {v}" for v in self.variables(n.children)]
-        out.append(f"{V} := ({K} == 1) ? 1 : {V}")
         return "; ".join(out)
+
+    def reopened(self, n: RecoverFinally, rec: _Recovery, parent: ET.Element) -> None:
+        """What the decision of :meth:`reopen` does, as Scripts skipped unless it was taken:
+        each chosen target re-opened (RecoverFinally.reopen: a reset spent, memory and child
+        cleared, RUNNING), then D's child reset and D RUNNING, waiting."""
+        for t in rec.targets:
+            R = _var("_r", t)
+            self.el(parent, "Script", f"↺ re-open {t.id}", _skipIf=f"{_pair('_q', n, t)} == 0",
+                    code=_join(f"{R} := {R} + 1", f"{_var('_d', t)} := 0", self.reset(t.children), f"{status_var(t)} := 1"))
+        self.el(parent, "Script", "↺ reset the child, wait", _skipIf=f"{_var('_k', n)} == 0",
+                code=_join(self.reset(n.children), f"{status_var(n)} := 1"))
 
     def variables(self, nodes: Iterable[Node]) -> list[str]:
         """Every variable of the subtrees of ``nodes`` (what a reset sets to 0)."""
@@ -609,8 +612,13 @@ class _Emitter:
             fb1 = self.el(seq, "Fallback", "child status")
             if broken:
                 self.el(fb1, "ScriptCondition", "a G constraint broke", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
-            reopen = self.reopen(n, rec) if rec is not None and rec.targets else ""
+            reopen = ""
+            if rec is not None and rec.targets:  # the decision rides on the child's FAILURE; none taken yet
+                seq.insert(0, ET.Element("Script", {"name": "↺ no re-opening yet", "code": f"{_var('_k', n)} := 0"}))
+                reopen = self.reopen(n, rec)
             self.emit(c, self.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", _join(f"{V} := {self.st(c)}", reopen))
+            if reopen:
+                self.reopened(n, rec, seq)  # type: ignore[arg-type]
             fb2 = self.el(seq, "Fallback", "on FAILURE")
             self.el(fb2, "ScriptCondition", "did not fail", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
             self.el(fb2, "Script", "reset the child; retry or FAILURE", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
