@@ -107,17 +107,29 @@ def test_monitored_shipped_missions_tick_alike_long(name: str) -> None:
             differential(shipped(name, variant), construction, 1667, seed=2, monitor="always")
 
 
+def _task(i: int, prc: str = "true", tc: str = "true") -> str:
+    return f"T{i} := ∨ (∧ true g{i}) (∧ (∧ true {prc}) (U {tc} (∧ Action_{i} true)));\n"
+
+
+NESTED_AND = RecoverShape(
+    "and-nested-f", "∧ beside a nested F: a re-opened δF can fail for good while the waiting δF is still ticked",
+    _task(0, prc="p") + _task(2, prc="q") + _task(1, prc="g0", tc="g0") + "∧ (F (∧ (F T0) (F T2))) (F T1)")
+"""Where recover's "stop waiting: a re-opened δF failed for good" shows (in the shapes of
+docs/soundness.md a sequence resets the waiting δF first)."""
+
+
 def test_recover_shapes_tick_alike() -> None:
     """The shapes on which recover re-opens (docs/soundness.md § recover), disturbance 0.1: equal
     at every tick, 40 episodes each, and the re-opening is exercised on most of them
     (``bare-provider`` never may: nothing there to re-open)."""
-    reopened = {sh.key: differential(sh.mission(), "recover", 40, disturb=0.1)["reopenings"] for sh in RECOVER_SHAPES}
+    reopened = {sh.key: differential(sh.mission(), "recover", 40, disturb=0.1)["reopenings"]
+                for sh in (*RECOVER_SHAPES, NESTED_AND)}
     assert reopened["bare-provider"] == 0
-    assert sum(v > 0 for v in reopened.values()) >= len(RECOVER_SHAPES) - 3, reopened
+    assert sum(v > 0 for v in reopened.values()) >= len(reopened) - 3, reopened
 
 
 @pytest.mark.chaos
-@pytest.mark.parametrize("shape", RECOVER_SHAPES, ids=[s.key for s in RECOVER_SHAPES])
+@pytest.mark.parametrize("shape", (*RECOVER_SHAPES, NESTED_AND), ids=[s.key for s in (*RECOVER_SHAPES, NESTED_AND)])
 def test_recover_shapes_tick_alike_long(shape: RecoverShape) -> None:
     """10⁴ episodes per shape."""
     differential(shape.mission(), "recover", 10_000, seed=3, disturb=0.1)
@@ -233,25 +245,36 @@ def _stop_waiting_early(xml: str, m: bt.Mission) -> str:
     return re.sub(r"(_q[0-9_]+) == 0 \|\| (_d[0-9_]+) == 1", r"\1 == 0 || \2 == 0", xml)
 
 
+def _waiting_ignores_a_failure(xml: str, m: bt.Mission) -> str:
+    def blind(g: re.Match) -> str:
+        return re.sub(r"(_s[0-9_]+) == 3", r"\1 == 9", g[0])
+    return re.sub(r'name="stop waiting: redone, or failed for good" code="[^"]*"', blind, xml)
+
+
 def _monitor_never_satisfied(xml: str, m: bt.Mission) -> str:
     return re.sub(r"\? \(\((_m[0-9_]+) &gt;= (\d+)\)", lambda g: f"? (({g[1]} &gt;= {int(g[2]) + 1})", xml)
 
 
 TEETH = [("keydoor", "sound", "auto", _theta_plus_one), ("keydoor", "recover", "auto", _never_reopen),
-         ("keydoor", "recover", "auto", _stop_waiting_early), ("c2h", "sound", "always", _monitor_never_satisfied)]
+         ("keydoor", "recover", "auto", _stop_waiting_early), ("and-nested-f", "recover", "auto", _waiting_ignores_a_failure),
+         ("c2h", "sound", "always", _monitor_never_satisfied)]
 
 
 @pytest.mark.parametrize("name,construction,monitor,mutate", TEETH, ids=[t[3].__name__.strip("_") for t in TEETH])
 def test_harness_catches_a_wrong_tree(name: str, construction: str, monitor: str, mutate) -> None:  # noqa: ANN001
     """The differential test has teeth: an export changed in one script — δF's θ raised by
     one; recover never re-opening; a recover δF that stops waiting before the re-opened δF
-    is redone; a δMonitor whose satisfied states are one fewer — disagrees with ltlfbt."""
-    m = shipped(name, "short" if construction == "sound" else "shipped")
+    is redone, or that keeps waiting when one failed for good; a δMonitor whose satisfied
+    states are one fewer — disagrees with ltlfbt."""
+    if name == NESTED_AND.key:
+        m, episodes, disturb = NESTED_AND.mission(), 600, 0.1
+    else:
+        m, episodes, disturb = shipped(name, "short" if construction == "sound" else "shipped"), 300, 0.02
     ex = to_btcpp(bt.compile_mission(m, construction, monitor))  # type: ignore[arg-type]
     wrong = dataclasses.replace(ex, xml=mutate(ex.xml, m))
     assert wrong.xml != ex.xml
-    assert any(run_episode(m, construction, i, wrong, monitor).mismatch is not None  # type: ignore[arg-type]
-               for i in range(300))
+    assert any(run_episode(m, construction, i, wrong, monitor, disturb).mismatch is not None  # type: ignore[arg-type]
+               for i in range(episodes))
 
 
 # ---------------------------------------------------------------- what the file holds
