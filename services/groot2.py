@@ -245,21 +245,16 @@ def attach(session: Any, keys: Any, server: Groot2Server, rejects: Any) -> list[
 
 def main(conf: Any, ns: str, port: int, mission: str, construction: str = "sound") -> int:
     """Serve the Groot2 protocol for ``mission`` (the ticker's mission file) until stopped."""
-    import zenoh
-
     from bt_engine import compile_mission, load_mission
 
-    from .common import Stop, setup_logging
-    from .keys import Keys, Rejects
+    from .common import Service
 
-    setup_logging("groot2")
-    zenoh.init_log_from_env_or("error")
-    stop = Stop()
+    svc = Service("groot2", ns)
     tree = compile_mission(load_mission(mission), construction)  # type: ignore[arg-type]
-    with Groot2Server(tree, port) as server, zenoh.open(conf) as session:
-        attach(session, Keys(ns), server, Rejects(log))
-        log.info("Groot2 protocol for %s on tcp port %d (and %d)", tree.mission.name, port, port + 1)
-        while not stop.wait(1.0):
+    with Groot2Server(tree, port) as server, svc.session(conf) as session:
+        attach(session, svc.keys, server, svc.rejects)
+        svc.log.info("Groot2 protocol for %s on tcp port %d (and %d)", tree.mission.name, port, port + 1)
+        while not svc.stop.wait(1.0):
             pass
     return 0
 
