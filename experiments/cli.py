@@ -145,7 +145,7 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         return LtlfbtError(f"keydoor: error: {message}")
 
     outdir = Path(args.out)
-    to_docs = args.to_docs if args.to_docs is not None else not args.quick
+    to_docs = args.to_docs if args.to_docs is not None else not (args.quick or args.undisturbed)
     docs = ks.DOCS_IMG if to_docs else None
     if args.table_only:
         csv_path = outdir / "results.csv"
@@ -184,8 +184,12 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
     mission = _mission(args.mission, ks.KEYDOOR)
     if not mission.is_file():
         raise bad(f"no mission file {mission}")
+    if args.undisturbed is not None and (args.undisturbed < 1 or args.trials is not None or args.quick):
+        raise bad("--undisturbed N: N ≥ 1, and neither --trials nor --quick beside it")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
     per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
+    if args.undisturbed is not None:
+        cells, per_kind = {"normal": args.undisturbed}, 0
     cfg = ks.Config(out=outdir, trials=args.trials or 100, per_kind=per_kind, modes=modes, seed=args.seed,
                     delay=args.delay, speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds,
                     cells=cells, trial_timeout=args.trial_timeout, mission=mission.resolve(), docs=docs)
@@ -342,13 +346,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "  ltlfbt experiment keydoor --modes sound,recover --per-kind 20 --out runs/kd-trees\n"
         "  ltlfbt experiment keydoor --kinds 'door=move-stack,snatch' --out runs/kd-snatch\n"
         "  ltlfbt experiment keydoor --table-only --out runs/kd-study     # explain again, redo table.md\n"
-        "  ltlfbt experiment keydoor --out runs/kd-study                  # after Ctrl-C: resumes"))
+        "  ltlfbt experiment keydoor --out runs/kd-study                  # after Ctrl-C: resumes\n"
+        "  ltlfbt experiment keydoor --undisturbed 50 --modes sound --out runs/kd-normal  # 50 undisturbed"))
     k.add_argument("--out", default="runs/keydoor-study", metavar="DIR", help="output directory (default runs/keydoor-study)")
     k.add_argument("--quick", action="store_true",
                    help="1 trial per cell of the paper's table and per kind cell (per mode); writes nothing to docs/")
     k.add_argument("--modes", default=",".join(MODES), metavar="M,…",
                    help=f"modes to run (default {','.join(MODES)}; bt is read as sound)")
     k.add_argument("--trials", type=int, metavar="N", help="the paper's table per mode (default 100: 40:20:20:20)")
+    k.add_argument("--undisturbed", type=int, metavar="N",
+                   help="only N undisturbed trials per mode (how reliable the robot is on the stack; no disturbance, "
+                        "nothing written to docs/)")
     k.add_argument("--per-kind", type=int, metavar="N",
                    help="at least N disturbed trials per mode in every stage × kind cell (default 10; quick 1; 0: none added)")
     k.add_argument("--seed", type=int, default=1, metavar="S", help="scene seed of trial 0; trial i uses S + i (default 1)")

@@ -440,11 +440,17 @@ def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize("args", [("--trials", "0"), ("--modes", "sound,robot"), ("--kinds", "key=fly"),
                                   ("--speed", "0"), ("--mission", "/nonexistent.toml"), ("--per-kind", "-1"),
-                                  ("--delay", "-3")])
+                                  ("--delay", "-3"), ("--undisturbed", "0"), ("--undisturbed", "5", "--quick")])
 def test_cli_refuses_bad_input(args, tmp_path):
     p = _cli("--out", str(tmp_path / "o"), *args)
     assert p.returncode == 2, p.stdout + p.stderr
     assert "keydoor: error:" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_an_undisturbed_only_plan_has_only_normal_trials():
+    """``--undisturbed N`` is the plan ``cells={"normal": N}``, no per-kind top-up: N undisturbed trials per mode."""
+    specs = ks.plan(ks.Config(out=Path("/nonexistent"), cells={"normal": 7}, per_kind=0, modes=("sound",)))
+    assert len(specs) == 7 and all(s.stage == "normal" and not s.kind for s in specs)
 
 
 def test_cli_help_teaches():
