@@ -590,8 +590,8 @@ def write_figure(rows: Sequence[Row], out: Path) -> list[Path]:
             a, b = wilson(k, n)
             xs.append(i - 0.4 + w * (j + 0.5))
             ps.append(k / n)
-            lo.append(k / n - a)
-            hi.append(b - k / n)
+            lo.append(max(0.0, k / n - a))  # Wilson's bound can land a rounding error past k/n (k = n, k = 0)
+            hi.append(max(0.0, b - k / n))
         ax.bar(xs, ps, w * 0.92, color=colours.get(m, "#444"), label=m, yerr=[lo, hi], capsize=2,
                error_kw={"elinewidth": 0.8, "ecolor": "#333"})
     ns = [max(t[m].get(c, (0, 0))[1] for m in modes) for c in cells]

@@ -284,6 +284,12 @@ def test_targets_report_what_is_met():
     assert "| every successful sound/recover trace satisfies Ψ^KD | 31/32 | **no**: recover #99 |" in text
 
 
+def test_the_figure_of_a_cell_where_every_trial_succeeded(tmp_path):
+    """50/50: Wilson's upper bound is 1 − 1e-16, an interval bar must not go negative (matplotlib refuses it)."""
+    rows = [_row("sound", i, "normal", "SUCCESS") for i in range(50)]
+    assert {f.name for f in ks.write_figure(rows, tmp_path)} == {"keydoor-study-kinds.png", "keydoor-study-kinds.svg"}
+
+
 def test_report_and_figure(tmp_path):
     """table.md holds every section; the figure is written as PNG and SVG (and copied when asked)."""
     rows = ([_row(m, 0, "normal", "SUCCESS") for m in ks.MODES]
