@@ -27,6 +27,16 @@ def env():
     e.close()
 
 
+def stacked_scene(env, seed: int) -> dict:
+    """Reset with ``seed``, put the key on the door, let it settle; the block poses."""
+    u = env.unwrapped
+    env.reset(seed=seed)
+    p = u.block_poses()
+    u.set_block("key", float(p["door"][0]), float(p["door"][1]), 0.0, z=2 * u.half["door"][2] + u.half["key"][2] + 0.001)
+    settle(env, 15)
+    return u.block_poses()
+
+
 def settle(env, steps: int = 5) -> None:
     from sim.keydoor import env as kd
 
@@ -271,16 +281,8 @@ def test_every_disturbance_kind_does_what_it_says(env):
 
     u = env.unwrapped
 
-    def stacked_scene() -> dict:
-        env.reset(seed=41)
-        p = u.block_poses()
-        u.set_block("key", float(p["door"][0]), float(p["door"][1]), 0.0,
-                    z=2 * u.half["door"][2] + u.half["key"][2] + 0.001)
-        settle(env, 15)
-        return u.block_poses()
-
     for kind in KINDS:
-        before = stacked_scene()
+        before = stacked_scene(env, 41)
         d = parse_disturbance(f"key:{kind}", seed=3, delay=1)
         assert not d.due(0, set()) and not d.due(1, {"Action_KeyStacked"})  # the stage starts at tick 1
         assert d.due(2, {"Action_KeyStacked"})
@@ -305,7 +307,7 @@ def test_every_disturbance_kind_does_what_it_says(env):
             assert after[block][2] < 0 and not ev["IsKeyDoor" if block != "prize" else "PrizeVisible"]
 
     # snatch, with the pads closed on the stack's door (MoveKeyDoorPassive's grasp)
-    stacked_scene()
+    stacked_scene(env, 41)
     kin = ArmKinematics(u)
     f = u.capture_head()
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
@@ -335,12 +337,8 @@ def test_a_carry_stopped_on_its_way_puts_the_stack_back_where_it_was_picked(env)
     from sim.keydoor import env as kd
     from sim.keydoor.layout import ACTIVE
 
-    env.reset(seed=43)
     u = env.unwrapped
-    p = u.block_poses()
-    u.set_block("key", float(p["door"][0]), float(p["door"][1]), 0.0, z=2 * u.half["door"][2] + u.half["key"][2] + 0.001)
-    settle(env, 15)
-    start = u.block_poses()["door"][:2].copy()
+    start = stacked_scene(env, 43)["door"][:2].copy()
     kin = ArmKinematics(u)
     f = u.capture_head()
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
