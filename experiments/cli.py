@@ -308,7 +308,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="progress bar on stderr (default: when stderr is a terminal)")
     q.set_defaults(func=cmd_mouse_cheese, extras=("experiments",))
 
-    from sim.keydoor.disturb import STAGE_TICKS
+    from sim.keydoor.disturb import HOLD_TICKS, STAGE_TICKS
 
     from experiments.keydoor_study import KIND_CELLS, MODES, STAGE_KINDS
 
@@ -320,7 +320,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--construction recover); θ = 1. Router, sim, perception and planner start once; per trial\n"
         "the sim is reset with the trial's seed (trial i: seed S + i in every mode), a fresh process\n"
         "runs the mission, and the study fires the trial's disturbance at its moment — drawn from\n"
-        f"the seed uniformly over the stage's action, 1 … {STAGE_TICKS - 1} ticks after it first runs.\n\n"
+        f"the seed uniformly over the stage's action, 1 … {STAGE_TICKS - 1} ticks after it first runs\n"
+        f"(a snatch: over the hold, on its 1st … {HOLD_TICKS}th tick with a block in the gripper).\n\n"
         "Two tables:\n"
         "  the paper's table  per mode 40 undisturbed and 20 per stage (--trials N: the 10:5:5:5\n"
         "                     proportions), each kind drawn uniformly from the person's kinds of the\n"

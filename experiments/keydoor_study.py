@@ -27,7 +27,8 @@ same scenes.
 
 **The moment** of every disturbance is drawn from the trial's seed uniformly over the
 stage's action — :func:`sim.keydoor.disturb.parse_disturbance` with ``delay=None``: 1 …
-STAGE_TICKS − 1 ticks after the stage's action first runs (``--delay`` fixes it instead).
+STAGE_TICKS − 1 ticks after the stage's action first runs; a snatch's uniformly over the
+hold, its 1st … HOLD_TICKS-th tick with a block in the gripper (``--delay`` fixes it instead).
 
 **The stack.** Router, sim, perception and planner start once (services/launch.py Stack,
 logs in ``OUT/logs``). Per trial: the sim is reset with the trial's seed over
@@ -956,10 +957,10 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
                 last_tick = msg["tick"]
                 if dist is not None and dist.due(msg["tick"], set(msg["running"])):
                     dist.fired_at = msg["tick"]
-                    rep = ss.control(op="disturb", kind=dist.kind, seed=spec.seed)
+                    rep = ss.control(op="disturb", kind=dist.kind, seed=spec.seed, hold=dist.delay)
                     text = str(rep.get("msg", ""))
                     if rep.get("ok") and text.endswith(NOTHING_HELD):
-                        dist.fired_at = None  # a snatch waits for the grasp: ask again next tick
+                        dist.fired_at = None  # a snatch waits for its tick of the hold: ask again next tick
                         continue
                     head, sep, rest = text.partition(": ")  # the sim says "tick <its step>: what it did"
                     if sep and head.startswith("tick "):
@@ -1032,7 +1033,11 @@ def _reason(spec: TrialSpec, outcome: str, steps: Sequence[Mapping[str, bool]], 
     else:
         reason = explain_baseline(summary, steps[-1] if steps else None) if summary else "no summary"
     if spec.kind and not fired:
-        reason = (reason + "; " if reason else "") + f"the {spec.stage} stage never ran: no disturbance"
+        ran = any(STAGES.get(spec.stage) in (st.get("running") or ()) for st in statuses)
+        why = (f"the {spec.kind} never fired: the gripper held no block for {spec.delay} ticks while "
+               f"{STAGES[spec.stage]} ran" if ran and spec.kind == "snatch" and spec.delay is not None
+               else "the disturbance never fired" if ran else f"the {spec.stage} stage never ran: no disturbance")
+        reason = (reason + "; " if reason else "") + why
     return reason, events
 
 

@@ -141,7 +141,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     # grid-world planners -> grid-world sim: one move for the state of sim step ``step``
     "move": {"action": ((str,), _REQ), "step": ((int,), _REQ), "source": ((str,), _OPT)},
     # anyone -> sim: the control queryable's request and reply
-    "control": {"op": ((str,), _REQ), "seed": ((int,), _OPT), "kind": ((str,), _OPT), "start": ((str,), _OPT)},
+    "control": {"op": ((str,), _REQ), "seed": ((int,), _OPT), "kind": ((str,), _OPT), "start": ((str,), _OPT),
+                "hold": ((int,), _OPT)},
     "control_reply": {"ok": ((bool,), _REQ), "msg": ((str,), _REQ), "events": ((list,), _OPT)},
     # perception / planners -> ticker: propositions of one source
     "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT)},

@@ -12,6 +12,7 @@ queryable, drained in the step loop so the env is only touched from one thread) 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -37,6 +38,7 @@ class KeydoorSim:
         self.arm, self.gripper = self.clear.copy(), 1.0
         self.step, self.frames = 0, 0
         self.events: list[str] = []
+        self.pending: tuple[tuple, Any] | None = None  # a snatch waiting for its moment (disturb)
         self.names = [j.name for j in self.u.agent.robot.get_active_joints()]
         env.reset(seed=seed)
         for _ in range(5):  # let the scene settle
@@ -58,16 +60,21 @@ class KeydoorSim:
         if msg["op"] == "reset":
             self.env.reset(seed=int(msg.get("seed", self.seed)))
             self.arm, self.gripper = self.clear.copy(), 1.0
+            self.pending = None
             self.events.append(f"step {self.step}: reset seed {msg.get('seed', self.seed)}")
             return True, self.events[-1]
         if msg["op"] == "disturb":
-            try:
-                d = parse_disturbance(f"@0:{msg['kind']}", seed=int(msg.get("seed", self.seed)))
-            except (ValueError, KeyError) as exc:
-                return False, str(exc)
-            what = d.apply(self.u, self.step)
-            if what is None:  # a snatch with nothing in the gripper: the caller may ask again
+            # A snatch waits for its ``hold``-th call with a block in the gripper: kept until then.
+            key = (msg.get("kind"), int(msg.get("seed", self.seed)), int(msg.get("hold", 1)))
+            if self.pending is None or self.pending[0] != key:
+                try:
+                    self.pending = key, parse_disturbance(f"@0:{key[0]}", seed=key[1], delay=key[2])
+                except (ValueError, TypeError) as exc:
+                    return False, str(exc)
+            what = self.pending[1].apply(self.u, self.step)
+            if what is None:  # a snatch before its moment: the caller asks again next tick
                 return True, f"tick {self.step}: {NOTHING_HELD}"
+            self.pending = None
             self.events.append(what)
             return True, self.events[-1]
         return True, "state"

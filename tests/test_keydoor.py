@@ -276,7 +276,7 @@ def test_every_disturbance_kind_does_what_it_says(env):
     from planners.fetch.planner import ArmDriver
     from planners.fetch.skills import plan_skill
     from sim.keydoor import env as kd
-    from sim.keydoor.disturb import KINDS, MIN_MOVE, parse_disturbance
+    from sim.keydoor.disturb import KINDS, MIN_MOVE, NOTHING_HELD, parse_disturbance
     from sim.keydoor.layout import ACTIVE
 
     u = env.unwrapped
@@ -284,7 +284,8 @@ def test_every_disturbance_kind_does_what_it_says(env):
     for kind in KINDS:
         before = stacked_scene(env, 41)
         d = parse_disturbance(f"key:{kind}", seed=3, delay=1)
-        assert not d.due(0, set()) and not d.due(1, {"Action_KeyStacked"})  # the stage starts at tick 1
+        assert not d.due(0, set())  # the stage starts at tick 1; a snatch is due from then (it counts the hold)
+        assert d.due(1, {"Action_KeyStacked"}) == (kind == "snatch")
         assert d.due(2, {"Action_KeyStacked"})
         what = d.apply(u, 2)
         settle(env, 15)
@@ -313,18 +314,37 @@ def test_every_disturbance_kind_does_what_it_says(env):
     driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
     driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(f.rgb, f.depth, f.intrinsic,
                                                                                       f.extrinsic), kd.ARM_CLEAR)[0])
-    d = parse_disturbance("door:snatch", seed=3, delay=1)
-    fired, ticks = None, 0
+    d = parse_disturbance("door:snatch", seed=3, delay=3)  # on the 3rd tick of the hold
+    fired, ticks, holding = None, 0, []
     while driver.busy and fired is None:
         for _ in range(10):
             arm, g = driver.next()
             env.step(u.action(arm, g))
         ticks += 1
+        holding.append(u.held_block() is not None)
         if d.due(ticks, {"Action_KeyDoorPassive"}):
             fired = d.apply(u, ticks)
     assert fired and "snatched the door" in fired and d.fired_at == ticks > 2  # waited for the grasp
+    assert sum(holding) == 3 and holding[-3:] == [True] * 3  # and for the 3rd tick of the hold
     door = u.block_poses()["door"]
     assert ACTIVE.contains(float(door[0]), float(door[1])) and u.held_block() != "door"  # set down, out of the hand
+
+    # the same over the sim service's control requests (the study asks once per tick)
+    from services.sim import KeydoorSim
+
+    sim = KeydoorSim(env, 41)
+    stacked_scene(env, 41)
+    driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(*_frame(u.capture_head())), kd.ARM_CLEAR)[0])
+    replies, held = [], 0
+    while driver.busy and not (replies and "snatched" in replies[-1]):
+        for _ in range(10):
+            arm, g = driver.next()
+            env.step(u.action(arm, g))
+        held += u.held_block() is not None
+        ok, text = sim.control({"op": "disturb", "kind": "snatch", "seed": 3, "hold": 2})
+        replies.append(text)
+    assert ok and "snatched the door" in replies[-1] and held == 2 and sim.pending is None
+    assert all(r.endswith(NOTHING_HELD) for r in replies[:-1]) and len(replies) > 2
 
 
 def test_a_carry_stopped_on_its_way_puts_the_stack_back_where_it_was_picked(env):
@@ -359,3 +379,8 @@ def test_a_carry_stopped_on_its_way_puts_the_stack_back_where_it_was_picked(env)
     ev = {k: bool(v[0]) for k, v in u.evaluate().items()}
     assert np.hypot(*(door[:2] - start)) < 0.02 and ACTIVE.contains(float(door[0]), float(door[1]))
     assert ev["KeyStacked"] and driver.at_clear and not driver.carrying
+
+
+def _frame(f):
+    """A head-camera frame's arguments to perception's ``detect``."""
+    return f.rgb, f.depth, f.intrinsic, f.extrinsic

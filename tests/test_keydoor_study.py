@@ -30,7 +30,7 @@ from bt_engine import holds, load_mission
 from bt_engine.planning import Feedback
 from bt_engine.traceio import read_trace
 from experiments import keydoor_study as ks
-from sim.keydoor.disturb import KINDS, STAGE_TICKS, STAGES, parse_disturbance
+from sim.keydoor.disturb import HOLD_TICKS, KINDS, STAGE_TICKS, STAGES, parse_disturbance
 from planners.baseline_keydoor import IfElseRunner
 from services.launch import ROOT
 
@@ -106,10 +106,13 @@ def test_kinds_per_stage_come_from_the_simulators_kinds():
 
 
 def test_the_moment_is_drawn_over_the_stages_action():
-    """Each disturbed trial's moment is parse_disturbance(delay=None)'s, inside 1 … STAGE_TICKS − 1."""
+    """Each disturbed trial's moment is parse_disturbance(delay=None)'s, inside 1 … STAGE_TICKS − 1
+    (a snatch's inside the hold, 1 … HOLD_TICKS)."""
     specs = [s for s in ks.plan(ks.Config(out=Path("x"))) if s.mode == "baseline"]
-    delays = [s.delay for s in specs if s.kind]
+    delays = [s.delay for s in specs if s.kind and s.kind != "snatch"]
     assert all(1 <= d < STAGE_TICKS for d in delays)
+    holds = [s.delay for s in specs if s.kind == "snatch"]  # a snatch's: the tick of the hold
+    assert all(1 <= d <= HOLD_TICKS for d in holds) and len(set(holds)) > HOLD_TICKS // 2
     assert all(s.delay is None for s in specs if not s.kind)
     for s in specs[:40]:
         if s.kind:

@@ -5,13 +5,16 @@ A disturbance is ``STAGE:KIND``:
 - STAGE is ``key``, ``door`` or ``prize`` (fires ``delay`` ticks after that task's action
   first runs, i.e. while the robot is busy with it; ``delay`` None draws it uniformly over
   the action's first :data:`STAGE_TICKS` ticks from the seed) or ``@N`` (fires at tick N);
+  a ``snatch`` counts its ``delay`` in the ticks the gripper holds a block instead (drawn
+  over the :data:`HOLD_TICKS` of a skill's hold): a person can only snatch from the hand;
 - KIND is one of
   - ``move-key``, ``move-door``, ``move-prize``: the block is put upright at a random free
     spot of the active region at least 8 cm from where it was (a key on the door moved
     away from under it drops where it was… the door alone moves);
   - ``move-stack``: key and door moved together, the key staying on the door;
   - ``snatch``: the block the gripper holds (or is closing on) is taken out of the hand and
-    set down at a free spot of the active region (nothing in the hand: nothing happens);
+    set down at a free spot of the active region, on the ``delay``-th tick the gripper holds
+    a block while the stage's action runs (until then it waits; a key on the door falls);
   - ``knock-key``: the key is knocked off the door onto the table beside it;
   - ``remove-key``, ``remove-door``, ``remove-prize``: the block is taken away for good.
 
@@ -26,12 +29,15 @@ import numpy as np
 
 from .layout import ACTIVE, BLOCKS
 
-__all__ = ["KINDS", "MIN_MOVE", "NOTHING_HELD", "STAGES", "STAGE_TICKS", "Disturbance", "parse_disturbance"]
+__all__ = ["KINDS", "MIN_MOVE", "HOLD_TICKS", "NOTHING_HELD", "STAGES", "STAGE_TICKS", "Disturbance", "parse_disturbance"]
 
 STAGES = {"key": "Action_KeyStacked", "door": "Action_KeyDoorPassive", "prize": "Action_PrizePassive"}
 MIN_MOVE = 0.08  # m: a moved block lands at least this far from where it was
-NOTHING_HELD = "nothing in the gripper to snatch"  # what the sim answers a snatch that must wait
+NOTHING_HELD = "nothing in the gripper to snatch yet"  # what the sim answers a snatch that must wait
 STAGE_TICKS = 40  # ticks a stage's action takes, about (a skill is ~45 ticks undisturbed): the window of a drawn moment
+# Ticks the gripper holds the block in each skill, undisturbed (20 in StackKey, MoveKeyDoorPassive and
+# MovePrizePassive alike: seeds 1-8, one process): the window of a snatch's drawn moment.
+HOLD_TICKS = 20
 KINDS = ("move-key", "move-door", "move-prize", "move-stack", "snatch", "knock-key", "remove-key", "remove-door",
          "remove-prize")
 
@@ -46,6 +52,7 @@ class Disturbance:
     seed: int = 0
     fired_at: int | None = None
     started_at: int | None = None
+    held_ticks: int = 0  # a snatch: ticks it has seen the gripper hold a block
 
     @property
     def label(self) -> str:
@@ -60,14 +67,14 @@ class Disturbance:
         running = STAGES[self.stage] in running_actions
         if self.started_at is None and running:
             self.started_at = tick
-        if self.kind == "snatch" and not running:
-            return False  # a person snatches from the hand while the stage's action works
+        if self.kind == "snatch":  # a person snatches from the hand while the stage's action works
+            return running and self.started_at is not None  # its moment is counted in the hold: apply
         return self.started_at is not None and tick >= self.started_at + self.delay
 
     def apply(self, env, tick: int) -> str | None:
-        """Do it to the scene; a line saying what happened. A ``snatch`` while the gripper holds
-        nothing does nothing and returns None: it stays due, and fires at the first later tick
-        the gripper holds a block while the stage's action runs (the person waits for the grasp)."""
+        """Do it to the scene; a line saying what happened. A ``snatch`` counts the calls at which
+        the gripper holds a block and fires at the ``delay``-th; before that it does nothing and
+        returns None (it stays due: call it once per tick while it is due)."""
         self.fired_at = tick
         rng = np.random.default_rng(self.seed + 7919)
         poses = env.block_poses()
@@ -83,7 +90,8 @@ class Disturbance:
             return f"tick {tick}: knocked the key off the door"
         if verb == "snatch":
             held = env.held_block()
-            if held is None:
+            self.held_ticks += held is not None
+            if held is None or self.held_ticks < self.delay:
                 self.fired_at = None
                 return None
             x, y = _free_spot(rng, poses, [held], poses[held])
@@ -117,7 +125,8 @@ def _free_spot(rng: np.random.Generator, poses: dict, moved: list[str], here) ->
 
 def parse_disturbance(text: str, seed: int = 0, delay: int | None = 2) -> Disturbance:
     """``STAGE:KIND`` → Disturbance; ValueError with the choices when it is not one.
-    ``delay`` None: drawn uniformly from 1 … STAGE_TICKS − 1 ticks with ``seed``."""
+    ``delay`` None: drawn uniformly with ``seed`` from 1 … STAGE_TICKS − 1 ticks (a snatch:
+    from 1 … HOLD_TICKS ticks of the hold)."""
     stage, _, kind = text.partition(":")
     if not kind or kind not in KINDS or not (stage in STAGES or (stage.startswith("@") and stage[1:].isdigit())):
         raise ValueError(
@@ -125,5 +134,6 @@ def parse_disturbance(text: str, seed: int = 0, delay: int | None = 2) -> Distur
             f"and KIND one of {', '.join(KINDS)}"
         )
     if delay is None:
-        delay = int(np.random.default_rng([seed, 0xD15]).integers(1, STAGE_TICKS))
+        top = HOLD_TICKS + 1 if kind == "snatch" else STAGE_TICKS
+        delay = int(np.random.default_rng([seed, 0xD15]).integers(1, top))
     return Disturbance(stage, kind, delay=delay, seed=seed)
