@@ -2,7 +2,9 @@
 
 Each process is ``python -m services.<name> …`` with ``LTLFBT_ZENOH_CONNECT`` pointing at
 the router's port, its output in ``<logdir>/<label>.log``; :meth:`Stack.close` ends every
-process it started (SIGTERM, then SIGKILL) — use it as a context manager.
+process it started (SIGTERM, then SIGKILL) — use it as a context manager; inside the
+``with``, a SIGTERM to the owner (``kill PID``, a supervisor) leaves through ``close`` too,
+instead of ending the owner at once and leaving its processes running.
 
 ``Stack(endpoint=…)`` puts the router on another endpoint (a Unix socket:
 ``unixsock-stream/PATH``); ``start(…, env={…})`` adds variables for one process, e.g.
@@ -16,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -31,6 +34,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _leave_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)  # unwinds through Stack.__exit__, which ends the processes
+
+
 class Stack:
     def __init__(self, logdir: Path, port: int | None = None, ns: str | None = None,
                  endpoint: str | None = None) -> None:
@@ -40,6 +47,7 @@ class Stack:
         self.endpoint = endpoint or f"tcp/127.0.0.1:{self.port}"
         self.ns = ns or f"ltlfbt/test{self.port}"
         self.procs: dict[str, subprocess.Popen] = {}
+        self._sigterm: object = None  # the SIGTERM handler the with-block replaced
         self.env = {**os.environ, "LTLFBT_ZENOH_CONNECT": self.endpoint, "LTLFBT_NS": self.ns,
                     "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT)}
 
@@ -109,7 +117,14 @@ class Stack:
                 p.wait(5)
 
     def __enter__(self) -> Stack:
+        self._sigterm = None
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            self._sigterm = signal.signal(signal.SIGTERM, _leave_on_sigterm)
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        try:
+            self.close()
+        finally:
+            if self._sigterm is not None:
+                signal.signal(signal.SIGTERM, self._sigterm)

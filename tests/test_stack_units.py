@@ -239,3 +239,30 @@ def test_a_plan_started_mid_carry_puts_down_before_it_grasps_again():
     grips = [g for _, g in d.queue]
     assert grips == [GRIPPER_CLOSED] * 15 + [GRIPPER_OPEN] * 20 + [GRIPPER_CLOSED] * 33 and d.check_at == 60
     assert np.allclose(d.queue[34][0], b)  # put down at the grasp point
+
+
+def test_a_terminated_owner_ends_its_stack(tmp_path) -> None:  # noqa: ANN001
+    """SIGTERM to a process inside ``with Stack(...)`` (``kill PID`` on a study) ends the
+    processes it started, not only itself (they used to keep running, orphaned)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    code = ("import sys, time\nfrom services.launch import Stack\n"
+            f"with Stack({str(tmp_path)!r}) as s:\n"
+            "    p = s.start('router', 'router')\n"
+            "    assert s.wait_log('router', 'up:', 60), s.log('router')\n"
+            "    print(p.pid, flush=True)\n"
+            "    time.sleep(120)\n")
+    owner = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=subprocess.PIPE, text=True)
+    router = int(owner.stdout.readline())
+    owner.send_signal(signal.SIGTERM)
+    assert owner.wait(30) == 128 + signal.SIGTERM
+    end = time.monotonic() + 15
+    while Path(f"/proc/{router}").exists() and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not Path(f"/proc/{router}").exists(), "the router outlived the stack's owner"
