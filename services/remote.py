@@ -107,6 +107,12 @@ class RemotePlanner:
         """Send what this tick decided (``defer=True``)."""
         self.policy.flush()
 
+    @property
+    def error(self) -> str:
+        """The error the planner reports for the current goal ("" while none): the if-else
+        baseline ends its skill on it (planners/baseline_keydoor.py), as on SkillPlanner."""
+        return self.policy.error
+
     def describe(self) -> dict:
         return self.policy.describe()
 

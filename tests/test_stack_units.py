@@ -203,6 +203,33 @@ def test_a_goal_started_and_halted_in_one_tick_never_reaches_the_wire():
         rp.close()
 
 
+def test_the_baseline_ends_a_skill_on_the_remote_planners_error():
+    """On the stack the if-else chain reads the planner's error through RemotePlanner.error: a
+    skill whose planner reports one ends at once (it ran to T_TaskMax, 1000 ticks, before)."""
+    import zenoh
+
+    from bt_engine import load_mission
+    from planners.baseline_keydoor import IfElseRunner
+    from services.remote import RemotePlanner
+
+    m = load_mission(str(MISSIONS / "keydoor.toml"))
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(conf) as session:
+        planners = {t.action: RemotePlanner(session, Keys("ltlfbt/unit"), t.action) for t in m.tasks}
+        chain = IfElseRunner.for_mission(m, planners)
+        state = dict.fromkeys(m.propositions, False) | {"NoErr": True, "IsKeyDoor": True, "VisibleKeyDoor": True}
+        chain.tick(state)
+        first = chain.current
+        assert first is not None and first.skill == "StackKey"
+        pol = planners[first.action].policy
+        pol.feedback(pol.wire_id(pol.goal), "running", "p", "StackKey: 1 attempts, KeyStacked still not seen")
+        chain.tick(state)
+        assert first.how == "error" and first.ended == 2 and "still not seen" in first.error
+        for rp in planners.values():
+            rp.close()
+
+
 def test_a_restarted_ticker_keeps_what_its_predecessor_wrote(tmp_path):
     import logging
 
