@@ -533,6 +533,22 @@ def render_targets(rows: Sequence[Row]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def render_success_kinds(rows: Sequence[Row]) -> str:
+    """What a SUCCESS in the tables is: the mission process's outcome (the tree's root, the
+    baseline's chain) beside the sim's ground truth at the end — all three postconditions
+    (``success``), and the trace's verdict under Ψ^KD — per mode."""
+    lines = ["| mode | SUCCESS (the tables) | of them: the sim's `success` at the end | of them: the trace satisfies Ψ^KD "
+             "| FAILURE with the sim's `success` at the end |", "|---|---:|---:|---:|---:|"]
+    for m in _modes(rows):
+        mine = [r for r in rows if r.mode == m]
+        ok = [r for r in mine if r.outcome == "SUCCESS"]
+        sim_ok = sum("success" in r.ground_truth.split() for r in ok)
+        sat = sum(r.trace_satisfies is True for r in ok)
+        other = sum("success" in r.ground_truth.split() for r in mine if r.outcome != "SUCCESS")
+        lines.append(f"| {m} | {len(ok)}/{len(mine)} | {sim_ok}/{len(ok)} | {sat}/{len(ok)} | {other} |")
+    return "\n".join(lines) + "\n"
+
+
 def render_failures(rows: Sequence[Row]) -> str:
     """Every disturbed or failed trial, with what the person did and the reason (for a tree
     success: how it recovered)."""
@@ -559,10 +575,14 @@ def render_report(rows: Sequence[Row], figure: str | None = None) -> str:
         text += f"\n![Success per cell with Wilson 95 % intervals, the modes side by side]({figure})\n"
     text += "\n## The prediction checked\n\n" + render_prediction(rows)
     text += "\n## Targets\n\n" + render_targets(rows)
+    text += ("\n## Which success the tables count\n\nThe mission process's outcome — the tree's root status (sound, "
+             "recover), the if-else chain's verdict (baseline: all three postconditions seen after its last skill) — "
+             "beside the sim's ground truth at the end of the trial and Ψ^KD on the trace:\n\n" + render_success_kinds(rows))
     fails = render_failures(rows)
     if fails:
-        text += ("\n## Every disturbed or failed trial\n\nMoment: ticks after the stage's action first ran (the tick "
-                 "it fired); Ψ^KD: whether the trace satisfies the formula.\n\n" + fails)
+        text += ("\n## Every disturbed or failed trial\n\nMoment: ticks after the stage's action first ran (a snatch: "
+                 "its tick of the hold, the n-th tick the gripper held a block), and the tick it fired; Ψ^KD: whether "
+                 "the trace satisfies the formula.\n\n" + fails)
     return text
 
 

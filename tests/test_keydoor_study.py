@@ -589,3 +589,17 @@ def test_quick_study_command(tmp_path):
     assert all(normal[m].outcome == "SUCCESS" for m in ks.MODES)
     assert len(list((out / "videos").glob("*.mp4"))) == 12
     assert "wall time" in p.stdout
+
+
+def test_the_report_says_which_success_it_counts():
+    """A tree SUCCESS with the key knocked off afterwards (Ψ^KD holds, the sim's ``success`` does
+    not) and a baseline FAILURE whose scene ended solved are each counted where they belong."""
+    rows = [_row("sound", 0, "normal", "SUCCESS"), _row("sound", 1, "door", "SUCCESS", "knock-key"),
+            _row("baseline", 0, "normal", "SUCCESS"), _row("baseline", 1, "door", "FAILURE", "knock-key")]
+    rows[0].ground_truth = rows[2].ground_truth = "KeyDoorPassive KeyStacked PrizePassive success"
+    rows[1].ground_truth = "KeyDoorPassive PrizePassive"
+    rows[3].ground_truth = "KeyDoorPassive KeyStacked PrizePassive success"
+    text = ks.render_success_kinds(rows)
+    assert "| sound | 2/2 | 1/2 | 2/2 | 0 |" in text
+    assert "| baseline | 1/2 | 1/1 | 1/1 | 1 |" in text
+    assert "## Which success the tables count" in ks.render_report(rows)
