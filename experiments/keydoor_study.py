@@ -1025,7 +1025,7 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
     if sat is None and steps:
         sat = bool(holds(m.formula, steps))
     outcome = summary.get("outcome") or ("TIMEOUT" if timed_out else "ERROR")
-    reason, bt_events = _reason(spec, outcome, steps, statuses, summary, m, dist is not None and dist.fired_at is not None)
+    reason, bt_events = _reason(spec, outcome, steps, statuses, summary, m, dist.fired_at if dist else None)
     events += bt_events
     if timed_out:
         reason = f"stopped after {cfg.trial_timeout:.0f} s wall; " + reason
@@ -1040,7 +1040,7 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
 
 
 def _reason(spec: TrialSpec, outcome: str, steps: Sequence[Mapping[str, bool]], statuses: Sequence[Mapping],
-            summary: Mapping, m, fired: bool) -> tuple[str, list[str]]:
+            summary: Mapping, m, fired: int | None) -> tuple[str, list[str]]:
     """The results row's reason and the tree's replay events for one finished trial."""
     events: list[str] = []
     if spec.mode in TREE_MODES:
@@ -1052,13 +1052,33 @@ def _reason(spec: TrialSpec, outcome: str, steps: Sequence[Mapping[str, bool]], 
             reason = "no task condition went false: the running action still reached its postcondition"
     else:
         reason = explain_baseline(summary, steps[-1] if steps else None) if summary else "no summary"
-    if spec.kind and not fired:
+    if spec.stage == "door" and spec.kind in UNSTACKING and fired is not None:
+        reason = (reason + "; " if reason else "") + unstacking_seen(steps, fired)
+    if spec.kind and fired is None:
         ran = any(STAGES.get(spec.stage) in (st.get("running") or ()) for st in statuses)
         why = (f"the {spec.kind} never fired: the gripper held no block for {spec.delay} ticks while "
                f"{STAGES[spec.stage]} ran" if ran and spec.kind == "snatch" and spec.delay is not None
                else "the disturbance never fired" if ran else f"the {spec.stage} stage never ran: no disturbance")
         reason = (reason + "; " if reason else "") + why
     return reason, events
+
+
+UNSTACKING = ("knock-key", "snatch", "move-key", "move-door")  # door-stage kinds that take the key off the door
+
+
+def unstacking_seen(steps: Sequence[Mapping[str, bool]], fired: int) -> str:
+    """When the mission first saw KeyStacked false after a door-stage disturbance fired at
+    tick ``fired`` (ticks 1-based, ``steps[i]`` is tick i + 1), and what it saw then: whether
+    ψKey's constraint VisibleKeyDoor (both blocks in the active region) still held, i.e.
+    whether re-stacking the key could start."""
+    for i in range(max(fired - 1, 0), len(steps)):
+        s = steps[i]
+        if not s.get("KeyStacked", True):
+            flag = {True: "true", False: "false"}
+            return (f"KeyStacked seen false at tick {i + 1}, {i + 1 - fired} ticks after the disturbance "
+                    f"(VisibleKeyDoor {flag[bool(s.get('VisibleKeyDoor'))]}, KeyDoorPassive "
+                    f"{flag[bool(s.get('KeyDoorPassive'))]})")
+    return "KeyStacked never seen false after the disturbance"
 
 
 def reexplain(out: Path, rows: Sequence[Row], mission: Path = KEYDOOR) -> list[Row]:
@@ -1082,7 +1102,7 @@ def reexplain(out: Path, rows: Sequence[Row], mission: Path = KEYDOOR) -> list[R
             continue
         statuses = [json.loads(x) for x in (d / "status.jsonl").read_text().splitlines() if x.strip()] \
             if (d / "status.jsonl").exists() else []
-        reason, events = _reason(r.spec, r.outcome, steps, statuses, summary, m, r.fired_at is not None)
+        reason, events = _reason(r.spec, r.outcome, steps, statuses, summary, m, r.fired_at)
         old = (d / "events.txt").read_text().splitlines() if (d / "events.txt").exists() else []
         disturb = [x for x in old if "(sim step" in x or "disturbance refused" in x]
         (d / "events.txt").write_text("\n".join(disturb + events) + ("\n" if disturb or events else ""), encoding="utf-8")

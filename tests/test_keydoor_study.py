@@ -603,3 +603,14 @@ def test_the_report_says_which_success_it_counts():
     assert "| sound | 2/2 | 1/2 | 2/2 | 0 |" in text
     assert "| baseline | 1/2 | 1/1 | 1/1 | 1 |" in text
     assert "## Which success the tables count" in ks.render_report(rows)
+
+
+def test_when_the_unstacking_was_seen():
+    """A door-stage knock's row says when KeyStacked was first seen false and whether ψKey's
+    constraint still held then (the difference between a knock recover can and cannot answer)."""
+    on = {"KeyStacked": True, "VisibleKeyDoor": False, "KeyDoorPassive": False}
+    steps = [on] * 5 + [{"KeyStacked": False, "VisibleKeyDoor": False, "KeyDoorPassive": False}]
+    assert ks.unstacking_seen(steps, 3) == ("KeyStacked seen false at tick 6, 3 ticks after the disturbance "
+                                            "(VisibleKeyDoor false, KeyDoorPassive false)")
+    assert ks.unstacking_seen([on] * 4, 2) == "KeyStacked never seen false after the disturbance"
+    assert "VisibleKeyDoor true" in ks.unstacking_seen([on, {"KeyStacked": False, "VisibleKeyDoor": True}], 1)
