@@ -1055,12 +1055,18 @@ def _reason(spec: TrialSpec, outcome: str, steps: Sequence[Mapping[str, bool]], 
     if spec.stage == "door" and spec.kind in UNSTACKING and fired is not None:
         reason = (reason + "; " if reason else "") + unstacking_seen(steps, fired)
     if spec.kind and fired is None:
-        ran = any(STAGES.get(spec.stage) in (st.get("running") or ()) for st in statuses)
-        why = (f"the {spec.kind} never fired: the gripper held no block for {spec.delay} ticks while "
-               f"{STAGES[spec.stage]} ran" if ran and spec.kind == "snatch" and spec.delay is not None
-               else "the disturbance never fired" if ran else f"the {spec.stage} stage never ran: no disturbance")
-        reason = (reason + "; " if reason else "") + why
+        reason = (reason + "; " if reason else "") + _never_fired(spec, statuses)
     return reason, events
+
+
+def _never_fired(spec: TrialSpec, statuses: Sequence[Mapping]) -> str:
+    """Why a trial's disturbance never fired: its stage never ran, or (a snatch) the gripper
+    did not hold a block for the drawn number of ticks while it ran."""
+    if not any(STAGES.get(spec.stage) in (st.get("running") or ()) for st in statuses):
+        return f"the {spec.stage} stage never ran: no disturbance"
+    if spec.kind == "snatch" and spec.delay is not None:
+        return f"the snatch never fired: the gripper held no block for {spec.delay} ticks while {STAGES[spec.stage]} ran"
+    return "the disturbance never fired"
 
 
 UNSTACKING = ("knock-key", "snatch", "move-key", "move-door")  # door-stage kinds that take the key off the door
@@ -1074,10 +1080,8 @@ def unstacking_seen(steps: Sequence[Mapping[str, bool]], fired: int) -> str:
     for i in range(max(fired - 1, 0), len(steps)):
         s = steps[i]
         if not s.get("KeyStacked", True):
-            flag = {True: "true", False: "false"}
-            return (f"KeyStacked seen false at tick {i + 1}, {i + 1 - fired} ticks after the disturbance "
-                    f"(VisibleKeyDoor {flag[bool(s.get('VisibleKeyDoor'))]}, KeyDoorPassive "
-                    f"{flag[bool(s.get('KeyDoorPassive'))]})")
+            seen = ", ".join(f"{p} {str(bool(s.get(p))).lower()}" for p in ("VisibleKeyDoor", "KeyDoorPassive"))
+            return f"KeyStacked seen false at tick {i + 1}, {i + 1 - fired} ticks after the disturbance ({seen})"
     return "KeyStacked never seen false after the disturbance"
 
 

@@ -334,7 +334,9 @@ def test_every_disturbance_kind_does_what_it_says(env):
 
     sim = KeydoorSim(env, 41)
     stacked_scene(env, 41)
-    driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(*_frame(u.capture_head())), kd.ARM_CLEAR)[0])
+    f = u.capture_head()
+    driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(f.rgb, f.depth, f.intrinsic,
+                                                                                      f.extrinsic), kd.ARM_CLEAR)[0])
     replies, held = [], 0
     while driver.busy and not (replies and "snatched" in replies[-1]):
         for _ in range(10):
@@ -379,8 +381,3 @@ def test_a_carry_stopped_on_its_way_puts_the_stack_back_where_it_was_picked(env)
     ev = {k: bool(v[0]) for k, v in u.evaluate().items()}
     assert np.hypot(*(door[:2] - start)) < 0.02 and ACTIVE.contains(float(door[0]), float(door[1]))
     assert ev["KeyStacked"] and driver.at_clear and not driver.carrying
-
-
-def _frame(f):
-    """A head-camera frame's arguments to perception's ``detect``."""
-    return f.rgb, f.depth, f.intrinsic, f.extrinsic
