@@ -123,6 +123,7 @@ class FetchKeyDoorEnv(BaseEnv):
         self.perturbation = Perturbation()
         self._built_sizes: dict[str, tuple[float, float, float]] | None = None
         self.head_pan, self.head_tilt = HEAD_PAN, HEAD_TILT
+        self.initial_poses: dict[str, np.ndarray] = {}  # name → the block's pose at the last reset
         kwargs.setdefault("sim_backend", "physx_cpu")
         kwargs.setdefault("render_backend", "cpu")
         kwargs.setdefault("control_mode", "pd_joint_pos")
@@ -206,6 +207,9 @@ class FetchKeyDoorEnv(BaseEnv):
         placements = options.get("placements") or sample_placements(rng)
         for name, (x, y, yaw) in placements.items():
             self.set_block(name, x, y, yaw)
+        # The layout this episode starts from (what a disturbance's landing spot is drawn
+        # against, so that it is the same whenever it fires: sim.keydoor.disturb).
+        self.initial_poses = self.block_poses()
         qpos = self.agent.robot.get_qpos().clone()
         names = [j.name for j in self.agent.robot.get_active_joints()]
         q = {"torso_lift_joint": TORSO, "head_tilt_joint": self.head_tilt, "head_pan_joint": self.head_pan}
