@@ -97,7 +97,8 @@ def test_a_restored_world_goes_on_like_the_live_one(tmp_path):
     - With resync (the default): the live env is set to the state it captured; a fresh env
       restored from the file then goes on *bitwise* identical to the live one for 40 steps
       (block poses, qpos, qvel, root pose), and the env's own state (seed, perturbation,
-      initial_poses, head, step counts) and the caller's ``extra`` come back."""
+      initial_poses, head, step counts) and the caller's ``extra`` come back; the head camera's
+      frames (rgb, depth, calibration, sim time) are the same then."""
     from sim.keydoor import env as kd
     from sim.keydoor.disturb import parse_disturbance
     from sim.keydoor.env import make_env
@@ -167,6 +168,9 @@ def test_a_restored_world_goes_on_like_the_live_one(tmp_path):
             a, b = _snap(u), _snap(f)
             assert all(np.array_equal(a[k], b[k]) for k in a), (i, _diff(a, b))
         assert f.evaluate()["IsKeyDoor"].item() == u.evaluate()["IsKeyDoor"].item()
+        fa, fb = u.capture_head(), f.capture_head()  # what perception would get: the same frame
+        assert np.array_equal(fa.rgb, fb.rgb) and np.array_equal(fa.depth, fb.depth)
+        assert np.array_equal(fa.extrinsic, fb.extrinsic) and fa.sim_time == fb.sim_time == 115 / 20
     finally:
         for e in envs:
             e.close()
