@@ -60,14 +60,22 @@ class SimTime:
     t: float | None = None
     step: int = -1
     advanced_at: float = field(default=0.0)
+    hz: float = 20.0  # steps per sim second (the clock message's ``hz``)
 
-    def update(self, t: float, step: int) -> None:
+    def update(self, t: float, step: int, hz: float | None = None) -> None:
         """A clock message: times only go forward (an older message is ignored), except
         after a reset of the sim (``step`` back at 0 or below the last)."""
         if self.t is None or t > self.t or step < self.step:
             if self.t is None or t != self.t:
                 self.advanced_at = self.wall()
             self.t, self.step = float(t), int(step)
+            if hz:
+                self.hz = float(hz)
+
+    def step_at(self, t: float) -> int:
+        """The first step at or after sim time ``t`` (on this clock's grid)."""
+        assert self.t is not None
+        return self.step + max(1, round((t - self.t) * self.hz))
 
     def now(self) -> float | None:
         return self.t
@@ -93,7 +101,7 @@ class SimClock:
         if s is not None:
             msg = self.rejects.decode("clock", s.payload, "clock")
             if msg is not None:
-                self.state.update(msg["t"], msg["step"])
+                self.state.update(msg["t"], msg["step"], msg.get("hz"))
 
     def now(self) -> float | None:
         self.poll()

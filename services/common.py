@@ -28,7 +28,7 @@ from typing import Any, TypeVar
 from .health import Health
 from .keys import DEFAULT_NS, DEFAULT_PORT, Keys, Rejects, encode
 
-__all__ = ["CONFIG_ENV", "ConfigError", "Service", "Stop", "add_config_arguments", "config_from_args", "make_config",
+__all__ = ["CONFIG_ENV", "ConfigError", "Inbox", "Service", "Stop", "add_config_arguments", "config_from_args", "make_config",
            "open_when_up", "setup_logging"]
 
 T = TypeVar("T")
@@ -166,6 +166,32 @@ class Stop:
         return self.event.wait(max(0.0, seconds))
 
 
+class Inbox:
+    """A subscriber whose samples wait in a ring of ``size`` (the newest kept) and set
+    :attr:`event` as they arrive: ``try_recv`` as a Zenoh channel's, and a loop can sleep on
+    the event instead of polling (``Service.spin(…, wake=inbox.event)``)."""
+
+    def __init__(self, session, key: str, size: int = 64, event: threading.Event | None = None) -> None:
+        from collections import deque
+
+        self.items: deque = deque(maxlen=size)
+        self.event = event or threading.Event()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample) -> None:
+        self.items.append(sample)
+        self.event.set()
+
+    def try_recv(self):
+        try:
+            return self.items.popleft()
+        except IndexError:
+            return None
+
+    def undeclare(self) -> None:
+        self.sub.undeclare()
+
+
 class Service:
     """The skeleton of a service's ``main``, written once.
 
@@ -220,12 +246,17 @@ class Service:
                 if token is not None:
                     token.undeclare()
 
-    def spin(self, turn: Callable[[], bool], idle: float = 0.002) -> None:
+    def spin(self, turn: Callable[[], bool], idle: float = 0.002, wake: threading.Event | None = None) -> None:
         """Call ``turn`` until stopped; after a turn that found nothing to do (returned False),
-        sleep ``idle`` seconds (woken early by a stop)."""
+        sleep ``idle`` seconds (woken early by a stop, or by ``wake``: an :class:`Inbox`'s
+        arrivals, so that a lock-stepped service answers a step at once without busy polling)."""
         while not self.stop:
             if not turn():
-                self.stop.wait(idle)
+                if wake is None:
+                    self.stop.wait(idle)
+                else:
+                    wake.wait(idle)
+                    wake.clear()
 
     def serve_control(self, query, control: Callable[[dict], tuple[bool, str]], events: list[str]) -> None:
         """Answer one ``<ns>/sim/control`` query with ``control(request)`` → (ok, what happened)

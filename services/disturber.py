@@ -43,37 +43,61 @@ def main(conf, ns: str, stage: str, kind: str, delay: float = 2.0, seed: int = 0
 
 def _disturb_when_due(session, keys: Keys, rejects: Rejects, stop, log, action: str, kind: str, delay: float,
                       seed: int, end: float) -> int:
-    """Watch bt/status and the sim clock; disturb at the stage's start + ``delay`` sim seconds."""
+    """Watch bt/status and the sim clock; disturb at the stage's start + ``delay`` sim seconds.
+
+    A lock-step participant of stage ``observe`` (services/lockstep.py): on each ``sim/sync``
+    it reads every status so far, disturbs when due (the sim serves the request while it
+    waits), then acknowledges the step — so the disturbance lands on the same step on any
+    machine."""
     import zenoh
 
     from .clock import SimClock
+    from .common import Inbox
+    from .lockstep import Participant
 
-    status = session.declare_subscriber(keys.bt_status, zenoh.handlers.RingChannel(1))
+    status = session.declare_subscriber(keys.bt_status, zenoh.handlers.FifoChannel(1024))
+    go = Inbox(session, keys.sim_sync, 16)
     clock = SimClock(session, keys, rejects, stall=end - time.monotonic())
+    sync = Participant(session, keys, "observe", "disturber")
     started: float | None = None
+    step: int | None = None  # the step the sim waits on us for
     try:
         while not stop and time.monotonic() < end:
-            s = status.try_recv()
-            msg = rejects.decode("status", s.payload, "status") if s is not None else None
-            if msg is not None and msg["status"] != "RUNNING":
-                log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
-                return 1
-            if msg is not None and started is None and action in msg["running"]:
-                started = clock.now() or 0.0
-                log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
-            if started is not None and (clock.now() or 0.0) >= started + delay:
-                for reply in session.get(keys.sim_control, payload=encode("control", op="disturb", kind=kind, seed=seed),
-                                         timeout=10.0):
-                    ans = rejects.decode("control_reply", reply.ok.payload, "control reply") if reply.ok else None
-                    if ans is not None:
-                        log.info("sim: %s", ans["msg"])
-                        return 0 if ans["ok"] else 1
-                log.error("no answer from the sim")
-                return 1
-            stop.wait(0.01)
+            if (g := go.try_recv()) is not None and (m := rejects.decode("sync", g.payload, "sim/sync")) is not None:
+                step = m["step"]
+            while (s := status.try_recv()) is not None:
+                msg = rejects.decode("status", s.payload, "status")
+                if msg is not None and msg["status"] != "RUNNING":
+                    log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
+                    return 1
+                if msg is not None and started is None and action in msg["running"]:
+                    started = msg.get("sim_t") if msg.get("sim_t") is not None else clock.now() or 0.0
+                    log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
+            if started is not None and (clock.now() or 0.0) >= started + delay - 1e-9:
+                return _disturb(session, keys, rejects, log, kind, seed)
+            if step is not None:
+                sync.ack(step, step + 1)
+                step = None
+            elif g is None:
+                go.event.wait(0.01)
+                go.event.clear()
     finally:
+        sync.close()  # the sim no longer waits for us (an ack owed is dropped with the token)
+        go.undeclare()
         clock.close()
     raise TimeoutError
+
+
+def _disturb(session, keys: Keys, rejects: Rejects, log, kind: str, seed: int) -> int:
+    """Ask the sim for the disturbance; 0 when it did it."""
+    for reply in session.get(keys.sim_control, payload=encode("control", op="disturb", kind=kind, seed=seed),
+                             timeout=10.0):
+        ans = rejects.decode("control_reply", reply.ok.payload, "control reply") if reply.ok else None
+        if ans is not None:
+            log.info("sim: %s", ans["msg"])
+            return 0 if ans["ok"] else 1
+    log.error("no answer from the sim")
+    return 1
 
 
 if __name__ == "__main__":

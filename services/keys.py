@@ -65,6 +65,22 @@ class Keys:
     def sim_control(self) -> str:
         return f"{self.ns}/sim/control"
 
+    @property
+    def sim_sync(self) -> str:
+        return f"{self.ns}/sim/sync"
+
+    def sync_ack(self, who: str = "**") -> str:
+        """A lock-step participant's acks: ``<ns>/sync/ack/<stage>/<name>/<instance>``."""
+        return f"{self.ns}/sync/ack/{who}"
+
+    def sync_token(self, who: str = "**") -> str:
+        """A lock-step participant's liveliness token: ``<ns>/@sync/<stage>/<name>/<instance>``."""
+        return f"{self.ns}/@sync/{who}"
+
+    @property
+    def sync_stall(self) -> str:
+        return f"{self.ns}/sync/stall"
+
     def props(self, source: str) -> str:
         return f"{self.ns}/props/{source}"
 
@@ -126,13 +142,15 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "seq": ((int,), _REQ), "t": (_NUM, _REQ), "width": ((int,), _REQ), "height": ((int,), _REQ),
         "rgb": ((bytes,), _REQ), "depth": ((bytes,), _REQ), "intrinsic": ((list,), _REQ),
         "extrinsic": ((list,), _REQ), "arm_in_view": ((bool,), _REQ),
+        "step": ((int,), _OPT), "next": ((int,), _OPT), "epoch": ((int,), _OPT),
     },
     # sim -> everyone: the simulation clock, every control step (services/clock.py)
-    "clock": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "speed": (_NUM + (type(None),), _OPT)},
+    "clock": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "speed": (_NUM + (type(None),), _OPT),
+              "hz": (_NUM, _OPT), "epoch": ((int,), _OPT), "lockstep": ((bool,), _OPT)},
     # sim -> planners: joint state after each control step
     "joints": {
         "step": ((int,), _REQ), "t": (_NUM, _REQ), "names": ((list,), _REQ), "qpos": ((list,), _REQ),
-        "root": ((list,), _REQ),
+        "root": ((list,), _REQ), "epoch": ((int,), _OPT),
     },
     # sim -> tests/scoring: ground truth (the BT never reads it)
     "state": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "blocks": ((dict,), _REQ), "predicates": ((dict,), _REQ)},
@@ -142,13 +160,15 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     "move": {"action": ((str,), _REQ), "step": ((int,), _REQ), "source": ((str,), _OPT)},
     # anyone -> sim: the control queryable's request and reply
     "control": {"op": ((str,), _REQ), "seed": ((int,), _OPT), "kind": ((str,), _OPT), "start": ((str,), _OPT),
-                "hold": ((int,), _OPT)},
+                "hold": ((int,), _OPT), "expect": ((list,), _OPT)},
     "control_reply": {"ok": ((bool,), _REQ), "msg": ((str,), _REQ), "events": ((list,), _OPT)},
     # perception / planners -> ticker: propositions of one source
-    "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT)},
+    # (``step``, ``epoch``: the camera frame they come from, when they come from one)
+    "props": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "props": ((dict,), _REQ), "valid_at": (_NUM + (type(None),), _OPT),
+              "step": ((int,), _OPT), "epoch": ((int,), _OPT)},
     # perception -> planners: the blocks seen in the last usable frame
     "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ),
-                   "valid_at": (_NUM + (type(None),), _OPT)},
+                   "valid_at": (_NUM + (type(None),), _OPT), "step": ((int,), _OPT), "epoch": ((int,), _OPT)},
     # ticker -> planner: the planner queryable's request and reply
     "goal": {
         "op": ((str,), _REQ), "goal_id": ((int,), _REQ), "action": ((str,), _REQ), "task": ((str,), _OPT),
@@ -173,6 +193,10 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "mission": ((str,), _REQ), "t": (_NUM, _OPT), "sim_time": (_NUM + (type(None),), _OPT),
         "wall_time": (_NUM, _OPT),
     },
+    # lock-step (services/lockstep.py): participant -> sim, sim -> observe participants, sim -> anyone
+    "sync_ack": {"step": ((int,), _REQ), "next": ((int,), _REQ)},
+    "sync": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "stage": ((str,), _REQ)},
+    "sync_stall": {"step": ((int,), _REQ), "who": ((list,), _REQ), "waited": (_NUM, _REQ)},
     # every service -> observers, once a second: counters since start (services/health.py)
     "health": {
         "service": ((str,), _REQ), "instance": ((str,), _REQ), "pid": ((int,), _REQ), "t": (_NUM, _REQ),

@@ -144,13 +144,15 @@ class MissionLoop:
 
     def __init__(self, runner: Runner, store, clock: Clock, period: float, limit: int, formula,
                  drain: Callable[[], None] = lambda: None, report: Callable[[TickReport], None] = lambda _r: None,
-                 wall: Callable[[], float] = time.monotonic, wake: threading.Event | None = None) -> None:
+                 wall: Callable[[], float] = time.monotonic, wake: threading.Event | None = None,
+                 after_turn: Callable[[float | None, float | None], None] = lambda _now, _due: None) -> None:
         if period <= 0:
             raise ValueError("the tick period must be > 0")
         self.runner, self.store, self.clock = runner, store, clock
         self.period, self.limit, self.formula = period, limit, formula
         self.drain, self.report, self.wall = drain, report, wall
         self.wake = wake  # set by the transport (a proposition arrived): an extra tick at once
+        self.after_turn = after_turn  # (the clock time of the turn or None, the next due time): lock-step's ack
         self.skipped = 0
 
     def _wait(self, due: float | None, stop) -> tuple[float | None, bool]:
@@ -198,14 +200,14 @@ class MissionLoop:
             else:
                 r.tick(state, at if now is not None else None)
             self.report(TickReport(r.ticks, at, state is not None, stale, self.skipped))
-            if woken:
-                continue  # the fixed schedule is kept
-            if now is None:
-                due = self.clock.now()  # re-synchronise when the clock comes back
-            else:
-                due = (due if due is not None else now) + self.period
-                if now > due + self.period or now < due - 3 * self.period:
-                    due = now + self.period  # fell behind, or the sim was reset: no burst of ticks
+            if not woken:  # woken: the fixed schedule is kept
+                if now is None:
+                    due = self.clock.now()  # re-synchronise when the clock comes back
+                else:
+                    due = (due if due is not None else now) + self.period
+                    if now > due + self.period or now < due - 3 * self.period:
+                        due = now + self.period  # fell behind, or the sim was reset: no burst of ticks
+            self.after_turn(now, None if r.done else due)
         if not r.done:
             return None
         trace = r.trace

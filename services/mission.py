@@ -25,6 +25,7 @@ from .clock import SimClock, WallClock
 from .common import add_config_arguments
 from .health import Health
 from .keys import Keys, Rejects, encode
+from .lockstep import Participant
 from .loop import MissionLoop, Result, Runner, TickReport
 from .state import PropFeed, PropStore, parse_bounds
 
@@ -110,9 +111,32 @@ class MissionIO:
         self.clock = SimClock(session, keys, self.rejects, stall=stall) if sim_time else WallClock()
         self.status_pub = session.declare_publisher(keys.bt_status)
         self.trace_pub = session.declare_publisher(keys.bt_trace)
+        self.stalls: list[dict] = []  # the sim's lock-step stalls heard during the run (summary.json)
+        self._stall_sub = session.declare_subscriber(keys.sync_stall, self._on_stall)
+        # Declared after every subscriber: once the sim sees the token, this process hears all.
+        self.sync = Participant(session, keys, "decide", service) if sim_time else None
         self.remotes: dict[str, Any] = {}
         self.planners: Callable[[], dict[str, Any]] = lambda: {n: r.describe() for n, r in self.remotes.items()}
         self.status_extra: Callable[[], dict[str, Any]] = dict  # more bt/status fields (the ticker's construction)
+
+    def _on_stall(self, sample) -> None:
+        msg = self.rejects.decode("sync_stall", sample.payload, "sync/stall")
+        if msg is not None:
+            self.stalls.append({"step": msg["step"], "who": msg["who"], "waited": msg["waited"]})
+
+    def _ack(self, now: float | None, due: float | None) -> None:
+        """Lock-step: this turn's step is answered (its trace, status and goals are out); the
+        sim need not wait for this process again before the step of ``due``."""
+        st = getattr(self.clock, "state", None)
+        if self.sync is None or now is None or st is None or st.t is None:
+            return
+        self.sync.ack(st.step, st.step_at(due) if due is not None else 2**62)
+
+    def _first_clock(self, timeout: float, stop) -> None:
+        """Wait (bounded) for the sim clock's first message, so that the first tick is at a step."""
+        end = time.monotonic() + timeout
+        while self.sync is not None and self.clock.now() is None and not stop and time.monotonic() < end:
+            stop.wait(0.002)
 
     def remote_planners(self, actions, defer: bool = False) -> dict[str, Any]:
         """A RemotePlanner for each action (services/remote.py), closed with this IO; bt/status
@@ -161,9 +185,11 @@ class MissionIO:
             self.report(runner, r)
             on_tick(r)
 
+        self._first_clock(min(wait_timeout, 2.0), stop)  # a world without a sim clock (the grid) ticks on wall time
         loop = MissionLoop(runner, self.store, self.clock, period, limit, self.mission.formula,
-                           drain=self.feed.drain, report=report, wake=wake)
+                           drain=self.feed.drain, report=report, wake=wake, after_turn=self._ack)
         result = loop.run(stop)
+        self._leave()
         if result is not None:
             self.log.info("result: %s after %d ticks (%d skipped as stale), %s s simulated, %.1f s wall; "
                           "trace satisfies the formula: %s", result.outcome, result.ticks, result.skipped,
@@ -177,7 +203,7 @@ class MissionIO:
         fields = {**result.fields(), "mission": self.mission.name}
         if self.outdir:
             doc = {**fields, "skipped_ticks": result.skipped, "rejected": dict(self.rejects.counts),
-                   "planners": self.planners(), **summary}
+                   "planners": self.planners(), "sync_stalls": self.stalls, **summary}
             (self.outdir / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         payload = encode("result", t=time.time(), **fields)
         end = time.monotonic() + linger
@@ -194,7 +220,15 @@ class MissionIO:
                 c.close()
         self.health.close()
         self.clock.close()
+        self._stall_sub.undeclare()
+        self._leave()
         self.token.undeclare()
+
+    def _leave(self) -> None:
+        """Out of the lock-step: the sim no longer waits for this process (its mission ended)."""
+        if self.sync is not None:
+            self.sync.close()
+            self.sync = None
 
     def __enter__(self) -> MissionIO:
         return self

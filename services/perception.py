@@ -1,7 +1,8 @@
 """The perception service: head-camera frames in (``<ns>/sim/camera/head``), the task's
 propositions out (``<ns>/props/perception``) and the blocks seen (``<ns>/perception/detections``,
 for the planners). A frame with the robot's arm in view is not used (perception.keydoor
-holds the last valid propositions; ``valid_at`` says from when)."""
+holds the last valid propositions; ``valid_at`` says from when). A lock-step participant of
+stage ``sense``: each frame is acknowledged once its messages are out."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import time
 
 import numpy as np
 
-from .common import Service, add_config_arguments, config_from_args
+from .common import Inbox, Service, add_config_arguments, config_from_args
 from .keys import Rejects, encode
 
 __all__ = ["FrameToProps", "main"]
@@ -24,10 +25,15 @@ class FrameToProps:
     def __init__(self, perception, rejects: Rejects) -> None:
         self.perception, self.rejects = perception, rejects
         self.seq = 0
+        self.epoch = 0
 
     def take(self, msg: dict, now: float, where: str = "camera") -> dict[str, dict]:
         """``{"props": fields, "detections": fields}`` for one frame, or ``{}``; a frame that fits
-        the schema but breaks the maths is counted as rejected (``where``) and gives ``{}``."""
+        the schema but breaks the maths is counted as rejected (``where``) and gives ``{}``. A
+        frame of a new scene (the sim's ``epoch`` changed: a reset) starts from nothing held."""
+        if msg.get("epoch", 0) != self.epoch:
+            self.epoch = msg.get("epoch", 0)
+            self.perception = type(self.perception)()
         p = self.perception
         try:
             h, w = msg["height"], msg["width"]
@@ -43,21 +49,23 @@ class FrameToProps:
             return {}  # no frame without the arm in view yet (a restart mid-action)
         self.seq += 1
         dets = {n: d.to_wire() for n, d in p.detections.items()}
-        return {"props": dict(seq=self.seq, t=now, props=dict(props), valid_at=p.valid_at),
-                "detections": dict(seq=self.seq, t=now, dets=dets, valid_at=p.valid_at)}
+        frame = {k: msg[k] for k in ("step", "epoch") if k in msg}
+        return {"props": dict(seq=self.seq, t=now, props=dict(props), valid_at=p.valid_at, **frame),
+                "detections": dict(seq=self.seq, t=now, dets=dets, valid_at=p.valid_at, **frame)}
 
 
 def main(conf, ns: str) -> None:
-    import zenoh
-
     from perception.keydoor import Perception
+
+    from .lockstep import Participant
 
     svc = Service("perception", ns)
     frames = FrameToProps(Perception(), svc.rejects)
     with svc.session(conf, "keydoor") as session:
-        sub = session.declare_subscriber(svc.keys.camera("head"), zenoh.handlers.RingChannel(1))
+        sub = Inbox(session, svc.keys.camera("head"), 1)
         pubs = {"props": session.declare_publisher(svc.keys.props("perception")),
                 "detections": session.declare_publisher(svc.keys.detections)}
+        sync = svc.own(Participant(session, svc.keys, "sense", "perception"))
         svc.log.info("perception up")
 
         def turn() -> bool:
@@ -66,9 +74,11 @@ def main(conf, ns: str) -> None:
             for kind, fields in frames.take(msg, time.time(), svc.keys.camera("head")).items():
                 pubs[kind].put(encode(kind, **fields))
                 svc.health.sent(kind)
+            if "step" in msg:  # lock-step: this frame is answered (services/lockstep.py)
+                sync.ack(msg["step"], msg.get("next", msg["step"] + 1))
             return True
 
-        svc.spin(turn, idle=0.005)
+        svc.spin(turn, idle=0.05, wake=sub.event)
     p = frames.perception
     svc.log.info("perception stopped after %d frames (%d with the arm in view)", p.frames, p.skipped)
 

@@ -41,31 +41,57 @@ class FetchArm:
 
     def __init__(self, actions: tuple[str, ...], strategy: str, log, poll_every: int = 10) -> None:
         from planners.fetch.motion import ArmKinematics
+
+        self.kin = ArmKinematics.from_urdf()
+        self.actions, self.strategy, self.log, self.poll_every = actions, strategy, log, poll_every
+        self.epoch = 0
+        self.fresh()
+
+    def fresh(self) -> None:
+        """Everything but the kinematics as a new process has it: the state a new scene (the
+        sim's ``epoch`` changed) starts from, so a trial never depends on the one before."""
         from planners.fetch.planner import ArmDriver, SkillPlanner, View
         from sim.keydoor.layout import ARM_CLEAR
 
-        self.kin = ArmKinematics.from_urdf()
         self.driver = ArmDriver(self.kin, ARM_CLEAR)
         self.errors: dict[str, str] = {}
         self.view = View({}, None)  # the latest detections, and the sim time of their frame
+        self.later: list[dict] = []  # detections of a frame at or after the joint state in hand (lock-step)
         self.sim_t: float | None = None  # sim seconds of the latest joint state
         self.planners = {a: SkillPlanner(a, self.driver, lambda: self.view, self.errors, lambda: self.sim_t or 0.0,
-                                         strategy=strategy, log=log) for a in actions}
+                                         strategy=self.strategy, log=self.log) for a in self.actions}
         self.started: str | None = None  # the action whose planner has been started on the active goal
         self.last_step: int | None = None
-        self.poll_every = poll_every
 
     def detections(self, msg: dict) -> None:
+        """A detections message: used from the next joint state after its frame (a frame's
+        detections and its step's joint state arrive in either order; lock-step fixes which
+        frame a step sees: the newest one before it)."""
+        self.later.append(msg)
+
+    def _see(self, step: int | None) -> None:
         from perception.keydoor import Detection
         from planners.fetch.planner import View
 
-        self.view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
+        keep = []
+        for msg in self.later:
+            if step is not None and msg.get("step", -1) >= step:
+                keep.append(msg)
+            else:
+                self.view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
+        self.later = keep
 
     def joints(self, msg: dict) -> tuple[tuple[np.ndarray, float] | None, bool]:
         """Take a joint state in and step the driver to it: (the command to send, if any;
         whether a poll is due — every ``poll_every`` sim steps)."""
         from planners.fetch.motion import GRIPPER_CLOSED, GRIPPER_OPEN
 
+        if msg.get("epoch", 0) != self.epoch:
+            self.epoch = msg.get("epoch", 0)
+            later = [m for m in self.later if m.get("epoch", 0) == self.epoch]
+            self.fresh()
+            self.later = later
+        self._see(msg["step"])
         self.kin.set_state(msg["names"], msg["qpos"], msg["root"])
         if self.sim_t is None:  # a restart mid-action: hold where the arm is, the grip as it is
             self.driver.target = self.kin.arm()
@@ -73,6 +99,8 @@ class FetchArm:
             self.driver.gripper = GRIPPER_CLOSED if closed else GRIPPER_OPEN
         step, self.sim_t = msg["step"], float(msg["t"])
         last, self.last_step = self.last_step, step
+        if step == last:  # the same step again: nothing to do
+            return None, False
         n = 1 if last is None or not 0 < step - last <= 50 else step - last
         moving = self.driver.busy
         for _ in range(n):
@@ -105,57 +133,49 @@ class FetchArm:
 
 def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = "direct",
          instance: str | None = None, poll_every: int = 10) -> None:
-    import zenoh
-
     from planners.fetch.skills import SKILLS
+
+    from .common import Inbox
+    from .lockstep import Participant
 
     svc = Service("planner", ns, f"planner[{strategy}]")
     keys, actions, instance = svc.keys, tuple(actions or SKILLS), instance or f"{strategy}-{os.getpid()}"
     arm = FetchArm(actions, strategy, svc.log.info, poll_every)
     with svc.session(conf) as session:
-        joints_sub = session.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(64))
-        dets_sub = session.declare_subscriber(keys.detections, zenoh.handlers.RingChannel(1))
+        joints_sub = Inbox(session, keys.sim_joints, 64)
+        dets_sub = Inbox(session, keys.detections, 64, joints_sub.event)
         cmd_pub, props_pub = session.declare_publisher(keys.sim_cmd), session.declare_publisher(keys.props("planner"))
         desk = svc.own(GoalDesk(session, keys, actions, instance, svc.rejects, svc.log,
                                 on_end=lambda a, _g, why: arm.end(a, why)))
+        sync = svc.own(Participant(session, keys, "sense", "planner", instance))
         svc.log.info("serving %s as %s", ", ".join(actions), instance)
-        beat = _Beat(desk, arm, props_pub)
-
-        def turn() -> bool:
-            busy = desk.serve_pending()
-            if (msg := desk.health.latest(dets_sub, "detections")) is not None:
-                arm.detections(msg)
-            if (msg := desk.health.latest(joints_sub, "joints")) is not None:
-                busy = True
-                cmd, due = arm.joints(msg)
-                if cmd is not None:
-                    cmd_pub.put(encode("cmd", arm=[float(x) for x in cmd[0]], gripper=float(cmd[1]), source=instance,
-                                       step=msg["step"]))
-                    desk.health.sent("cmd")
-                if due:
-                    beat.now()
-            beat.if_quiet()  # no sim steps: keep NoErr (and feedback) alive in wall time
-            return busy
-
-        svc.spin(turn)
+        turn = _Turn(arm, desk, _Beat(desk, arm, props_pub), joints_sub, dets_sub, cmd_pub, sync, instance, svc.rejects)
+        svc.spin(turn, idle=0.05, wake=joints_sub.event)
     svc.log.info("planner %s stopped", instance)
 
 
 class _Beat:
     """One poll of the active goal, its feedback and ``props/planner`` (NoErr): every
-    ``poll_every`` sim steps, or every 0.5 wall seconds while no sim step comes."""
+    ``poll_every`` sim steps; while no sim step comes, the last feedback and NoErr again every
+    0.5 wall seconds (no poll: what a skill does is decided on sim steps only)."""
 
     def __init__(self, desk: GoalDesk, arm: FetchArm, props_pub) -> None:
         self.desk, self.arm, self.pub = desk, arm, props_pub
         self.seq = 0
         self.next = time.monotonic()
+        self.last: tuple[str, int, str, str] | None = None  # (action, goal id, state, error) of the last feedback
 
     def now(self) -> None:
         a, goal = self.desk.active, self.desk.goal
         state = self.arm.poll(a, goal)
+        self.last = None
         if state is not None:
-            self.desk.feedback(a, goal.goal_id, state, self.arm.errors.get(a, "") if state == "running" else "",
-                               t=time.time(), sim_t=self.arm.sim_t or 0.0)
+            self.last = (a, goal.goal_id, state, self.arm.errors.get(a, "") if state == "running" else "")
+        self.publish()
+
+    def publish(self) -> None:
+        if self.last is not None and self.desk.active == self.last[0]:
+            self.desk.feedback(*self.last, t=time.time(), sim_t=self.arm.sim_t or 0.0)
         self.seq += 1
         self.pub.put(encode("props", seq=self.seq, t=time.time(), props={"NoErr": not self.arm.errors},
                             valid_at=self.arm.sim_t))
@@ -164,7 +184,38 @@ class _Beat:
 
     def if_quiet(self) -> None:
         if time.monotonic() >= self.next:
-            self.now()
+            self.publish()
+
+
+class _Turn:
+    """One turn of the planner's loop: the newest joint state first (every goal sent before
+    its step is then waiting), the goals, the detections, then the step: the command, a poll
+    when due, and the lock-step ack (its command for the next step is out)."""
+
+    def __init__(self, arm: FetchArm, desk: GoalDesk, beat: _Beat, joints, dets, cmd_pub, sync, instance: str,
+                 rejects) -> None:
+        self.arm, self.desk, self.beat, self.joints, self.dets = arm, desk, beat, joints, dets
+        self.cmd_pub, self.sync, self.instance, self.rejects = cmd_pub, sync, instance, rejects
+
+    def __call__(self) -> bool:
+        arm, desk = self.arm, self.desk
+        msg = desk.health.latest(self.joints, "joints")
+        busy = desk.serve_pending()
+        while (d := self.dets.try_recv()) is not None:
+            desk.health.got("detections")
+            if (m := self.rejects.decode("detections", d.payload, "detections")) is not None:
+                arm.detections(m)
+        if msg is not None:
+            cmd, due = arm.joints(msg)
+            if cmd is not None:
+                self.cmd_pub.put(encode("cmd", arm=[float(x) for x in cmd[0]], gripper=float(cmd[1]),
+                                        source=self.instance, step=msg["step"]))
+                desk.health.sent("cmd")
+            if due:
+                self.beat.now()
+            self.sync.ack(msg["step"], msg["step"] + 1)
+        self.beat.if_quiet()  # no sim steps: keep NoErr (and feedback) alive in wall time
+        return busy or msg is not None
 
 
 if __name__ == "__main__":

@@ -1,12 +1,18 @@
 """The sim service: hosts FetchKeyDoor-v1 and steps it, ``--speed X`` sim seconds per wall
 second (``max``: as fast as the machine allows), publishing the simulation clock.
 
-Per control step (1/20 sim s): the latest joint command from ``<ns>/sim/cmd`` (held until
-the next one) → ``env.step`` → ``<ns>/sim/clock`` (step, sim time, speed) and ``<ns>/sim/joints``. Every ``camera_every`` steps: the head camera on
-``<ns>/sim/camera/head`` (rgb, depth, calibration, and the robot's self-filter flag
-``arm_in_view``) and the ground truth on ``<ns>/sim/state``. ``<ns>/sim/control`` (a
-queryable, drained in the step loop so the env is only touched from one thread) serves
-``reset`` (seed) and ``disturb`` (kind: move-key, remove-door, knock-key…).
+Per control step N (1/20 sim s), in lock-step (the default; services/lockstep.py): publish
+``<ns>/sim/joints`` and, every ``camera_every`` steps, the head camera on
+``<ns>/sim/camera/head`` (rgb, depth, calibration, the robot's self-filter flag
+``arm_in_view``, this frame's step and the next one's) and the ground truth on
+``<ns>/sim/state`` → wait for perception and the planners → ``<ns>/sim/clock`` (step, sim
+time, speed) → wait for the ticker (at a tick) → ``<ns>/sim/sync`` and wait for the observers
+(disturber, the study's watcher) when one is due → the newest joint command from
+``<ns>/sim/cmd`` (computed from step N's joints) → ``env.step`` → N+1. ``--free-run`` never
+waits. ``<ns>/sim/control`` (a queryable, drained in the step loop — also while it waits — so
+the env is only touched from one thread) serves ``reset`` (seed; the scene's steps count from 0
+again, and ``expect`` holds step 0 for the named participants) and ``disturb`` (kind:
+move-key, remove-door, knock-key…).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 from .clock import Pacer, speed_arg
 from .common import Service, add_config_arguments, config_from_args
 from .keys import encode
+from .lockstep import SimSync, add_sync_arguments
 
 __all__ = ["CONTROL_HZ", "KeydoorSim", "main"]
 
@@ -39,10 +46,19 @@ class KeydoorSim:
         self.step, self.frames = 0, 0
         self.events: list[str] = []
         self.pending: tuple[tuple, Any] | None = None  # a snatch waiting for its moment (disturb)
+        self.expect: tuple[str, ...] = ()  # participants a reset holds step 0 for (lock-step)
         self.names = [j.name for j in self.u.agent.robot.get_active_joints()]
-        env.reset(seed=seed)
+        self.epoch = 0  # resets so far: a participant that sees it change starts afresh
+        self.camera_every = 10
+        self._reset(seed)
+
+    def _reset(self, seed: int) -> None:
+        """The seed's scene, settled, as step 0 (a fresh sim and a reset give the same world)."""
+        self.env.reset(seed=seed)
+        self.arm, self.gripper = self.clear.copy(), 1.0
         for _ in range(5):  # let the scene settle
-            env.step(self.u.action(self.arm, self.gripper))
+            self.env.step(self.u.action(self.arm, self.gripper))
+        self.step = 0
 
     @property
     def t(self) -> float:
@@ -58,10 +74,13 @@ class KeydoorSim:
         from sim.keydoor.disturb import NOTHING_HELD, parse_disturbance
 
         if msg["op"] == "reset":
-            self.env.reset(seed=int(msg.get("seed", self.seed)))
-            self.arm, self.gripper = self.clear.copy(), 1.0
+            at = self.step
+            self._reset(int(msg.get("seed", self.seed)))
             self.pending = None
-            self.events.append(f"step {self.step}: reset seed {msg.get('seed', self.seed)}")
+            self.epoch += 1
+            self.expect = tuple(str(n) for n in msg.get("expect") or ())
+            self.events.append(f"step {at}: reset seed {msg.get('seed', self.seed)} (epoch {self.epoch}, step 0)"
+                               + (f", holding for {', '.join(self.expect)}" if self.expect else ""))
             return True, self.events[-1]
         if msg["op"] == "disturb":
             # A snatch waits for its ``hold``-th call with a block in the gripper: kept until then.
@@ -88,7 +107,7 @@ class KeydoorSim:
         qpos = self.u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
         root = self.u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
         return dict(step=self.step, t=self.t, names=self.names, qpos=[float(x) for x in qpos],
-                    root=[float(x) for x in root])
+                    root=[float(x) for x in root], epoch=self.epoch)
 
     def camera(self) -> dict:
         """The head camera now, with the robot's self-filter flag."""
@@ -98,7 +117,8 @@ class KeydoorSim:
         return dict(seq=self.frames - 1, t=self.t, width=w, height=h, rgb=np.ascontiguousarray(f.rgb).tobytes(),
                     depth=np.ascontiguousarray(f.depth, dtype="<f4").tobytes(),
                     intrinsic=[float(x) for x in f.intrinsic.ravel()], extrinsic=[float(x) for x in f.extrinsic.ravel()],
-                    arm_in_view=bool(self.u.arm_in_view(f)))
+                    arm_in_view=bool(self.u.arm_in_view(f)), step=self.step, next=self.step + self.camera_every,
+                    epoch=self.epoch)
 
     def state(self) -> dict:
         """Ground truth (tests and scoring only)."""
@@ -107,42 +127,96 @@ class KeydoorSim:
                     predicates={k: bool(v[0]) for k, v in self.u.evaluate().items()})
 
 
-def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10) -> None:
+class SimLoop:
+    """One turn of the sim service: publish the current step, wait for its participants
+    (lock-step, services/lockstep.py), then take the newest command and advance. Without a
+    :class:`SimSync` (``--free-run``) the same turn never waits."""
+
+    def __init__(self, sim: KeydoorSim, svc: Service, pubs: dict, cmd_sub, control, sync, pace: Pacer,
+                 speed: float | None) -> None:
+        self.sim, self.svc, self.pubs, self.cmd_sub, self.control = sim, svc, pubs, cmd_sub, control
+        self.sync, self.pace, self.speed = sync, pace, speed
+
+    def serve(self) -> bool:
+        """Answer the control queries waiting; True when one of them reset the scene."""
+        epoch = self.sim.epoch
+        while (q := self.control.try_recv()) is not None:
+            self.svc.serve_control(q, self.sim.control, self.sim.events)
+        if self.sim.epoch == epoch:
+            return False
+        if self.sync is not None:
+            self.sync.reset()
+        return True
+
+    def publish(self, *kinds: str) -> None:
+        for kind in kinds:
+            msg = self.clock() if kind == "clock" else getattr(self.sim, kind)()
+            self.pubs[kind].put(encode(kind, **msg))
+            self.svc.health.sent(kind)
+
+    def clock(self) -> dict:
+        return dict(step=self.sim.step, t=self.sim.t, speed=self.speed, hz=CONTROL_HZ, epoch=self.sim.epoch,
+                    lockstep=self.sync is not None)
+
+    def turn(self) -> bool:
+        sim, sync, stop = self.sim, self.sync, self.svc.stop
+        if self.serve() or (sync is not None and sim.expect and not sync.hold(sim.expect, self.serve, stop)):
+            return True  # a reset: its step 0 is published by the next turn
+        sim.expect = ()
+        step = sim.step
+        if sync is not None:
+            sync.begin(step)
+        self.publish("joints", *(("camera", "state") if step % sim.camera_every == 0 else ()))
+        if sync is not None and not sync.wait(step, "sense", self.serve, stop):
+            return True
+        self.publish("clock")
+        if sync is not None and not sync.wait(step, "decide", self.serve, stop):
+            return True
+        if sync is not None and sync.due(step, "observe"):
+            sync.go(step, sim.t, "observe")
+            if not sync.wait(step, "observe", self.serve, stop):
+                return True
+        if (latest := self.svc.health.latest(self.cmd_sub, "cmd")) is not None:
+            sim.command(latest)  # computed from this step's joints: applied to the next one
+        sim.advance()
+        self.pace.wait(stop)
+        return True
+
+    def report(self) -> str:
+        """What the barrier cost: waits per step (p50/p99 wall ms) and stalls."""
+        if self.sync is None:
+            return "free-run"
+        w = sorted(self.sync.waits)
+        if not w:
+            return "lock-step: no step waited"
+        q = lambda p: 1000 * w[min(len(w) - 1, int(p * len(w)))]  # noqa: E731
+        return (f"lock-step: {len(w)} steps waited, p50 {q(0.5):.2f} ms, p99 {q(0.99):.2f} ms, "
+                f"{len(self.sync.stalls)} stalls")
+
+
+def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10, lockstep: bool = True,
+         sync_timeout: float = 5.0, expect: tuple[str, ...] = ()) -> None:
     import zenoh
 
     from sim.keydoor.env import make_env
 
     svc = Service("sim", ns)
     sim, keys = KeydoorSim(make_env(), seed), svc.keys
+    sim.camera_every, sim.expect = camera_every, tuple(expect) if lockstep else ()
     with svc.session(conf, "keydoor") as session:
         svc.own(sim.env)
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
         control = session.declare_queryable(keys.sim_control, zenoh.handlers.FifoChannel(16))
         pubs = {k: session.declare_publisher(key) for k, key in (("camera", keys.camera("head")), ("clock", keys.sim_clock),
                                                                   ("joints", keys.sim_joints), ("state", keys.sim_state))}
-        svc.log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps", seed,
+        sync = svc.own(SimSync(session, keys, svc.rejects, svc.log, sync_timeout)) if lockstep else None
+        svc.log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps, %s", seed,
                      "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
-                     camera_every)
-        pace, health = Pacer(speed, CONTROL_HZ), svc.health
-
-        def turn() -> bool:
-            while (q := control.try_recv()) is not None:
-                svc.serve_control(q, sim.control, sim.events)
-            if (latest := health.latest(cmd_sub, "cmd")) is not None:
-                sim.command(latest)
-            sim.advance()
-            for kind, msg in (("clock", dict(step=sim.step, t=sim.t, speed=speed)), ("joints", sim.joints())):
-                pubs[kind].put(encode(kind, **msg))
-            health.sent("joints")
-            if sim.step % camera_every == 0:
-                for kind in ("camera", "state"):
-                    pubs[kind].put(encode(kind, **getattr(sim, kind)()))
-                    health.sent(kind)
-            pace.wait(svc.stop)
-            return True
-
-        svc.spin(turn)
-    svc.log.info("sim stopped after %d steps, %d frames", sim.step, sim.frames)
+                     camera_every, "lock-step" + (f" (holding step 0 for {', '.join(expect)})" if expect else "")
+                     if lockstep else "free-run")
+        loop = SimLoop(sim, svc, pubs, cmd_sub, control, sync, Pacer(speed, CONTROL_HZ), speed)
+        svc.spin(loop.turn)
+        svc.log.info("sim stopped after %d steps, %d frames; %s", sim.step, sim.frames, loop.report())
 
 
 if __name__ == "__main__":
@@ -152,5 +226,10 @@ if __name__ == "__main__":
     ap.add_argument("--speed", type=speed_arg, default=1.0, metavar="X|max",
                     help="sim seconds per wall second (default 1: real time; max: as fast as the machine allows)")
     ap.add_argument("--camera-every", type=int, default=10, help="control steps between head-camera frames")
+    add_sync_arguments(ap)
+    ap.add_argument("--expect", default="", metavar="NAMES",
+                    help="lock-step: hold step 0 until a participant of each of these names has joined "
+                         "(e.g. perception,planner,ticker: deploy/up passes the processes it starts)")
     args = ap.parse_args()
-    main(config_from_args(args), args.ns, args.seed, args.speed, args.camera_every)
+    main(config_from_args(args), args.ns, args.seed, args.speed, args.camera_every, not args.free_run,
+         args.sync_timeout, tuple(filter(None, args.expect.split(","))))
