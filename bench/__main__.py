@@ -1,6 +1,8 @@
 """``python -m bench [compile|tick|check …] [--quick] [--write | --no-write] [--out PATH]``
 
-``python -m bench keydoor …`` is the robot benchmark (bench/keydoor.py, its own options).
+``python -m bench keydoor …`` is the robot benchmark (bench/keydoor.py, its own options);
+``python -m bench lockstep …`` the stack's determinism on an idle and a busy machine
+(bench/lockstep.py).
 
 Runs the named benchmarks (default: all three), prints one table per result, then a
 summary of the targets. A full run of all three (no ``--quick``) writes
@@ -98,6 +100,10 @@ def _markdown(tables: list[Table], summary: Table, info: dict[str, str], command
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["lockstep"]:  # the stack's determinism idle and busy: its own options
+        from . import lockstep
+
+        return lockstep.main(argv[1:])
     if argv[:1] == ["keydoor"]:  # the robot benchmark: hours, its own options and document
         from . import keydoor
 

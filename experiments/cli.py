@@ -192,7 +192,8 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
         cells, per_kind = {"normal": args.undisturbed}, 0
     cfg = ks.Config(out=outdir, trials=args.trials or 100, per_kind=per_kind, modes=modes, seed=args.seed,
                     delay=args.delay, speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds,
-                    cells=cells, trial_timeout=args.trial_timeout, mission=mission.resolve(), docs=docs)
+                    cells=cells, trial_timeout=args.trial_timeout, mission=mission.resolve(), docs=docs,
+                    free_run=args.free_run)
     try:
         specs = ks.plan(cfg)
         todo, _done = ks.pending(outdir, specs)
@@ -368,6 +369,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
                    help="sim seconds per wall second (default max: as fast as the machine allows)")
     k.add_argument("--period", type=float, default=0.5, metavar="S", help="tick period in sim seconds (default 0.5)")
+    k.add_argument("--free-run", action="store_true",
+                   help="the sim does not wait for the stack (default: lock-step, so every trial gives the same trace "
+                        "on any machine; docs/keys.md)")
     k.add_argument("--trial-timeout", type=float, default=900.0, metavar="S",
                    help="stop a trial after S wall seconds (outcome TIMEOUT; default 900)")
     k.add_argument("--mission", metavar="FILE", help="mission file or shipped name (default keydoor)")

@@ -226,6 +226,7 @@ class Config:
     trial_timeout: float = 900.0  # wall seconds before a trial process is stopped (outcome TIMEOUT)
     mission: Path = KEYDOOR
     docs: Path | None = None  # copy the figure into this directory (docs/img) at the end
+    free_run: bool = False  # the sim does not wait for the stack (services/lockstep.py): not reproducible
 
 
 # ---------------------------------------------------------------- the trial plan
@@ -806,8 +807,9 @@ class StudyStack:
 
     SERVICES = ("router", "sim", "perception", "planner")
 
-    def __init__(self, logdir: Path, seed: int, speed: float | None, log: Callable[[str], None]) -> None:
-        self.logdir, self.seed, self.speed, self.log = logdir, seed, speed, log
+    def __init__(self, logdir: Path, seed: int, speed: float | None, log: Callable[[str], None],
+                 free_run: bool = False) -> None:
+        self.logdir, self.seed, self.speed, self.log, self.free_run = logdir, seed, speed, log, free_run
         self.stack = None
         self.session = None
         self.starts = 0
@@ -827,7 +829,8 @@ class StudyStack:
         st.start("router", "router")
         if not st.wait_log("router", "up:", 30):
             raise RuntimeError("the router did not come up:\n" + st.log("router")[-2000:])
-        st.start("sim", "sim", "--seed", str(self.seed), "--speed", "max" if self.speed is None else f"{self.speed:g}")
+        st.start("sim", "sim", "--seed", str(self.seed), "--speed", "max" if self.speed is None else f"{self.speed:g}",
+                 *(("--free-run",) if self.free_run else ()))
         st.start("perception", "perception")
         st.start("planner", "planner", "--instance", "study")
         for label, text, timeout in (("sim", "steps/s", 300), ("perception", "perception up", 120),
@@ -839,6 +842,9 @@ class StudyStack:
         self.status_sub = self.session.declare_subscriber(self.keys.bt_status, zenoh.handlers.FifoChannel(1024))
         self.state_sub = self.session.declare_subscriber(self.keys.sim_state, zenoh.handlers.RingChannel(4))
         self.props_sub = self.session.declare_subscriber(self.keys.props("perception"), zenoh.handlers.RingChannel(8))
+        from services.common import Inbox
+
+        self.go = Inbox(self.session, self.keys.sim_sync, 64)  # lock-step: the observers' turn of each step
         self.log(f"stack up in {time.monotonic() - t0:.0f} s (router {st.endpoint}, namespace {st.ns})")
 
     def healthy(self) -> bool:
@@ -875,28 +881,31 @@ class StudyStack:
                 pass
         return last
 
-    def reset(self, seed: int, timeout: float = 60.0) -> None:
-        """Reset the scene and wait until perception has used a frame of it."""
+    def reset(self, seed: int, expect: Sequence[str] = (), timeout: float = 60.0) -> None:
+        """Reset the scene. In lock-step the sim then holds its step 0 until a participant of each
+        of ``expect`` (the trial's process, the watcher) has joined: their first step is the new
+        scene's first, nothing to wait for here. Free-running, wait until perception has used a
+        frame of the new scene."""
         from services.keys import BadMessage, decode
 
-        rep = self.control(op="reset", seed=seed)
+        rep = self.control(op="reset", seed=seed, **({} if self.free_run else {"expect": list(expect)}))
         if not rep.get("ok"):
             raise RuntimeError(f"sim reset failed: {rep.get('msg')}")
         self.latest_state()  # drop frames from before the reset
+        while self.go.try_recv() is not None:
+            pass
+        if not self.free_run:
+            return
+        epoch = int(rep["msg"].split("(epoch ")[1].split(",")[0].split(")")[0]) if "(epoch " in rep["msg"] else None
         end = time.monotonic() + timeout
-        first = None
         while time.monotonic() < end:
-            st = self.latest_state()
-            if st is not None and first is None:
-                first = st["t"]  # sim time of a frame of the new scene
-            if first is not None:
-                while (p := self.props_sub.try_recv()) is not None:
-                    try:
-                        msg = decode("props", p.payload)
-                    except BadMessage:
-                        continue
-                    if msg.get("valid_at") is not None and msg["valid_at"] >= first:
-                        return
+            while (p := self.props_sub.try_recv()) is not None:
+                try:
+                    msg = decode("props", p.payload)
+                except BadMessage:
+                    continue
+                if msg.get("epoch") == epoch and msg.get("valid_at") is not None:
+                    return
             time.sleep(0.05)
         self.log(f"warning: perception has not seen the reset scene (seed {seed}) within {timeout:.0f} s")
 
@@ -924,11 +933,11 @@ def _run_one(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, video
         shutil.rmtree(trialdir)  # a trial interrupted before its row was written
     trialdir.mkdir(parents=True)
     ss.ensure()
-    ss.reset(spec.seed)
+    module = "baseline" if spec.mode == "baseline" else "ticker"
+    ss.reset(spec.seed, expect=(module, "watcher"))
     dist = parse_disturbance(spec.disturbance, seed=spec.seed, delay=spec.delay) if spec.disturbance else None
     ss.drain_status()
     ss.latest_state()
-    module = "baseline" if spec.mode == "baseline" else "ticker"
     cmd = [sys.executable, "-m", f"services.{module}", str(cfg.mission), "--out", str(trialdir),
            "--period", str(cfg.period)]
     if module == "ticker":
@@ -937,19 +946,26 @@ def _run_one(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, video
         cmd.append("--video")
     logf = (trialdir / f"{module}.log").open("wb")
     t0 = time.monotonic()
+    from services.lockstep import Participant
+
+    sync = Participant(ss.session, ss.keys, "observe", "watcher")  # the sim's step 0 waits for it and the process
     proc = subprocess.Popen(cmd, cwd=ROOT, env=ss.stack.env, stdout=logf, stderr=subprocess.STDOUT)
     logf.close()
     try:
-        return _watch(ss, cfg, spec, trialdir, proc, t0, module, dist, m)
+        return _watch(ss, cfg, spec, trialdir, proc, t0, module, dist, m, sync)
     finally:
+        sync.close()
         if proc.poll() is None:  # an exception on the way: do not leave the process behind
             proc.kill()
             proc.wait()
 
 
 def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: subprocess.Popen, t0: float,
-           module: str, dist, m) -> Row:
-    """Follow one running trial to its end: disturb when due, then read its files into a Row."""
+           module: str, dist, m, sync) -> Row:
+    """Follow one running trial to its end: disturb when due, then read its files into a Row.
+
+    A lock-step participant (``sync``, stage ``observe``): at each step the sim hands it (``sim/sync``)
+    it reads every status so far, disturbs when due, then acknowledges — the same step on any machine."""
     from bt_engine import holds
     from bt_engine.traceio import read_trace
     from services.keys import BadMessage, decode
@@ -964,6 +980,7 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
         statuses: list[dict] = []
         while True:
             ended = proc.poll() is not None
+            go = ss.go.try_recv()
             while (s := ss.status_sub.try_recv()) is not None:
                 try:
                     msg = decode("status", s.payload)
@@ -1000,6 +1017,9 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
                     first_step = st["step"]
                 last_step = st["step"]
                 final_truth = st["predicates"]
+            if go is not None:
+                step = decode("sync", go.payload)["step"]
+                sync.ack(step, step + 1)
             if ended:
                 break
             if time.monotonic() - t0 > cfg.trial_timeout:
@@ -1011,7 +1031,9 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
                     proc.kill()
                     proc.wait()
                 break
-            time.sleep(0.05)
+            if go is None:
+                ss.go.event.wait(0.05)
+                ss.go.event.clear()
     wall = time.monotonic() - t0
     rc = proc.returncode
     summary_path = trialdir / "summary.json"
@@ -1160,7 +1182,7 @@ def run(cfg: Config, specs: Sequence[TrialSpec] | None = None, progress: Callabl
     t0 = time.monotonic()
     if todo:
         log(f"keydoor study: {len(todo)} trial(s) to run, {len(specs) - len(todo)} already in {csv_path}")
-        ss = StudyStack(out / "logs", cfg.seed, cfg.speed, log)
+        ss = StudyStack(out / "logs", cfg.seed, cfg.speed, log, cfg.free_run)
         try:
             for spec in todo:
                 cell_video = videos / f"{spec.mode}-{spec.cell}.mp4"

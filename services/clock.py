@@ -61,16 +61,22 @@ class SimTime:
     step: int = -1
     advanced_at: float = field(default=0.0)
     hz: float = 20.0  # steps per sim second (the clock message's ``hz``)
+    epoch: int | None = None  # the sim's resets so far (the clock message's ``epoch``)
+    resumes: list[dict] = field(default_factory=list)  # the clock went back in one epoch: a sim resumed
 
-    def update(self, t: float, step: int, hz: float | None = None) -> None:
+    def update(self, t: float, step: int, hz: float | None = None, epoch: int | None = None) -> None:
         """A clock message: times only go forward (an older message is ignored), except
-        after a reset of the sim (``step`` back at 0 or below the last)."""
+        after a reset of the sim (``step`` back at 0 or below the last) or its resume from a
+        checkpoint (back in the same ``epoch``: noted in :attr:`resumes`)."""
         if self.t is None or t > self.t or step < self.step:
             if self.t is None or t != self.t:
                 self.advanced_at = self.wall()
+            if self.t is not None and step < self.step and epoch is not None and epoch == self.epoch:
+                self.resumes.append({"from": round(self.t, 3), "to": round(float(t), 3)})
             self.t, self.step = float(t), int(step)
             if hz:
                 self.hz = float(hz)
+            self.epoch = epoch
 
     def step_at(self, t: float) -> int:
         """The first step at or after sim time ``t`` (on this clock's grid)."""
@@ -101,7 +107,7 @@ class SimClock:
         if s is not None:
             msg = self.rejects.decode("clock", s.payload, "clock")
             if msg is not None:
-                self.state.update(msg["t"], msg["step"], msg.get("hz"))
+                self.state.update(msg["t"], msg["step"], msg.get("hz"), msg.get("epoch"))
 
     def now(self) -> float | None:
         self.poll()

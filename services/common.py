@@ -264,7 +264,8 @@ class Service:
         if self._health is not None:
             self._health.got("control")
         with query:
-            msg = self.rejects.decode("control", query.payload, f"query on {query.key_expr}") if query.payload else None
+            msg = self.rejects.decode("control", query.payload if query.payload is not None else b"",
+                                      f"query on {query.key_expr}")
             ok, text = control(msg) if msg is not None else (False, "malformed control request")
             if ok:
                 self.log.info("control: %s", text)

@@ -83,7 +83,7 @@ class GoalDesk:
 
     def _serve(self, action: str, query) -> None:
         with query:
-            msg = self.rejects.decode("goal", query.payload, f"goal on {query.key_expr}") if query.payload else None
+            msg = self.rejects.decode("goal", query.payload if query.payload is not None else b"", f"goal on {query.key_expr}")
             if msg is None or msg["action"] != action:
                 query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
                                                    planner=self.instance, msg="malformed goal"))

@@ -47,6 +47,7 @@ __all__ = ["STAGES", "Barrier", "Participant", "SimSync", "Stall", "add_sync_arg
 
 STAGES = ("sense", "decide", "observe")
 DEFAULT_TIMEOUT = 5.0
+RESEND = 0.25  # wall seconds a stage waits before its messages go out again
 
 
 def add_sync_arguments(ap) -> None:
@@ -205,12 +206,20 @@ class SimSync:
         """Tell the participants of ``stage`` that step ``step`` is theirs now (``sim/sync``)."""
         self.go_pub.put(encode("sync", step=step, t=t, stage=stage))
 
-    def wait(self, step: int, stage: str, serve: Callable[[], bool], stop) -> bool:
+    def wait(self, step: int, stage: str, serve: Callable[[], bool], stop,
+             resend: Callable[[], None] = lambda: None) -> bool:
         """Block until no participant of ``stage`` owes ``step``; ``serve()`` runs meanwhile (the
         sim's control queries) and cuts the wait short when it returns True (a reset). True
-        when the stage was complete."""
+        when the stage was complete.
+
+        Every :data:`RESEND` wall seconds of waiting, ``resend()`` puts the stage's messages out
+        again: a publisher declared a moment ago may drop a put before it has heard of the
+        subscribers (Zenoh's write-side filtering), and a participant that joined while the
+        step was out has not seen it. Taking a step twice is harmless by design (the same
+        frame gives the same propositions; a planner ignores a joint state it has had)."""
         start = self.wall()
         named = start + self.timeout
+        again = start + RESEND
         waited = False
         while not stop:
             self._apply()
@@ -223,6 +232,9 @@ class SimSync:
             if serve():
                 return False
             now = self.wall()
+            if now >= again:
+                resend()
+                again = now + RESEND
             if now >= named:
                 stall = Stall(step, tuple(owing), round(now - start, 3))
                 self.stalls.append(stall)

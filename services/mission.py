@@ -203,7 +203,8 @@ class MissionIO:
         fields = {**result.fields(), "mission": self.mission.name}
         if self.outdir:
             doc = {**fields, "skipped_ticks": result.skipped, "rejected": dict(self.rejects.counts),
-                   "planners": self.planners(), "sync_stalls": self.stalls, **summary}
+                   "planners": self.planners(), "sync_stalls": self.stalls,
+                   "sim_resumes": list(getattr(getattr(self.clock, "state", None), "resumes", [])), **summary}
             (self.outdir / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         payload = encode("result", t=time.time(), **fields)
         end = time.monotonic() + linger

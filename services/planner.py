@@ -150,7 +150,7 @@ def main(conf, ns: str, actions: tuple[str, ...] | None = None, strategy: str = 
         sync = svc.own(Participant(session, keys, "sense", "planner", instance))
         svc.log.info("serving %s as %s", ", ".join(actions), instance)
         turn = _Turn(arm, desk, _Beat(desk, arm, props_pub), joints_sub, dets_sub, cmd_pub, sync, instance, svc.rejects)
-        svc.spin(turn, idle=0.05, wake=joints_sub.event)
+        svc.spin(turn, idle=0.005, wake=joints_sub.event)
     svc.log.info("planner %s stopped", instance)
 
 
@@ -203,7 +203,7 @@ class _Turn:
         busy = desk.serve_pending()
         while (d := self.dets.try_recv()) is not None:
             desk.health.got("detections")
-            if (m := self.rejects.decode("detections", d.payload, "detections")) is not None:
+            if (m := self.rejects.decode("detections", d.payload, str(d.key_expr))) is not None:
                 arm.detections(m)
         if msg is not None:
             cmd, due = arm.joints(msg)

@@ -18,6 +18,7 @@ move-key, remove-door, knock-key…).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -103,6 +104,26 @@ class KeydoorSim:
         self.env.step(self.u.action(self.arm, self.gripper))
         self.step += 1
 
+    def checkpoint(self) -> bytes:
+        """The whole world and this service's own state (sim/keydoor/checkpoint.py). Taken
+        without resyncing the live env, so a run that checkpoints is the run that does not."""
+        from sim.keydoor.checkpoint import Checkpoint
+
+        return Checkpoint.capture(self.env, {"step": self.step, "arm": self.arm, "gripper": self.gripper,
+                                             "epoch": self.epoch, "frames": self.frames, "events": self.events[-20:]},
+                                  resync=False)
+
+    def resume(self, data: bytes) -> str:
+        """Back to a checkpoint (a restarted sim); what happened, for the log and the events."""
+        from sim.keydoor.checkpoint import Checkpoint
+
+        extra = Checkpoint.restore(self.env, data)
+        self.step, self.epoch, self.frames = int(extra["step"]), int(extra["epoch"]), int(extra["frames"])
+        self.arm, self.gripper = np.asarray(extra["arm"], dtype=float), float(extra["gripper"])
+        self.events = [*extra.get("events", []), f"step {self.step}: resumed from a checkpoint (sim {self.t:.2f} s)"]
+        self.expect = ()  # the others are mid-run: they rejoin, nobody is waited for at the start
+        return self.events[-1]
+
     def joints(self) -> dict:
         qpos = self.u.agent.robot.get_qpos()[0].cpu().numpy().astype(float)
         root = self.u.agent.robot.pose.raw_pose[0].cpu().numpy().astype(float)
@@ -133,9 +154,11 @@ class SimLoop:
     :class:`SimSync` (``--free-run``) the same turn never waits."""
 
     def __init__(self, sim: KeydoorSim, svc: Service, pubs: dict, cmd_sub, control, sync, pace: Pacer,
-                 speed: float | None) -> None:
+                 speed: float | None, checkpoint: Path | None = None, every: int = 100) -> None:
         self.sim, self.svc, self.pubs, self.cmd_sub, self.control = sim, svc, pubs, cmd_sub, control
         self.sync, self.pace, self.speed = sync, pace, speed
+        self.ckpt, self.every = checkpoint, every  # a checkpoint file, written every ``every`` steps
+        self.last: dict[str, bytes] = {}  # this step's messages as sent, by kind
 
     def serve(self) -> bool:
         """Answer the control queries waiting; True when one of them reset the scene."""
@@ -151,8 +174,14 @@ class SimLoop:
     def publish(self, *kinds: str) -> None:
         for kind in kinds:
             msg = self.clock() if kind == "clock" else getattr(self.sim, kind)()
-            self.pubs[kind].put(encode(kind, **msg))
+            self.last[kind] = encode(kind, **msg)
+            self.pubs[kind].put(self.last[kind])
             self.svc.health.sent(kind)
+
+    def again(self, *kinds: str) -> None:
+        """The same messages of this step once more (lock-step's resend: no new frame rendered)."""
+        for kind in kinds:
+            self.pubs[kind].put(self.last[kind])
 
     def clock(self) -> dict:
         return dict(step=self.sim.step, t=self.sim.t, speed=self.speed, hz=CONTROL_HZ, epoch=self.sim.epoch,
@@ -166,19 +195,24 @@ class SimLoop:
         step = sim.step
         if sync is not None:
             sync.begin(step)
-        self.publish("joints", *(("camera", "state") if step % sim.camera_every == 0 else ()))
-        if sync is not None and not sync.wait(step, "sense", self.serve, stop):
+        sense = ("joints", *(("camera", "state") if step % sim.camera_every == 0 else ()))
+        self.publish(*sense)
+        if sync is not None and not sync.wait(step, "sense", self.serve, stop, lambda: self.again(*sense)):
             return True
         self.publish("clock")
-        if sync is not None and not sync.wait(step, "decide", self.serve, stop):
+        if sync is not None and not sync.wait(step, "decide", self.serve, stop, lambda: self.again("clock")):
             return True
         if sync is not None and sync.due(step, "observe"):
             sync.go(step, sim.t, "observe")
-            if not sync.wait(step, "observe", self.serve, stop):
+            if not sync.wait(step, "observe", self.serve, stop, lambda: sync.go(step, sim.t, "observe")):
                 return True
         if (latest := self.svc.health.latest(self.cmd_sub, "cmd")) is not None:
             sim.command(latest)  # computed from this step's joints: applied to the next one
         sim.advance()
+        if self.ckpt is not None and sim.step % self.every == 0:
+            from sim.keydoor.checkpoint import Checkpoint
+
+            Checkpoint.save(self.ckpt, sim.checkpoint())
         self.pace.wait(stop)
         return True
 
@@ -195,7 +229,7 @@ class SimLoop:
 
 
 def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10, lockstep: bool = True,
-         sync_timeout: float = 5.0, expect: tuple[str, ...] = ()) -> None:
+         sync_timeout: float = 5.0, expect: tuple[str, ...] = (), checkpoint: Path | None = None) -> None:
     import zenoh
 
     from sim.keydoor.env import make_env
@@ -203,6 +237,8 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
     svc = Service("sim", ns)
     sim, keys = KeydoorSim(make_env(), seed), svc.keys
     sim.camera_every, sim.expect = camera_every, tuple(expect) if lockstep else ()
+    if checkpoint is not None and checkpoint.is_file():
+        svc.log.warning("%s", sim.resume(checkpoint.read_bytes()))
     with svc.session(conf, "keydoor") as session:
         svc.own(sim.env)
         cmd_sub = session.declare_subscriber(keys.sim_cmd, zenoh.handlers.RingChannel(8))
@@ -214,7 +250,7 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
                      "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
                      camera_every, "lock-step" + (f" (holding step 0 for {', '.join(expect)})" if expect else "")
                      if lockstep else "free-run")
-        loop = SimLoop(sim, svc, pubs, cmd_sub, control, sync, Pacer(speed, CONTROL_HZ), speed)
+        loop = SimLoop(sim, svc, pubs, cmd_sub, control, sync, Pacer(speed, CONTROL_HZ), speed, checkpoint)
         svc.spin(loop.turn)
         svc.log.info("sim stopped after %d steps, %d frames; %s", sim.step, sim.frames, loop.report())
 
@@ -230,6 +266,9 @@ if __name__ == "__main__":
     ap.add_argument("--expect", default="", metavar="NAMES",
                     help="lock-step: hold step 0 until a participant of each of these names has joined "
                          "(e.g. perception,planner,ticker: deploy/up passes the processes it starts)")
+    ap.add_argument("--checkpoint", type=Path, metavar="FILE",
+                    help="write the world to FILE every 5 sim seconds and, when FILE exists at start (a restart), "
+                         "resume from it instead of the seed's fresh scene")
     args = ap.parse_args()
     main(config_from_args(args), args.ns, args.seed, args.speed, args.camera_every, not args.free_run,
-         args.sync_timeout, tuple(filter(None, args.expect.split(","))))
+         args.sync_timeout, tuple(filter(None, args.expect.split(","))), args.checkpoint)
