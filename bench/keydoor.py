@@ -233,7 +233,7 @@ def speed_rows() -> list[tuple[str, str]]:
             ("perception", f"{np.median(ms):.1f} ms/frame (median), p95 {np.percentile(ms, 95):.1f} ms")]
 
 
-def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
+def stack_speed(seed: int = 1, free_run: bool = False) -> list[tuple[str, str]]:
     """One undisturbed key-door mission on the stack at ``--speed max`` (router, sim,
     perception, planner, ticker as processes): sim seconds per wall second, steps/s,
     frames/s, perception ms/frame, ticks/s, from summary.json and the health beats."""
@@ -251,7 +251,7 @@ def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
     beats: dict[str, dict] = {}
     try:
         try:
-            st.start_keydoor(seed=seed, speed="max", planner="bench")
+            st.start_keydoor(seed=seed, speed="max", planner="bench", free_run=free_run)
         except RuntimeError as exc:
             return [("stack at --speed max", str(exc).splitlines()[0])]
         with zenoh.open(make_config("client", [st.endpoint])) as s:
@@ -273,7 +273,7 @@ def stack_speed(seed: int = 1) -> list[tuple[str, str]]:
         st.close()
     per0, per1 = start.get("perception"), end.get("perception")
     wall = summ["wall_time"]
-    rows = [("stack, undisturbed mission at --speed max", f"{summ['outcome']}, {summ['ticks']} ticks, "
+    rows = [("stack, undisturbed mission at --speed max" + (" (free-run)" if free_run else " (lock-step)"), f"{summ['outcome']}, {summ['ticks']} ticks, "
              f"{summ['sim_time']:.0f} sim s in {wall:.0f} wall s = **{summ['sim_time'] / wall:.1f} sim s per wall s**"),
             ("ticks/s (wall)", f"{summ['ticks'] / wall:.1f}")]
     steps = summ["sim_time"] * 20 / wall  # 20 control steps per sim second, a frame every 10
@@ -331,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="simulator processes")
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "bench-keydoor")
     ap.add_argument("--no-speed", action="store_true", help="skip the speed rows")
+    ap.add_argument("--free-run", action="store_true",
+                    help="the stack's speed row without lock-step (default: lock-step, as the stack runs)")
     ap.add_argument("--report", action="store_true",
                     help="run nothing: write the tables from what OUT/results.jsonl holds (an interrupted run)")
     argv = sys.argv[1:] if argv is None else argv
@@ -371,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [done[k] for k in sorted(wanted) if k in done]
     missing = len(wanted) - len(results)
     body = tables(results)
-    speed = [] if a.no_speed else speed_rows() + stack_speed()
+    speed = [] if a.no_speed else speed_rows() + stack_speed(free_run=a.free_run)
     info = machine_info()
     md = ["## Key-door robot benchmark (`python -m bench keydoor`)", "",
           f"- command: `{command}` (from the repository root, in the project's venv)",

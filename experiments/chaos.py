@@ -221,7 +221,10 @@ def _observed(run: Path, watch_stale: int, summary: dict | None) -> str:
     if "earlier trace" in logs.get("ticker", ""):
         seen.append("restarted ticker kept the earlier trace")
     if logs.get("sim", "").count("FetchKeyDoor-v1 seed") > 1:
-        seen.append("sim restarted: world reset")
+        seen.append("sim restarted: " + ("resumed from its checkpoint" if "resumed from a checkpoint" in logs["sim"]
+                                         else "world reset"))
+    if "alive but silent" in logs.get("sim", ""):
+        seen.append(f"lock-step stalls named: {logs['sim'].count('alive but silent')}")
     return "; ".join(seen)
 
 

@@ -66,13 +66,15 @@ class Stack:
         path = self.logdir / f"{label}.log"
         return path.read_text(errors="replace") if path.exists() else ""
 
-    def start_keydoor(self, seed: int = 1, speed: str = "1", planner: str = "p1", timeout: float = 300.0) -> None:
-        """Router, sim (``--seed``, ``--speed``), perception and one Fetch planner (instance
-        ``planner``), each waited for; RuntimeError with the log of one that did not come up."""
+    def start_keydoor(self, seed: int = 1, speed: str = "1", planner: str = "p1", timeout: float = 300.0,
+                      free_run: bool = False) -> None:
+        """Router, sim (``--seed``, ``--speed``, lock-step unless ``free_run``), perception and
+        one Fetch planner (instance ``planner``), each waited for; RuntimeError with the log of
+        one that did not come up."""
         self.start("router", "router")
         if not self.wait_log("router", "up:", 30):
             raise RuntimeError("the router did not come up:\n" + self.log("router")[-2000:])
-        self.start("sim", "sim", "--seed", str(seed), "--speed", speed)
+        self.start("sim", "sim", "--seed", str(seed), "--speed", speed, *(("--free-run",) if free_run else ()))
         self.start("perception", "perception")
         self.start("planner", "planner", "--instance", planner)
         for label, text in (("sim", "steps/s"), ("perception", "perception up"), ("planner", "serving")):

@@ -86,6 +86,7 @@ class Barrier:
 
     members: dict[str, _Member] = field(default_factory=dict)
     step: int = -1  # the step published last
+    gone: set[str] = field(default_factory=set)  # whose token went: a late ack of theirs joins nobody
 
     @staticmethod
     def stage_of(who: str) -> str:
@@ -97,18 +98,23 @@ class Barrier:
     def join(self, who: str) -> None:
         """A token appeared: it is waited for from the next step published (it has not seen
         the messages of the current one)."""
+        self.gone.discard(who)
         if who not in self.members:
             self.members[who] = _Member(self.stage_of(who), None)
 
     def leave(self, who: str) -> None:
-        """Its token went: nobody waits for it any more."""
+        """Its token went: nobody waits for it any more (Zenoh may hand over its last ack
+        after this, on another thread: that ack is ignored)."""
         self.members.pop(who, None)
+        self.gone.add(who)
 
     def ack(self, who: str, step: int, next_step: int) -> None:
         """``who`` has consumed step ``step`` and need not be waited for before ``next_step``.
         An ack from a participant whose token has not been seen yet joins it."""
         m = self.members.get(who)
         if m is None:
+            if who in self.gone:
+                return
             self.members[who] = m = _Member(self.stage_of(who), None)
         m.acked = max(m.acked, step)
         m.due = max(m.due if m.due is not None else -1, next_step, step + 1)
@@ -146,6 +152,7 @@ class SimSync:
         import zenoh
 
         self.keys, self.rejects, self.log, self.timeout, self.wall = keys, rejects, log, timeout, wall
+        self.session = session
         self.barrier = Barrier()
         self.events: deque[tuple[str, str, int, int]] = deque()  # (op, who, step, next) from Zenoh threads
         self.wake = threading.Event()
@@ -235,6 +242,8 @@ class SimSync:
             if now >= again:
                 resend()
                 again = now + RESEND
+            if now >= named and self._drop_ghosts(owing):
+                continue
             if now >= named:
                 stall = Stall(step, tuple(owing), round(now - start, 3))
                 self.stalls.append(stall)
@@ -245,6 +254,20 @@ class SimSync:
             self.wake.wait(0.002)
             self.wake.clear()
         return False
+
+    def _drop_ghosts(self, owing: list[str]) -> bool:
+        """Ask Zenoh which of ``owing`` still hold a token (a missed DELETE must not hold the
+        world); those without one leave. True when one left."""
+        try:
+            alive = {str(r.ok.key_expr)[len(self.keys.sync_token("")):]
+                     for r in self.session.liveliness().get(self.keys.sync_token(), timeout=1.0) if r.ok is not None}
+        except Exception:  # noqa: BLE001 - a closed session: nothing to learn
+            return False
+        ghosts = [w for w in owing if w not in alive]
+        for w in ghosts:
+            self.log.warning("lock-step: %s has no token any more: it left", w)
+            self.barrier.leave(w)
+        return bool(ghosts)
 
     def hold(self, names: Iterable[str], serve: Callable[[], bool], stop) -> bool:
         """Before the first step (or after a reset): wait until a participant of each of

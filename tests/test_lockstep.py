@@ -150,3 +150,18 @@ def test_a_reset_cuts_a_wait_short():
     sync.barrier.join(T)
     sync.begin(0)
     assert not sync.wait(0, "decide", lambda: True, Stop())
+
+
+def test_a_last_ack_handed_over_after_the_token_went_joins_nobody():
+    """Zenoh may deliver a participant's last ack after its token's DELETE (other threads)."""
+    b = Barrier()
+    b.join(T)
+    b.begin(0)
+    b.leave(T)
+    b.ack(T, 0, 10)
+    b.reset()
+    b.begin(0)
+    assert b.waiting(0, "decide") == []
+    b.join(T)  # the same name back (a restart): waited for again
+    b.begin(1)
+    assert b.waiting(1, "decide") == [T]

@@ -126,6 +126,8 @@ def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
         assert dropped_on(summary["rejected"], key) > 0, f"the ticker counted no drop on {key}: {summary['rejected']}"
     for name in ("router", "sim", "perception", "planner2"):
         assert stack.alive(name), f"{name} died:\n{stack.log(name)[-2000:]}"
+    sim_log = stack.log("sim")  # lock-step: the killed planner left the barrier, the new one joined it
+    assert "lock-step: sense/planner/p1 left" in sim_log and "lock-step: sense/planner/p2 joined" in sim_log
     for name in ("sim", "perception", "planner", "ticker"):  # planner: the one killed after the flood
         assert "malformed" in stack.log(name), f"{name} logged no malformed message"
 
