@@ -12,7 +12,7 @@ import random
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
-from .compiler import compile_condition
+from .predicates import compile_condition
 from .formula import And, Atom, Finally, Formula, Not, atoms, subformulas
 from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, Task, iter_tasks
 from .mission import Mission

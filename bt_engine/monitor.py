@@ -411,7 +411,7 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
 def _explicit_dfa(formula: Formula, derived_items: tuple[tuple[str, Formula], ...], max_states: int,
                   max_inputs: int, max_explored: int, max_transitions: int) -> MonitorDfa:
     """:func:`explicit_dfa` with ``derived`` as sorted pairs (hashable, for the cache)."""
-    from .compiler import compile_condition
+    from .predicates import compile_condition
     from .formula import atoms as atoms_of
 
     derived = dict(derived_items)

@@ -1,12 +1,24 @@
 """Behavior-tree nodes: composites, decorators and leaves, each a slotted object whose
 ``tick(state)`` returns a :class:`Status` by plain recursion (no generators: fast).
 
-The ``sound`` flags select the repaired construction described in ``docs/soundness.md``:
-failures of mission-level nodes stick until a reset, a selector never starts a
-non-floating alternative later than it started itself, a task's postcondition branch
-that succeeds after the action started also needs the holding constraint, and the G
-constraints of a finished task stay guarded. With every flag off a node behaves exactly
-as the paper describes.
+One class per behaviour: the paper's nodes (:class:`Sequence`, :class:`Selector`,
+:class:`Parallel`, :class:`MissionDecorator`, :class:`TaskDecorator`,
+:class:`FinallyDecorator`, :class:`PreconditionMemory`, :class:`Condition`,
+:class:`Action`) behave exactly as the paper describes; the repaired construction of
+``docs/soundness.md`` has its own classes — sticky composites (:class:`StickySequence`,
+:class:`StickySelector`, :class:`StickyParallel`: a failure stays until a reset), the
+sound δPPATask (:class:`SoundTask`: its failure sticks, a finished task's G constraints
+stay guarded), the sound δF (:class:`SoundFinally`: a broken G constraint below a
+remembered success counts as a failure) and :class:`LateGuard`. The builder
+(:mod:`bt_engine.compiler`) chooses the class; no tick reads a construction flag. The
+``recover`` construction's classes are in :mod:`bt_engine.recover`, the δMonitor in
+:mod:`bt_engine.guard`. Every exporter and the py_trees mirror look the class up in
+their own table (:mod:`bt_engine.kinds`); docs/architecture.md § Adding a node kind.
+
+For hand-built trees, ``Sequence(…, sticky=True)`` (likewise Selector, Parallel) is a
+:class:`StickySequence`, ``TaskDecorator(…, sound=True)`` a :class:`SoundTask` and
+``FinallyDecorator(…, sound=True)`` a :class:`SoundFinally`: the keyword picks the class
+when the node is made, and is not kept.
 """
 
 from __future__ import annotations
@@ -20,6 +32,7 @@ from .printer import to_infix
 from .status import Status
 
 __all__ = [
+    "PPA",
     "Action",
     "Condition",
     "Context",
@@ -31,6 +44,11 @@ __all__ = [
     "PreconditionMemory",
     "Selector",
     "Sequence",
+    "SoundFinally",
+    "SoundTask",
+    "StickyParallel",
+    "StickySelector",
+    "StickySequence",
     "TaskDecorator",
 ]
 
@@ -96,14 +114,29 @@ def _halt_from(children: tuple[Node, ...], start: int) -> None:
 # ---------------------------------------------------------------- composites
 
 
-class _Composite(Node):
-    """A control node over several children; ``sticky``: a FAILURE stays until a reset."""
+def _flag(args: tuple, kw: dict, name: str, at: int) -> bool:
+    """The keyword ``name`` (or positional argument ``at``) a constructor was given, else False."""
+    return bool(kw[name] if name in kw else args[at] if len(args) > at else False)
 
-    __slots__ = ("sticky",)
+
+_STICKY_KINDS: dict[type, type] = {}
+"""Sequence, Selector, Parallel → the sticky kind ``Cls(…, sticky=True)`` makes."""
+
+
+class _Composite(Node):
+    """A control node over several children. ``Sequence(…, sticky=True)`` (likewise
+    Selector, Parallel) makes the sticky kind (:data:`_STICKY_KINDS`); the keyword is not kept."""
+
+    __slots__ = ()
+
+    def __new__(cls, *args: Any, **kw: Any) -> _Composite:
+        sticky = _STICKY_KINDS.get(cls)
+        if sticky is not None and _flag(args, kw, "sticky", 3):
+            cls = sticky
+        return object.__new__(cls)
 
     def __init__(self, name: str, children: Sequence[Node], ctx: Context, sticky: bool = False) -> None:
         Node.__init__(self, name, children, ctx)
-        self.sticky = sticky
 
 
 class Sequence(_Composite):
@@ -113,8 +146,6 @@ class Sequence(_Composite):
     kind = "sequence"
 
     def tick(self, s: State) -> Status:
-        if self.sticky and self.status is FAILURE:
-            return FAILURE
         children = self.children
         for i, c in enumerate(children):
             st = c.tick(s)
@@ -130,8 +161,9 @@ class Selector(_Composite):
     """λ, reactive: the first child that does not fail decides; ∨ in tasks and missions.
 
     ``floating[i]`` says child i's formula still holds at the selector's start when it
-    holds later (an F); in the sound construction a child that is not floating is never
-    started after the tick the selector started on.
+    holds later (an F); a child that is not floating is never started after the tick the
+    selector started on (the builder gives non-floating children only in the sound
+    construction; the paper's selectors have every child floating).
     """
 
     __slots__ = ("floating", "start")
@@ -145,7 +177,7 @@ class Selector(_Composite):
         sticky: bool = False,
         floating: Sequence[bool] | None = None,
     ) -> None:
-        _Composite.__init__(self, name, children, ctx, sticky)
+        Node.__init__(self, name, children, ctx)
         self.floating = tuple(floating) if floating is not None else _ALL_FLOATING.get(len(self.children)) or (
             (True,) * len(self.children))
         self.start = 0
@@ -153,8 +185,6 @@ class Selector(_Composite):
     def tick(self, s: State) -> Status:
         if self.status is IDLE:
             self.start = self.ctx.t
-        elif self.sticky and self.status is FAILURE:
-            return FAILURE
         children = self.children
         for i, c in enumerate(children):
             if c.status is IDLE and not self.floating[i] and self.ctx.t != self.start:
@@ -175,8 +205,6 @@ class Parallel(_Composite):
     kind = "parallel"
 
     def tick(self, s: State) -> Status:
-        if self.sticky and self.status is FAILURE:
-            return FAILURE
         failed = running = False
         for c in self.children:
             st = c.tick(s)
@@ -187,6 +215,48 @@ class Parallel(_Composite):
         st = FAILURE if failed else RUNNING if running else SUCCESS
         self.status = st
         return st
+
+
+_sequence_tick, _selector_tick, _parallel_tick = Sequence.tick, Selector.tick, Parallel.tick
+
+
+class StickySequence(Sequence):
+    """σ of the sound construction's mission level (U): as :class:`Sequence`, and a
+    FAILURE stays until a reset."""
+
+    __slots__ = ()
+
+    def tick(self, s: State) -> Status:
+        if self.status is FAILURE:
+            return FAILURE
+        return _sequence_tick(self, s)
+
+
+class StickySelector(Selector):
+    """λ of the sound construction's mission level (∨): as :class:`Selector`, and a
+    FAILURE stays until a reset."""
+
+    __slots__ = ()
+
+    def tick(self, s: State) -> Status:
+        if self.status is FAILURE:
+            return FAILURE
+        return _selector_tick(self, s)
+
+
+class StickyParallel(Parallel):
+    """π of the sound construction's mission level (∧): as :class:`Parallel`, and a
+    FAILURE stays until a reset."""
+
+    __slots__ = ()
+
+    def tick(self, s: State) -> Status:
+        if self.status is FAILURE:
+            return FAILURE
+        return _parallel_tick(self, s)
+
+
+_STICKY_KINDS.update({Sequence: StickySequence, Selector: StickySelector, Parallel: StickyParallel})
 
 
 # ---------------------------------------------------------------- decorators
@@ -212,13 +282,47 @@ class MissionDecorator(Node):
         return st
 
 
-class TaskDecorator(Node):
-    """δPPATask: passes through its task's status, and knows when the task started and
-    whether it has succeeded (its witness). In the sound construction its failure sticks
-    and, once it has succeeded, its G constraints (``obligations``) must keep holding."""
+@dataclass(frozen=True, slots=True)
+class PPA:
+    """The named nodes of one task's PPA subtree (the paper's Fig. 2), as the builder made
+    them, for whoever needs them (the recover construction's failure analysis, exporters):
 
-    __slots__ = ("sound", "obligations", "witnessed", "start", "task")
+    ``root`` (?) over ``post_branch`` (GC ∧ PoC, and the late guard in the sound
+    construction) and ``action_branch`` (⇉ of ``(GC ∧ δF PrC)`` and ``TC U (α ∧ HC)``).
+    """
+
+    root: Selector
+    post_branch: Parallel
+    action_branch: Parallel
+    global_constraint: Condition
+    """GC of the action branch."""
+    memory: PreconditionMemory
+    """δF PrC: remembers that the precondition held."""
+    precondition: Condition
+    constraint: Condition
+    """TC, the left operand of the action branch's U."""
+    action: Action
+    holding: Condition
+    """HC beside the action."""
+    postcondition: Condition
+    """PoC of the postcondition branch."""
+    late_guard: LateGuard | None = None
+    """The sound construction's δLateGuard in the postcondition branch (None in the paper's)."""
+
+
+class TaskDecorator(Node):
+    """δPPATask, the paper's: passes through its task's status, and knows when the task
+    started and whether it has succeeded (its witness). ``obligations`` are the task's G
+    constraints (predicates), which only the sound construction checks (:class:`SoundTask`,
+    :class:`SoundFinally`); ``ppa`` the named parts of its PPA subtree, when the builder made it."""
+
+    __slots__ = ("obligations", "witnessed", "start", "task", "ppa")
     kind = "task"
+
+    def __new__(cls, *args: Any, **kw: Any) -> TaskDecorator:
+        if cls is TaskDecorator and _flag(args, kw, "sound", 4):
+            cls = SoundTask
+        return object.__new__(cls)
 
     def __init__(
         self,
@@ -228,11 +332,12 @@ class TaskDecorator(Node):
         task: Any = None,
         sound: bool = False,
         obligations: Sequence[Callable[[State], bool]] = (),
+        ppa: PPA | None = None,
     ) -> None:
         Node.__init__(self, name, (child,), ctx)
         self.task = task
-        self.sound = sound
         self.obligations = tuple(obligations)
+        self.ppa = ppa
         self.witnessed = False
         self.start = 0
 
@@ -249,9 +354,25 @@ class TaskDecorator(Node):
     def tick(self, s: State) -> Status:
         if self.status is IDLE:
             self.start = self.ctx.t
-        elif self.sound and self.status is FAILURE:
+        st = self.children[0].tick(s)
+        if st is SUCCESS:
+            self.witnessed = True
+        self.status = st
+        return st
+
+
+class SoundTask(TaskDecorator):
+    """δPPATask of the sound construction: as the paper's, and its failure sticks and, once
+    it has succeeded, its G constraints (``obligations``) must keep holding."""
+
+    __slots__ = ()
+
+    def tick(self, s: State) -> Status:
+        if self.status is IDLE:
+            self.start = self.ctx.t
+        elif self.status is FAILURE:
             return FAILURE
-        if self.sound and self.witnessed and self.obligations and not self.obligations_hold(s):
+        if self.witnessed and self.obligations and not self.obligations_hold(s):
             self.children[0].reset()
             self.status = FAILURE
             return FAILURE
@@ -263,15 +384,16 @@ class TaskDecorator(Node):
 
 
 class FinallyDecorator(Node):
-    """δF: SUCCESS once its child has succeeded; on child FAILURE resets the child and
-    returns RUNNING, at most ``theta`` times, then FAILURE for good.
+    """δF, the paper's: SUCCESS once its child has succeeded; on child FAILURE resets the
+    child and returns RUNNING, at most ``theta`` times, then FAILURE for good."""
 
-    In the sound construction, while it remembers a success it also checks the G
-    constraints of the tasks below it; a broken one counts as a failure of the child.
-    """
-
-    __slots__ = ("theta", "resets", "done", "sound", "tasks")
+    __slots__ = ("theta", "resets", "done")
     kind = "finally"
+
+    def __new__(cls, *args: Any, **kw: Any) -> FinallyDecorator:
+        if cls is FinallyDecorator and _flag(args, kw, "sound", 4):
+            cls = SoundFinally
+        return object.__new__(cls)
 
     def __init__(self, name: str, child: Node, ctx: Context, theta: int, sound: bool = False,
                  tasks: Sequence[TaskDecorator] | None = None) -> None:
@@ -279,34 +401,22 @@ class FinallyDecorator(Node):
         self.theta = theta
         self.resets = 0
         self.done = False
-        self.sound = sound
-        if tasks is None:  # only the sound construction guards obligations
-            tasks = [n for n in child.walk() if isinstance(n, TaskDecorator)] if sound else []
-        self.tasks: tuple[TaskDecorator, ...] = tuple(t for t in tasks if t.obligations)
 
     def _clear(self) -> None:
         self.resets = 0
         self.done = False
 
-    def _recovered(self, s: State) -> bool:
-        """Hook, on a FAILURE of the child: True when it was handled another way than a
-        reset-and-retry (the ``recover`` construction, bt_engine/recover.py)."""
-        return False
-
     def tick(self, s: State) -> Status:
         if self.status is FAILURE:
             return FAILURE
         if self.done:
-            if not (self.sound and any(t.witnessed and not t.obligations_hold(s) for t in self.tasks)):
-                self.status = SUCCESS
-                return SUCCESS
-            self.done = False
-            st = FAILURE
-        else:
-            st = self.children[0].tick(s)
-            if st is FAILURE and self._recovered(s):
-                self.status = RUNNING
-                return RUNNING
+            self.status = SUCCESS
+            return SUCCESS
+        return self._settle(self.children[0].tick(s))
+
+    def _settle(self, st: Status) -> Status:
+        """The end of a tick on the child's status ``st``: a SUCCESS remembered, a FAILURE
+        reset and retried (RUNNING) while resets remain, else FAILURE for good."""
         if st is SUCCESS:
             self.done = True
         elif st is FAILURE:
@@ -318,6 +428,44 @@ class FinallyDecorator(Node):
                 self.children[0].reset()
         self.status = st
         return st
+
+
+class SoundFinally(FinallyDecorator):
+    """δF of the sound construction: as the paper's, and while it remembers a success it
+    checks the G constraints of the tasks below it (``tasks``, those with obligations); a
+    broken one counts as a failure of the child."""
+
+    __slots__ = ("tasks",)
+
+    def __init__(self, name: str, child: Node, ctx: Context, theta: int, sound: bool = True,
+                 tasks: Sequence[TaskDecorator] | None = None) -> None:
+        FinallyDecorator.__init__(self, name, child, ctx, theta)
+        if tasks is None:
+            tasks = [n for n in child.walk() if isinstance(n, TaskDecorator)]
+        self.tasks: tuple[TaskDecorator, ...] = tuple(t for t in tasks if t.obligations)
+
+    def kept(self, s: State) -> bool:
+        """True when no finished task below has broken a G constraint in ``s``."""
+        for t in self.tasks:
+            if t.witnessed and not t.obligations_hold(s):
+                return False
+        return True
+
+    def tick(self, s: State) -> Status:
+        if self.status is FAILURE:
+            return FAILURE
+        if self.done:
+            return self._recall(s)
+        return self._settle(self.children[0].tick(s))
+
+    def _recall(self, s: State) -> Status:
+        """A tick with a remembered success: SUCCESS while the G constraints are kept, else
+        the memory is dropped and the tick ends as on a FAILURE of the child."""
+        if self.kept(s):
+            self.status = SUCCESS
+            return SUCCESS
+        self.done = False
+        return self._settle(FAILURE)
 
 
 class PreconditionMemory(Node):

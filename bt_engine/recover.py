@@ -18,8 +18,8 @@ child is fine. The re-opened δF is the outermost one that remembers the success
 branch point with the failed task, so no memory keeps a claim based on the old witness.
 
 The failure analysis needs the statuses the PPA subtree left at the failing tick; the
-classes here read them from the shape :mod:`bt_engine.compiler` builds (checked by
-:func:`link`).
+classes here read them from the named parts the builder hands a :class:`RecoverTask`
+(a :class:`~bt_engine.nodes.PPA` record), never from child positions.
 """
 
 from __future__ import annotations
@@ -30,18 +30,7 @@ from typing import Any
 
 from .errors import CompileError
 from .formula import And, Atom, Const, Formula, Not, Or
-from .nodes import (
-    Action,
-    Condition,
-    Context,
-    FinallyDecorator,
-    Node,
-    Parallel,
-    PreconditionMemory,
-    Selector,
-    Sequence,
-    TaskDecorator,
-)
+from .nodes import PPA, Context, Node, SoundFinally, SoundTask, TaskDecorator
 from .printer import to_infix
 from .status import Status
 
@@ -115,59 +104,38 @@ class RecoveryLog:
         return len(self.events)
 
 
-class _Parts:
-    """The nodes of one PPA subtree the failure analysis reads."""
-
-    __slots__ = ("gc", "memory", "prc", "tc", "action", "hc")
-
-    def __init__(self, deco: TaskDecorator) -> None:
-        body = deco.children[0]
-        try:
-            assert isinstance(body, Selector)
-            branch = body.children[1]
-            assert isinstance(branch, Parallel)
-            pre, until = branch.children
-            assert isinstance(pre, Parallel) and isinstance(until, Sequence)
-            gc, memory = pre.children
-            tc, act = until.children
-            action, hc = act.children
-            assert isinstance(memory, PreconditionMemory) and isinstance(action, Action)
-            assert all(isinstance(c, Condition) for c in (gc, tc, hc, memory.children[0]))
-        except (AssertionError, ValueError, IndexError):
-            raise CompileError(f"task {deco.name}: not the PPA subtree the recover construction expects") from None
-        self.gc, self.memory, self.prc = gc, memory, memory.children[0]
-        self.tc, self.action, self.hc = tc, action, hc
-
-
-class RecoverTask(TaskDecorator):
+class RecoverTask(SoundTask):
     """δPPATask of the recover construction: as the sound one, and on failing it records
     why — the false conjuncts of its precondition or task constraint, or ``None`` when
     anything else failed too (global or holding constraint, the action itself, a broken
-    G obligation), in which case running an earlier task again cannot help."""
+    G obligation), in which case running an earlier task again cannot help. It reads the
+    statuses of its PPA subtree's parts from ``ppa``, the record the builder made them in."""
 
-    __slots__ = ("failed_at", "succeeded_at", "cause", "parts", "fins", "links")
+    __slots__ = ("failed_at", "succeeded_at", "cause", "fins", "links")
 
     def __init__(self, name: str, child: Node, ctx: Context, task: Any = None,
-                 obligations: Iterable[Any] = ()) -> None:
-        TaskDecorator.__init__(self, name, child, ctx, task=task, sound=True, obligations=tuple(obligations))
+                 obligations: Iterable[Any] = (), ppa: PPA | None = None) -> None:
+        if ppa is None or ppa.root is not child:
+            raise CompileError(f"task {name}: the recover construction needs the named parts of the task's PPA "
+                               "subtree (the PPA record its builder made)")
+        SoundTask.__init__(self, name, child, ctx, task=task, obligations=tuple(obligations), ppa=ppa)
         self.failed_at = -1
         self.succeeded_at = -1
         self.cause: frozenset[Formula] | None = None
-        self.parts = _Parts(self)
         self.fins: tuple[RecoverFinally, ...] = ()
         """The δF above this task, innermost first (set by :func:`link`)."""
         self.links: tuple[tuple[Formula, RecoverTask], ...] = ()
         """(needed conjunct, earlier task whose postcondition has it): what may be re-opened."""
 
     def _clear(self) -> None:
-        TaskDecorator._clear(self)
+        SoundTask._clear(self)
         self.failed_at = -1
         self.succeeded_at = -1
         self.cause = None
 
     def tick(self, s: State) -> Status:
         prev = self.status
-        st = TaskDecorator.tick(self, s)
+        st = SoundTask.tick(self, s)
         if st is SUCCESS:
             self.succeeded_at = self.ctx.t
         elif st is FAILURE and prev is not FAILURE:
@@ -177,31 +145,31 @@ class RecoverTask(TaskDecorator):
 
     def can_start(self, s: State) -> bool:
         """True when the action branch could start in ``s``: its GC and PrC hold."""
-        return self.parts.gc.fn(s) and self.parts.prc.fn(s)
+        p = self.ppa
+        return p.global_constraint.fn(s) and p.precondition.fn(s)  # type: ignore[union-attr]
 
     def _cause(self, s: State) -> frozenset[Formula] | None:
         """The false needed conjuncts at a failure, or None when something else failed too."""
-        p = self.parts
-        if p.gc.status is FAILURE or p.action.status is FAILURE or p.hc.status is FAILURE:
+        p: PPA = self.ppa  # type: ignore[assignment]
+        if p.global_constraint.status is FAILURE or p.action.status is FAILURE or p.holding.status is FAILURE:
             return None
         missing: list[Formula] = []
-        if not p.memory.latched and p.prc.status is FAILURE:
-            missing += [c for c in conjuncts(p.prc.formula) if not _value(c, s)]
-        if p.tc.status is FAILURE:
-            missing += [c for c in conjuncts(p.tc.formula) if not _value(c, s)]
+        if not p.memory.latched and p.precondition.status is FAILURE:
+            missing += [c for c in conjuncts(p.precondition.formula) if not _value(c, s)]
+        if p.constraint.status is FAILURE:
+            missing += [c for c in conjuncts(p.constraint.formula) if not _value(c, s)]
         return frozenset(missing) or None
 
 
-class RecoverFinally(FinallyDecorator):
+class RecoverFinally(SoundFinally):
     """δF of the recover construction: the sound δF, plus re-opening (see the module
     docstring). ``reopened_for`` and ``waiting`` say what it is doing, for displays."""
 
     __slots__ = ("subtasks", "waiting", "chains", "reopens", "reopened_for", "index", "log")
-    recover = True
 
     def __init__(self, name: str, child: Node, ctx: Context, theta: int,
                  tasks: Iterable[TaskDecorator] | None = None) -> None:
-        FinallyDecorator.__init__(self, name, child, ctx, theta, sound=True, tasks=list(tasks) if tasks is not None else None)
+        SoundFinally.__init__(self, name, child, ctx, theta, tasks=list(tasks) if tasks is not None else None)
         self.subtasks: tuple[RecoverTask, ...] = ()
         self.index: dict[Formula, tuple[RecoverTask, ...]] = {}
         self.log: RecoveryLog | None = None
@@ -211,7 +179,7 @@ class RecoverFinally(FinallyDecorator):
         self.reopened_for = ""
 
     def _clear(self) -> None:
-        FinallyDecorator._clear(self)
+        SoundFinally._clear(self)
         self.waiting = ()
         self.chains = ()
         self.reopens = 0
@@ -236,9 +204,18 @@ class RecoverFinally(FinallyDecorator):
             else:
                 self.status = RUNNING
                 return RUNNING
-        return FinallyDecorator.tick(self, s)
+        if self.status is FAILURE:
+            return FAILURE
+        if self.done:
+            return self._recall(s)
+        st = self.children[0].tick(s)
+        if st is FAILURE and self._recovered(s):
+            self.status = RUNNING
+            return RUNNING
+        return self._settle(st)
 
     def _recovered(self, s: State) -> bool:
+        """On a FAILURE of the child: True when it re-opened earlier δF instead of a reset-and-retry."""
         t = self.ctx.t
         failed = [task for task in self.subtasks if task.failed_at == t]
         if not failed:

@@ -38,6 +38,9 @@ row 4, column 1; the paper's other coordinates are 1-based but have no 0, see
 **Randomness.** Each setting (and each learning run) draws from its own ``random.Random``
 seeded by the string of the global seed and the setting's parameters: results do not
 depend on ``--workers`` or on which other settings run.
+
+**Running it.** ``ltlfbt experiment mouse-cheese [options]`` (experiments/cli.py, which
+imports this module; this module imports no command-line code).
 """
 
 from __future__ import annotations
@@ -47,7 +50,6 @@ import itertools
 import math
 import os
 import random
-import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -658,19 +660,3 @@ def summary(res: Result) -> str:
 def with_overrides(cfg: Config, **kw: Any) -> Config:
     """``cfg`` with the given fields replaced (None values ignored)."""
     return replace(cfg, **{k: v for k, v in kw.items() if v is not None})
-
-
-def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - convenience
-    """``python -m experiments.mouse_cheese [options]`` = ``ltlfbt experiment mouse-cheese``."""
-    import argparse
-
-    from bt_engine.cli import run
-    from experiments.cli import add_commands
-
-    ap = argparse.ArgumentParser(prog="python -m experiments.mouse_cheese")
-    add_commands(ap.add_subparsers(dest="command", required=True))
-    return run(ap.parse_args(["experiment", "mouse-cheese", *(argv if argv is not None else sys.argv[1:])]))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

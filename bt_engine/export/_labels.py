@@ -4,26 +4,32 @@ ASCII and JSON all say the same thing about a node."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..nodes import Node
+from ..guard import MonitorDecorator
+from ..kinds import KindTable
+from ..nodes import (
+    Action,
+    Condition,
+    FinallyDecorator,
+    LateGuard,
+    MissionDecorator,
+    Node,
+    Parallel,
+    PreconditionMemory,
+    Selector,
+    Sequence,
+    SoundFinally,
+    SoundTask,
+    StickyParallel,
+    StickySelector,
+    StickySequence,
+    TaskDecorator,
+)
+from ..recover import RecoverFinally, RecoverTask
 
-__all__ = ["Label", "STATUS_COLORS", "label", "note", "plain", "recovery_links", "recovery_text"]
-
-# The paper's Table 1: → sequence, ⇉ parallel, ? selector, ◇ decorator, ▭ action, ○ condition.
-_SYMBOLS = {
-    "sequence": "→",
-    "parallel": "⇉",
-    "selector": "?",
-    "mission": "◇",
-    "finally": "◇",
-    "task": "◇",
-    "precondition": "◇",
-    "late_guard": "◇",
-    "monitor": "◇",
-    "action": "▭",
-    "condition": "○",
-}
+__all__ = ["LABELS", "Label", "STATUS_COLORS", "label", "note", "plain", "recovery_links", "recovery_text"]
 
 # Unicode → ASCII, for plain terminals; δ is dropped ("δF" reads "F").
 _ASCII = str.maketrans({
@@ -61,35 +67,73 @@ class Label:
         return f"{self.symbol} {self.text}"
 
 
-def _parts(node: Node) -> tuple[str, str, str]:
-    kind = node.kind
-    if kind == "mission":
-        return "δMission", f"time limit {node.time_limit}", "  "  # type: ignore[attr-defined]
-    if kind == "finally":
-        return "δF↺" if getattr(node, "recover", False) else "δF", f"θ = {node.theta}", "  "  # type: ignore[attr-defined]
-    if kind == "task":
-        return "δPPATask", node.name, "  "
-    if kind == "precondition":
-        return "δF PrC", "", "  "
-    if kind == "late_guard":
-        return "δLateGuard", node.name, "  "
-    if kind == "monitor":
-        n = len(getattr(node, "unkept", ()))
-        why = f" for {n} subformula{'s' if n != 1 else ''} the tree cannot keep" if n else ""
-        return "δMonitor", f"Ψ checked at run time{why}", "  "
-    if kind == "action":
-        return node.name, f"T_TaskMax = {node.t_max}", "  "  # type: ignore[attr-defined]
-    if kind == "condition":
-        role, sep, _ = node.name.partition(": ")
-        text = getattr(node, "text", "") or node.name
-        return (role, text, ": ") if sep else (text, "", "  ")
-    return node.name, "", "  "
+# The paper's Table 1: → sequence, ⇉ parallel, ? selector, ◇ decorator, ▭ action, ○ condition.
+LABELS: KindTable[Callable[[Node], tuple[str, str, str, str]]] = KindTable("label")
+"""Node class → its label's parts: (symbol, head, body, joiner)."""
+
+
+def _composite(symbol: str) -> Callable[[Node], tuple[str, str, str, str]]:
+    return lambda node: (symbol, node.name, "", "  ")
+
+
+LABELS.add(_composite("→"), Sequence, StickySequence)
+LABELS.add(_composite("⇉"), Parallel, StickyParallel)
+LABELS.add(_composite("?"), Selector, StickySelector)
+
+
+@LABELS.register(MissionDecorator)
+def _mission(node: MissionDecorator) -> tuple[str, str, str, str]:
+    return "◇", "δMission", f"time limit {node.time_limit}", "  "
+
+
+@LABELS.register(FinallyDecorator, SoundFinally)
+def _finally(node: FinallyDecorator) -> tuple[str, str, str, str]:
+    return "◇", "δF", f"θ = {node.theta}", "  "
+
+
+@LABELS.register(RecoverFinally)
+def _recover_finally(node: RecoverFinally) -> tuple[str, str, str, str]:
+    return "◇", "δF↺", f"θ = {node.theta}", "  "
+
+
+@LABELS.register(TaskDecorator, SoundTask, RecoverTask)
+def _task(node: TaskDecorator) -> tuple[str, str, str, str]:
+    return "◇", "δPPATask", node.name, "  "
+
+
+@LABELS.register(PreconditionMemory)
+def _precondition(node: PreconditionMemory) -> tuple[str, str, str, str]:
+    return "◇", "δF PrC", "", "  "
+
+
+@LABELS.register(LateGuard)
+def _late_guard(node: LateGuard) -> tuple[str, str, str, str]:
+    return "◇", "δLateGuard", node.name, "  "
+
+
+@LABELS.register(MonitorDecorator)
+def _monitor(node: MonitorDecorator) -> tuple[str, str, str, str]:
+    n = len(node.unkept)
+    why = f" for {n} subformula{'s' if n != 1 else ''} the tree cannot keep" if n else ""
+    return "◇", "δMonitor", f"Ψ checked at run time{why}", "  "
+
+
+@LABELS.register(Action)
+def _action(node: Action) -> tuple[str, str, str, str]:
+    return "▭", node.name, f"T_TaskMax = {node.t_max}", "  "
+
+
+@LABELS.register(Condition)
+def _condition(node: Condition) -> tuple[str, str, str, str]:
+    role, sep, _ = node.name.partition(": ")
+    text = node.text or node.name
+    return ("○", role, text, ": ") if sep else ("○", text, "", "  ")
 
 
 def label(node: Node, unicode: bool = True) -> Label:
     """The label of ``node``; with ``unicode=False`` every part is plain ASCII."""
-    head, body, joiner = _parts(node)
-    lab = Label(_SYMBOLS.get(node.kind, "•"), head, body, joiner)
+    symbol, head, body, joiner = LABELS.of(node)(node)
+    lab = Label(symbol, head, body, joiner)
     if unicode:
         return lab
     return Label(plain(lab.symbol), plain(lab.head), plain(lab.body), lab.joiner)

@@ -36,12 +36,14 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..errors import CompileError
 from ..formula import And, Atom, Const, Formula, Not, Or, atoms
 from ..guard import MonitorDecorator
+from ..kinds import KindTable
 from ..monitor import MonitorDfa, explicit_dfa
 from ..nodes import (
     Action,
@@ -54,6 +56,11 @@ from ..nodes import (
     PreconditionMemory,
     Selector,
     Sequence,
+    SoundFinally,
+    SoundTask,
+    StickyParallel,
+    StickySelector,
+    StickySequence,
     TaskDecorator,
 )
 from ..printer import to_infix
@@ -61,35 +68,13 @@ from ..recover import RecoverFinally, RecoverTask, conjuncts
 from ..tree import BehaviorTree
 from ._labels import label
 
-__all__ = ["BtcppExport", "ExportError", "STATUS_CODES", "TICK", "status_var", "to_btcpp"]
+__all__ = ["MAPPINGS", "BtcppExport", "ExportError", "NodeMapping", "STATUS_CODES", "TICK", "status_var", "to_btcpp"]
 
 TICK = "_t"
 """The blackboard entry that counts ticks (0 on the first)."""
 
 STATUS_CODES = {"IDLE": 0, "RUNNING": 1, "SUCCESS": 2, "FAILURE": 3}
 """ltlfbt status → the number kept in ``_s<id>`` (BT.CPP's own NodeStatus numbering)."""
-
-_BASE = {"children", "ctx", "id", "name", "status"}
-_KNOWN: dict[type, frozenset[str]] = {
-    # node class → the state it had when its mapping was written: a class that grows new
-    # state (a new flag or memory) may tick differently, so it is refused until mapped.
-    Condition: frozenset(_BASE | {"_text", "fn", "formula", "role"}),
-    Action: frozenset(_BASE | {"_post_text", "active", "goal", "planner", "poc", "post_formula", "start", "t_max",
-                               "task_name"}),
-    Sequence: frozenset(_BASE | {"sticky"}),
-    Selector: frozenset(_BASE | {"floating", "start", "sticky"}),
-    Parallel: frozenset(_BASE | {"sticky"}),
-    MissionDecorator: frozenset(_BASE | {"time_limit"}),
-    TaskDecorator: frozenset(_BASE | {"obligations", "sound", "start", "task", "witnessed"}),
-    FinallyDecorator: frozenset(_BASE | {"done", "resets", "sound", "tasks", "theta"}),
-    PreconditionMemory: frozenset(_BASE | {"latched"}),
-    LateGuard: frozenset(_BASE | {"task"}),
-    RecoverTask: frozenset(_BASE | {"obligations", "sound", "start", "task", "witnessed", "failed_at", "succeeded_at",
-                                    "cause", "parts", "fins", "links"}),
-    RecoverFinally: frozenset(_BASE | {"done", "resets", "sound", "tasks", "theta", "subtasks", "waiting", "chains",
-                                       "reopens", "reopened_for", "index", "log"}),
-    MonitorDecorator: frozenset(_BASE | {"formula", "unkept", "monitor", "verdict", "_step"}),
-}
 
 MONITOR_MAX_STATES = 64
 """The largest δMonitor automaton (after minimisation) the export writes; a larger one is refused."""
@@ -292,36 +277,7 @@ class _Emitter:
                     "exporter writes only nodes whose every tick it can express exactly with BT.CPP's built-in "
                     "nodes and scripts; known kinds: " + ", ".join(sorted({k.kind for k in _KNOWN}))
                     + _UNMAPPED_WHY.get(n.kind, ""))
-            if isinstance(n, Condition):
-                if n.formula is None:
-                    raise ExportError(f"condition {n.id} ({n.name}) carries no formula to write as a script")
-                self.props |= atoms(n.formula)
-            elif isinstance(n, Action):
-                if n.post_formula is None:
-                    raise ExportError(f"action {n.id} ({n.name}) carries no postcondition formula")
-                self.props |= atoms(n.post_formula)
-                if n.name in _BUILTIN_IDS or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n.name):
-                    raise ExportError(f"action name {n.name!r} is not usable as a BT.CPP node ID (built-in or not an XML name)")
-            elif isinstance(n, Selector):
-                for c, fl in zip(n.children, n.floating):
-                    if not fl:
-                        if self.pure(c) or self.two_valued(c):
-                            raise ExportError(f"selector {n.id}: non-floating child {c.id} keeps no status to test")
-                        self.nonfloating.add(id(c))
-            elif isinstance(n, TaskDecorator):
-                if n.obligations:
-                    self.obligations(n)  # refuses when they cannot be told from the task
-            elif isinstance(n, LateGuard) and n.task is not None:
-                self.late_tasks.add(id(n.task))
-            elif isinstance(n, FinallyDecorator):
-                inside = {id(m) for m in n.walk()}
-                for t in n.tasks:
-                    if id(t) not in inside:
-                        raise ExportError(f"δF {n.id} guards a task outside its subtree")
-                if isinstance(n, RecoverFinally):
-                    self.recovery[id(n)] = _Recovery(n)
-            elif isinstance(n, MonitorDecorator):
-                self.dfas[id(n)] = self.monitor_dfa(n)
+            MAPPINGS[type(n)].check(self, n)
         for p in sorted(self.props):
             # BT.CPP's script lexer reads a leading `true`/`false` as the literal (4.8: `false_alarm`
             # is `false` then an error), and `_`-names could meet the export's own variables.
@@ -369,7 +325,7 @@ class _Emitter:
         if k not in self._pure:
             if type(n) is Condition:
                 v = True
-            elif type(n) in (Sequence, Parallel) and not n.sticky:  # type: ignore[attr-defined]
+            elif type(n) is Sequence or type(n) is Parallel:  # not the sticky kinds: they keep a failure
                 v = all(self.pure(c) for c in n.children)
             else:
                 v = False
@@ -399,20 +355,7 @@ class _Emitter:
     def memory(self, n: Node) -> list[str]:
         """The variables of ``n`` that a reset sets back to 0."""
         out = [] if self.two_valued(n) else [status_var(n)]
-        if isinstance(n, TaskDecorator):
-            out.append(_var("_w", n))
-            if isinstance(n, RecoverTask):
-                out += [_var("_f", n), _var("_u", n)]
-        elif isinstance(n, PreconditionMemory):
-            out.append(_var("_l", n))
-        elif isinstance(n, FinallyDecorator):
-            out += [_var("_d", n), _var("_r", n)]
-            rec = self.recovery.get(id(n))
-            if rec is not None:
-                out += [_pair("_q", n, t) for t in rec.targets]
-        elif isinstance(n, MonitorDecorator):
-            out.append(_var("_m", n))
-        return out
+        return out + MAPPINGS[type(n)].memory(self, n)
 
     # ------------------------------------------------------------ recover: re-opening
 
@@ -441,15 +384,16 @@ class _Emitter:
         t1 = f"{TICK} + 1"
         failed, ok, need = [], [], {c: [] for c in rec.needs}  # type: ignore[var-annotated]
         for k in n.subtasks:
-            p = k.parts
+            p = k.ppa
             fk = f"({_var('_f', k)} == {t1})"  # parenthesised: BT.CPP refuses math and ! side by side
-            L, tc = _var("_l", p.memory), _expr(p.tc.formula)
-            missing = [(c, f"{L} == 0") for c in conjuncts(p.prc.formula)] + [(c, _neg(tc)) for c in conjuncts(p.tc.formula)]
+            L, tc = _var("_l", p.memory), _expr(p.constraint.formula)
+            missing = ([(c, f"{L} == 0") for c in conjuncts(p.precondition.formula)]
+                       + [(c, _neg(tc)) for c in conjuncts(p.constraint.formula)])
             for c, why in missing:
                 need[c].append(f"({fk} && {why} && {_neg(_expr(c))})")
             failed.append(fk)
-            ok.append(f"(({_var('_f', k)} != {t1}) || ({status_var(k.children[0])} == 3 && {_expr(p.gc.formula)} && "
-                      f"!({tc} && ({status_var(p.action)} == 3 || {_neg(_expr(p.hc.formula))})) && "
+            ok.append(f"(({_var('_f', k)} != {t1}) || ({status_var(k.children[0])} == 3 && {_expr(p.global_constraint.formula)} && "
+                      f"!({tc} && ({status_var(p.action)} == 3 || {_neg(_expr(p.holding.formula))})) && "
                       f"{_any(f'({why} && {_neg(_expr(c))})' for c, why in missing)}))")
         out = [f"{K} := ({V} == 3 && {_any(failed)} && {_all(ok)}) ? 1 : 0"]
         names = {c: _pair("_n", n, str(i)) for i, c in enumerate(rec.needs)}
@@ -462,10 +406,11 @@ class _Emitter:
             B = best[c]
             out += [f"{B} := 0", f"{U} := 0"]
             for j, q in enumerate(pairs, 1):
-                pt = q.provider.parts
+                pt = q.provider.ppa
                 rem = [f"({_var('_d', f)} == 1 && {status_var(f)} != 3)" for f in q.fins]
                 target = q.fins[q.index]
-                elig = _all([f"{_var('_w', q.provider)} == 1", _expr(pt.gc.formula), _expr(pt.prc.formula), rem[q.index],
+                elig = _all([f"{_var('_w', q.provider)} == 1", _expr(pt.global_constraint.formula), _expr(pt.precondition.formula),
+                             rem[q.index],
                              *(f"!{r}" for r in rem[q.index + 1:]), f"{_var('_r', target)} < {target.theta}"])
                 u = _var("_u", q.provider)
                 out += [f"{B} := ({elig} && {u} > {U}) ? {j} : {B}", f"{U} := ({B} == {j}) ? {u} : {U}"]
@@ -509,137 +454,314 @@ class _Emitter:
     def emit(self, n: Node, parent: ET.Element, on_s: str = "", on_f: str = "") -> None:
         """Append the element of ``n``: SUCCESS iff ``n`` succeeds; runs ``on_s``/``on_f`` after."""
         lab = label(n).text
-        V = status_var(n)
-        if self.pure(n):
-            if isinstance(n, Condition):
-                e = self.el(parent, "ScriptCondition", lab, on_s, on_f, code=_bare(_expr(n.formula)))
-            else:  # σ/π over conditions only: their conjunction (no child has effects)
-                e = self.el(parent, "ReactiveSequence", lab, on_s, on_f)
-                for c in n.children:
-                    self.emit(c, e)
-            self.rep[id(n)] = e
-            return
-        if isinstance(n, Action):
-            T, tmax, poc = _var("_t", n), n.t_max, _bare(_expr(n.post_formula))
-            code = (f"{T} := ({V} == 0 || {V} == 2) ? {TICK} : {T}; "
-                    f"{V} := ({poc}) ? (({TICK} - {T} <= {tmax}) ? 2 : 3) : (({TICK} - {T} < {tmax}) ? 1 : 3); "
-                    f"{V} == 2")
-            self.rep[id(n)] = self.el(parent, "ScriptCondition", lab, on_s, on_f, code=code)
-            return
-        sticky = getattr(n, "sticky", False)
-        fail_if = f"{V} == 3" if sticky else ""
-        if isinstance(n, Sequence):
-            e = self.el(parent, "ReactiveSequence", lab, _join(f"{V} := 2", on_s), on_f, _failureIf=fail_if)
-            kids = n.children
-            for i, c in enumerate(kids):
-                self.emit(c, e, "", _join(f"{V} := {self.st(c)}", self.reset(kids[i + 1:])))
-        elif isinstance(n, Parallel):
-            e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
-            self.el(e, "Script", "π: all succeeded so far", code=f"{V} := 2")
+        if self.pure(n) and type(n) is not Condition:  # σ/π over conditions only: their conjunction
+            e = self.el(parent, "ReactiveSequence", lab, on_s, on_f)
             for c in n.children:
-                fs = self.el(e, "ForceSuccess", "tick every child")
-                s = self.st(c)
-                self.emit(c, fs, "", f"{V} := 3" if s == "3" else f"{V} := ({V} == 3 || {s} == 3) ? 3 : 1")
-            self.el(e, "ScriptCondition", "π succeeded", code=f"{V} == 2")
-        elif isinstance(n, Selector):
-            T = _var("_t", n)
-            e = self.el(parent, "Sequence", lab, on_s, on_f, _failureIf=fail_if)
-            self.el(e, "Script", "λ: start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
-            cur = self.el(e, "ReactiveFallback", "first child that does not fail", on_f=f"{V} := 3")
-            kids = n.children
-            for i, c in enumerate(kids):
-                later = self.reset(kids[i + 1:])
-                if not n.floating[i]:
-                    cur = self.el(cur, "ReactiveFallback", "no late start", _failureIf=f"{status_var(c)} == 0 && {TICK} != {T}")
-                if self.two_valued(c):
-                    self.emit(c, cur, _join(f"{V} := 2", later))
-                else:
-                    w = self.el(cur, "Sequence", f"child {i}")
-                    self.emit(c, self.el(w, "ForceSuccess", "tick"))
-                    Vc = status_var(c)
-                    self.el(w, "ScriptCondition", "did not fail", code=f"{Vc} != 3", on_s=_join(f"{V} := {Vc}", later))
-            self.el(e, "ScriptCondition", "λ succeeded", code=f"{V} == 2")
-        elif isinstance(n, MissionDecorator):
-            c = n.children[0]
-            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", on_s), on_f)
-            fb = self.el(e, "Fallback", "time left")
-            self.el(fb, "ScriptCondition", "before the time limit", code=f"{TICK} < {n.time_limit}")
-            self.el(self.el(fb, "ForceFailure", "time is up"), "Script", "reset, FAILURE", code=_join(self.reset([c]), f"{V} := 3"))
-            self.emit(c, e, "", f"{V} := {self.st(c)}")
-        elif isinstance(n, TaskDecorator):
-            c, W = n.children[0], _var("_w", n)
-            # recover: the tick of a success (_u) and of the first failure (_f), as t + 1 (0: none)
-            rec = isinstance(n, RecoverTask)
-            F = _var("_f", n)
-            e = self.el(parent, "Sequence", lab, _join(f"{V} := 2", f"{W} := 1", f"{_var('_u', n)} := {TICK} + 1" if rec else "",
-                                                       on_s), on_f,
-                        _failureIf=f"{V} == 3" if n.sound else "")
-            if id(n) in self.late_tasks:
-                T = _var("_t", n)
-                self.el(e, "Script", "task start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
-            if n.sound and n.obligations:
-                obs = " && ".join(_expr(f) for f in self.obligations(n))
-                fb = self.el(e, "Fallback", "G constraints kept")
-                self.el(fb, "ScriptCondition", "not done, or they hold", code=f"{W} == 0 || ({obs})")
-                self.el(self.el(fb, "ForceFailure", "broken"), "Script", "reset, FAILURE",
-                        code=_join(self.reset([c]), f"{F} := {TICK} + 1" if rec else "", f"{V} := 3"))
-            sc = self.st(c)
-            self.emit(c, e, "", _join(f"{F} := ({sc} == 3) ? {TICK} + 1 : {F}" if rec else "", f"{V} := {sc}"))
-        elif isinstance(n, MonitorDecorator):
-            c, M, X = n.children[0], _var("_m", n), _var("_x", n)
-            dfa = self.dfas[id(n)]
-            e = self.el(parent, "Sequence", lab, on_s, on_f)
-            self.emit(c, self.el(e, "ForceSuccess", "tick"), f"{V} := 2", f"{V} := {self.st(c)}")
-            steps = [f"{X} := {M}"] + [f"{M} := ({X} == {q}) ? {_decision(tree)} : {M}"
-                                       for q, tree in enumerate(dfa.step) if tree != q]
-            lost = "false" if dfa.false_state is None else f"{M} == {dfa.false_state}"
-            verdict = (f"{V} := ({V} == 2) ? (({M} >= {dfa.satisfied_from}) ? 2 : (({lost}) ? 3 : 1)) : "
-                       f"(({V} == 1 && {lost}) ? 3 : {V})")
-            self.el(e, "Script", f"Ψ's monitor: one step ({dfa.states} states)", code=_join(*steps, verdict))
-            self.el(e, "ScriptCondition", "δMonitor succeeded", code=f"{V} == 2")
-        elif isinstance(n, FinallyDecorator):
-            c, D, R = n.children[0], _var("_d", n), _var("_r", n)
-            broken = " || ".join(f"({_var('_w', t)} == 1 && !({' && '.join(_expr(f) for f in self.obligations(t))}))"
-                                 for t in n.tasks) if n.sound else ""
-            rec = self.recovery.get(id(n))
-            if rec is not None and rec.targets:
-                parent = self.waiting(n, rec, parent, on_s, on_f)
-                on_s = on_f = ""
-            e = self.el(parent, "Fallback", lab, on_s, on_f, _failureIf=f"{V} == 3")
-            self.el(e, "ScriptCondition", "succeeded before", code=f"{D} == 1" + (f" && !({broken})" if broken else ""),
-                    on_s=f"{V} := 2")
-            seq = self.el(e, "Sequence", "tick the child")
-            fb1 = self.el(seq, "Fallback", "child status")
-            if broken:
-                self.el(fb1, "ScriptCondition", "a G constraint broke", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
-            reopen = ""
-            if rec is not None and rec.targets:  # the decision rides on the child's FAILURE; none taken yet
-                seq.insert(0, ET.Element("Script", {"name": "↺ no re-opening yet", "code": f"{_var('_k', n)} := 0"}))
-                reopen = self.reopen(n, rec)
-            self.emit(c, self.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", _join(f"{V} := {self.st(c)}", reopen))
-            if reopen:
-                self.reopened(n, rec, seq)  # type: ignore[arg-type]
-            fb2 = self.el(seq, "Fallback", "on FAILURE")
-            self.el(fb2, "ScriptCondition", "did not fail", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
-            self.el(fb2, "Script", "reset the child; retry or FAILURE", code=_join(self.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
-                                              f"{R} := ({V} == 1) ? {R} + 1 : {R}"))
-            self.el(seq, "ScriptCondition", "δF succeeded", code=f"{V} == 2")
-        elif isinstance(n, (PreconditionMemory, LateGuard)):
-            c = n.children[0]
-            mine = not self.two_valued(n)
-            if isinstance(n, PreconditionMemory):
-                L = _var("_l", n)
-                test, child_s = f"{L} == 1", f"{L} := 1"
-            else:
-                task = n.task
-                test = "true" if task is None else f"{_var('_w', task)} == 1 || {_var('_t', task)} == {TICK}"
-                child_s = ""
-            e = self.el(parent, "Fallback", lab, _join(f"{V} := 2" if mine else "", on_s), on_f)
-            self.el(e, "ScriptCondition", "held before" if isinstance(n, PreconditionMemory) else "not late", code=test)
-            self.emit(c, e, child_s, f"{V} := {self.st(c)}" if mine else "")
-        else:  # pragma: no cover - _check refused it
-            raise ExportError(f"node {n.id}: {n.kind}")
+                self.emit(c, e)
+        else:
+            e = MAPPINGS.of(n).emit(self, n, parent, lab, status_var(n), on_s, on_f)
         self.rep[id(n)] = e
+
+
+# ---------------------------------------------------------------- the mapping of each node class
+#
+# Each function writes the element of one ltlfbt node kind: (emitter, node, parent element,
+# its label, its status variable, the parent's bookkeeping on SUCCESS and on FAILURE) →
+# the element that stands for the node. MAPPINGS below pairs each node class with its
+# function, the state it had when the function was written, its memory and its checks.
+
+Emit = Callable[["_Emitter", Any, ET.Element, str, str, str, str], ET.Element]
+
+
+def _emit_action(em: _Emitter, n: Action, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str) -> ET.Element:
+    T, tmax, poc = _var("_t", n), n.t_max, _bare(_expr(n.post_formula))
+    code = (f"{T} := ({V} == 0 || {V} == 2) ? {TICK} : {T}; "
+            f"{V} := ({poc}) ? (({TICK} - {T} <= {tmax}) ? 2 : 3) : (({TICK} - {T} < {tmax}) ? 1 : 3); "
+            f"{V} == 2")
+    return em.el(parent, "ScriptCondition", lab, on_s, on_f, code=code)
+
+
+def _emit_condition(em: _Emitter, n: Condition, parent: ET.Element, lab: str, V: str, on_s: str,
+                    on_f: str) -> ET.Element:
+    return em.el(parent, "ScriptCondition", lab, on_s, on_f, code=_bare(_expr(n.formula)))
+
+
+def _sequence(sticky: bool) -> Emit:
+    def emit(em: _Emitter, n: Sequence, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str) -> ET.Element:
+        e = em.el(parent, "ReactiveSequence", lab, _join(f"{V} := 2", on_s), on_f, _failureIf=f"{V} == 3" if sticky else "")
+        kids = n.children
+        for i, c in enumerate(kids):
+            em.emit(c, e, "", _join(f"{V} := {em.st(c)}", em.reset(kids[i + 1:])))
+        return e
+    return emit
+
+
+def _parallel(sticky: bool) -> Emit:
+    def emit(em: _Emitter, n: Parallel, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str) -> ET.Element:
+        e = em.el(parent, "Sequence", lab, on_s, on_f, _failureIf=f"{V} == 3" if sticky else "")
+        em.el(e, "Script", "π: all succeeded so far", code=f"{V} := 2")
+        for c in n.children:
+            fs = em.el(e, "ForceSuccess", "tick every child")
+            s = em.st(c)
+            em.emit(c, fs, "", f"{V} := 3" if s == "3" else f"{V} := ({V} == 3 || {s} == 3) ? 3 : 1")
+        em.el(e, "ScriptCondition", "π succeeded", code=f"{V} == 2")
+        return e
+    return emit
+
+
+def _selector(sticky: bool) -> Emit:
+    def emit(em: _Emitter, n: Selector, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str) -> ET.Element:
+        T = _var("_t", n)
+        e = em.el(parent, "Sequence", lab, on_s, on_f, _failureIf=f"{V} == 3" if sticky else "")
+        em.el(e, "Script", "λ: start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+        cur = em.el(e, "ReactiveFallback", "first child that does not fail", on_f=f"{V} := 3")
+        kids = n.children
+        for i, c in enumerate(kids):
+            later = em.reset(kids[i + 1:])
+            if not n.floating[i]:
+                cur = em.el(cur, "ReactiveFallback", "no late start", _failureIf=f"{status_var(c)} == 0 && {TICK} != {T}")
+            if em.two_valued(c):
+                em.emit(c, cur, _join(f"{V} := 2", later))
+            else:
+                w = em.el(cur, "Sequence", f"child {i}")
+                em.emit(c, em.el(w, "ForceSuccess", "tick"))
+                Vc = status_var(c)
+                em.el(w, "ScriptCondition", "did not fail", code=f"{Vc} != 3", on_s=_join(f"{V} := {Vc}", later))
+        em.el(e, "ScriptCondition", "λ succeeded", code=f"{V} == 2")
+        return e
+    return emit
+
+
+def _emit_mission(em: _Emitter, n: MissionDecorator, parent: ET.Element, lab: str, V: str, on_s: str,
+                  on_f: str) -> ET.Element:
+    c = n.children[0]
+    e = em.el(parent, "Sequence", lab, _join(f"{V} := 2", on_s), on_f)
+    fb = em.el(e, "Fallback", "time left")
+    em.el(fb, "ScriptCondition", "before the time limit", code=f"{TICK} < {n.time_limit}")
+    em.el(em.el(fb, "ForceFailure", "time is up"), "Script", "reset, FAILURE", code=_join(em.reset([c]), f"{V} := 3"))
+    em.emit(c, e, "", f"{V} := {em.st(c)}")
+    return e
+
+
+def _task(sound: bool, rec: bool) -> Emit:
+    """δPPATask: the paper's (neither), the sound one (sticky, G constraints kept), recover's
+    (sound, and the ticks of its last success ``_u`` and first failure ``_f``, as t + 1; 0: none)."""
+    def emit(em: _Emitter, n: TaskDecorator, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str) -> ET.Element:
+        c, W, F = n.children[0], _var("_w", n), _var("_f", n)
+        e = em.el(parent, "Sequence", lab, _join(f"{V} := 2", f"{W} := 1", f"{_var('_u', n)} := {TICK} + 1" if rec else "",
+                                                 on_s), on_f,
+                  _failureIf=f"{V} == 3" if sound else "")
+        if id(n) in em.late_tasks:
+            T = _var("_t", n)
+            em.el(e, "Script", "task start tick", code=f"{T} := ({V} == 0) ? {TICK} : {T}")
+        if sound and n.obligations:
+            obs = " && ".join(_expr(f) for f in em.obligations(n))
+            fb = em.el(e, "Fallback", "G constraints kept")
+            em.el(fb, "ScriptCondition", "not done, or they hold", code=f"{W} == 0 || ({obs})")
+            em.el(em.el(fb, "ForceFailure", "broken"), "Script", "reset, FAILURE",
+                  code=_join(em.reset([c]), f"{F} := {TICK} + 1" if rec else "", f"{V} := 3"))
+        sc = em.st(c)
+        em.emit(c, e, "", _join(f"{F} := ({sc} == 3) ? {TICK} + 1 : {F}" if rec else "", f"{V} := {sc}"))
+        return e
+    return emit
+
+
+def _emit_monitor(em: _Emitter, n: MonitorDecorator, parent: ET.Element, lab: str, V: str, on_s: str,
+                  on_f: str) -> ET.Element:
+    c, M, X = n.children[0], _var("_m", n), _var("_x", n)
+    dfa = em.dfas[id(n)]
+    e = em.el(parent, "Sequence", lab, on_s, on_f)
+    em.emit(c, em.el(e, "ForceSuccess", "tick"), f"{V} := 2", f"{V} := {em.st(c)}")
+    steps = [f"{X} := {M}"] + [f"{M} := ({X} == {q}) ? {_decision(tree)} : {M}"
+                               for q, tree in enumerate(dfa.step) if tree != q]
+    lost = "false" if dfa.false_state is None else f"{M} == {dfa.false_state}"
+    verdict = (f"{V} := ({V} == 2) ? (({M} >= {dfa.satisfied_from}) ? 2 : (({lost}) ? 3 : 1)) : "
+               f"(({V} == 1 && {lost}) ? 3 : {V})")
+    em.el(e, "Script", f"Ψ's monitor: one step ({dfa.states} states)", code=_join(*steps, verdict))
+    em.el(e, "ScriptCondition", "δMonitor succeeded", code=f"{V} == 2")
+    return e
+
+
+def _finally(sound: bool) -> Emit:
+    """δF: the paper's, or (``sound``) one that also fails a remembered success whose G
+    constraints broke; recover's δF adds the re-opening around and inside it."""
+    def emit(em: _Emitter, n: FinallyDecorator, parent: ET.Element, lab: str, V: str, on_s: str,
+             on_f: str) -> ET.Element:
+        c, D, R = n.children[0], _var("_d", n), _var("_r", n)
+        broken = " || ".join(f"({_var('_w', t)} == 1 && !({' && '.join(_expr(f) for f in em.obligations(t))}))"
+                             for t in n.tasks) if sound else ""  # type: ignore[attr-defined]
+        rec = em.recovery.get(id(n))
+        if rec is not None and rec.targets:
+            parent = em.waiting(n, rec, parent, on_s, on_f)  # type: ignore[arg-type]
+            on_s = on_f = ""
+        e = em.el(parent, "Fallback", lab, on_s, on_f, _failureIf=f"{V} == 3")
+        em.el(e, "ScriptCondition", "succeeded before", code=f"{D} == 1" + (f" && !({broken})" if broken else ""),
+              on_s=f"{V} := 2")
+        seq = em.el(e, "Sequence", "tick the child")
+        fb1 = em.el(seq, "Fallback", "child status")
+        if broken:
+            em.el(fb1, "ScriptCondition", "a G constraint broke", code=f"{D} == 1", on_s=f"{D} := 0; {V} := 3")
+        reopen = ""
+        if rec is not None and rec.targets:  # the decision rides on the child's FAILURE; none taken yet
+            seq.insert(0, ET.Element("Script", {"name": "↺ no re-opening yet", "code": f"{_var('_k', n)} := 0"}))
+            reopen = em.reopen(n, rec)  # type: ignore[arg-type]
+        em.emit(c, em.el(fb1, "ForceSuccess", "tick"), f"{V} := 2", _join(f"{V} := {em.st(c)}", reopen))
+        if reopen:
+            em.reopened(n, rec, seq)  # type: ignore[arg-type]
+        fb2 = em.el(seq, "Fallback", "on FAILURE")
+        em.el(fb2, "ScriptCondition", "did not fail", code=f"{V} != 3", on_s=f"{D} := ({V} == 2) ? 1 : 0")
+        em.el(fb2, "Script", "reset the child; retry or FAILURE", code=_join(em.reset([c]), f"{V} := ({R} < {n.theta}) ? 1 : 3",
+                                                                           f"{R} := ({V} == 1) ? {R} + 1 : {R}"))
+        em.el(seq, "ScriptCondition", "δF succeeded", code=f"{V} == 2")
+        return e
+    return emit
+
+
+def _emit_precondition(em: _Emitter, n: PreconditionMemory, parent: ET.Element, lab: str, V: str, on_s: str,
+                       on_f: str) -> ET.Element:
+    L = _var("_l", n)
+    return _latch(em, n, parent, lab, V, on_s, on_f, f"{L} == 1", "held before", f"{L} := 1")
+
+
+def _emit_late_guard(em: _Emitter, n: LateGuard, parent: ET.Element, lab: str, V: str, on_s: str,
+                     on_f: str) -> ET.Element:
+    task = n.task
+    test = "true" if task is None else f"{_var('_w', task)} == 1 || {_var('_t', task)} == {TICK}"
+    return _latch(em, n, parent, lab, V, on_s, on_f, test, "not late", "")
+
+
+def _latch(em: _Emitter, n: Node, parent: ET.Element, lab: str, V: str, on_s: str, on_f: str, test: str, what: str,
+           child_s: str) -> ET.Element:
+    """A decorator that succeeds without its child when ``test`` holds, else passes the child's status."""
+    c = n.children[0]
+    mine = not em.two_valued(n)
+    e = em.el(parent, "Fallback", lab, _join(f"{V} := 2" if mine else "", on_s), on_f)
+    em.el(e, "ScriptCondition", what, code=test)
+    em.emit(c, e, child_s, f"{V} := {em.st(c)}" if mine else "")
+    return e
+
+
+# ------------------------------------------------------------ what each kind keeps, and what it needs
+
+
+def _no_memory(em: _Emitter, n: Node) -> list[str]:
+    return []
+
+
+def _task_memory(em: _Emitter, n: Node) -> list[str]:
+    return [_var("_w", n)]
+
+
+def _recover_task_memory(em: _Emitter, n: Node) -> list[str]:
+    return [_var("_w", n), _var("_f", n), _var("_u", n)]
+
+
+def _finally_memory(em: _Emitter, n: Node) -> list[str]:
+    out = [_var("_d", n), _var("_r", n)]
+    rec = em.recovery.get(id(n))
+    if rec is not None:
+        out += [_pair("_q", n, t) for t in rec.targets]
+    return out
+
+
+def _no_check(em: _Emitter, n: Node) -> None:
+    pass
+
+
+def _check_condition(em: _Emitter, n: Condition) -> None:
+    if n.formula is None:
+        raise ExportError(f"condition {n.id} ({n.name}) carries no formula to write as a script")
+    em.props |= atoms(n.formula)
+
+
+def _check_action(em: _Emitter, n: Action) -> None:
+    if n.post_formula is None:
+        raise ExportError(f"action {n.id} ({n.name}) carries no postcondition formula")
+    em.props |= atoms(n.post_formula)
+    if n.name in _BUILTIN_IDS or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n.name):
+        raise ExportError(f"action name {n.name!r} is not usable as a BT.CPP node ID (built-in or not an XML name)")
+
+
+def _check_selector(em: _Emitter, n: Selector) -> None:
+    for c, fl in zip(n.children, n.floating):
+        if not fl:
+            if em.pure(c) or em.two_valued(c):
+                raise ExportError(f"selector {n.id}: non-floating child {c.id} keeps no status to test")
+            em.nonfloating.add(id(c))
+
+
+def _check_task(em: _Emitter, n: TaskDecorator) -> None:
+    if n.obligations:
+        em.obligations(n)  # refuses when they cannot be told from the task
+
+
+def _check_late_guard(em: _Emitter, n: LateGuard) -> None:
+    if n.task is not None:
+        em.late_tasks.add(id(n.task))
+
+
+def _check_finally(em: _Emitter, n: SoundFinally) -> None:
+    inside = {id(m) for m in n.walk()}
+    for t in n.tasks:
+        if id(t) not in inside:
+            raise ExportError(f"δF {n.id} guards a task outside its subtree")
+
+
+def _check_recover_finally(em: _Emitter, n: RecoverFinally) -> None:
+    _check_finally(em, n)
+    em.recovery[id(n)] = _Recovery(n)
+
+
+def _check_monitor(em: _Emitter, n: MonitorDecorator) -> None:
+    em.dfas[id(n)] = em.monitor_dfa(n)
+
+
+@dataclass(frozen=True, slots=True)
+class NodeMapping:
+    """How one node class is written: ``state``, the state (slots) the class had when the
+    mapping was written — a class that grows new state (a new flag or memory) may tick
+    differently, so it is refused until mapped; ``emit`` its element; ``memory`` the
+    variables beyond its status that a reset sets to 0; ``check`` what it needs (run on
+    every node before writing, in tree order)."""
+
+    state: frozenset[str]
+    emit: Emit
+    memory: Callable[[_Emitter, Any], list[str]] = _no_memory
+    check: Callable[[_Emitter, Any], None] = _no_check
+
+
+_BASE = frozenset({"children", "ctx", "id", "name", "status"})
+_TASK = _BASE | {"obligations", "start", "task", "witnessed", "ppa"}
+_FINALLY = _BASE | {"done", "resets", "theta"}
+
+MAPPINGS: KindTable[NodeMapping] = KindTable("BehaviorTree.CPP mapping")
+"""Node class → how it is written."""
+
+MAPPINGS.add(NodeMapping(_BASE | {"_text", "fn", "formula", "role"}, _emit_condition, check=_check_condition), Condition)
+MAPPINGS.add(NodeMapping(_BASE | {"_post_text", "active", "goal", "planner", "poc", "post_formula", "start", "t_max",
+                              "task_name"}, _emit_action, check=_check_action), Action)
+MAPPINGS.add(NodeMapping(_BASE, _sequence(False)), Sequence)
+MAPPINGS.add(NodeMapping(_BASE, _sequence(True)), StickySequence)
+MAPPINGS.add(NodeMapping(_BASE | {"floating", "start"}, _selector(False), check=_check_selector), Selector)
+MAPPINGS.add(NodeMapping(_BASE | {"floating", "start"}, _selector(True), check=_check_selector), StickySelector)
+MAPPINGS.add(NodeMapping(_BASE, _parallel(False)), Parallel)
+MAPPINGS.add(NodeMapping(_BASE, _parallel(True)), StickyParallel)
+MAPPINGS.add(NodeMapping(_BASE | {"time_limit"}, _emit_mission), MissionDecorator)
+MAPPINGS.add(NodeMapping(_TASK, _task(False, False), _task_memory, _check_task), TaskDecorator)
+MAPPINGS.add(NodeMapping(_TASK, _task(True, False), _task_memory, _check_task), SoundTask)
+MAPPINGS.add(NodeMapping(_TASK | {"failed_at", "succeeded_at", "cause", "fins", "links"}, _task(True, True),
+                     _recover_task_memory, _check_task), RecoverTask)
+MAPPINGS.add(NodeMapping(_FINALLY, _finally(False), _finally_memory), FinallyDecorator)
+MAPPINGS.add(NodeMapping(_FINALLY | {"tasks"}, _finally(True), _finally_memory, _check_finally), SoundFinally)
+MAPPINGS.add(NodeMapping(_FINALLY | {"tasks", "subtasks", "waiting", "chains", "reopens", "reopened_for", "index", "log"},
+                     _finally(True), _finally_memory, _check_recover_finally), RecoverFinally)
+MAPPINGS.add(NodeMapping(_BASE | {"latched"}, _emit_precondition, lambda em, n: [_var("_l", n)]), PreconditionMemory)
+MAPPINGS.add(NodeMapping(_BASE | {"task"}, _emit_late_guard, check=_check_late_guard), LateGuard)
+MAPPINGS.add(NodeMapping(_BASE | {"formula", "unkept", "monitor", "verdict", "_step"}, _emit_monitor,
+                     lambda em, n: [_var("_m", n)], _check_monitor), MonitorDecorator)
+
+_KNOWN: dict[type, frozenset[str]] = {cls: m.state for cls, m in MAPPINGS.entries.items()}
+"""Node class → the state its mapping was written for (what :meth:`_Emitter._check` compares)."""
 
 
 def _decision(tree: object) -> str:

@@ -9,31 +9,63 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from dataclasses import dataclass
 from html import escape
 from typing import Literal
 
 from ..errors import CompileError
-from ..nodes import Node
+from ..guard import MonitorDecorator
+from ..kinds import KindTable
+from ..nodes import (
+    Action,
+    Condition,
+    FinallyDecorator,
+    LateGuard,
+    MissionDecorator,
+    Node,
+    Parallel,
+    PreconditionMemory,
+    Selector,
+    Sequence,
+    SoundFinally,
+    SoundTask,
+    StickyParallel,
+    StickySelector,
+    StickySequence,
+    TaskDecorator,
+)
+from ..recover import RecoverFinally, RecoverTask
 from ..tree import BehaviorTree
 from ._labels import STATUS_COLORS, label, note, recovery_links
 
-__all__ = ["node_name", "render", "run_dot", "to_dot"]
+__all__ = ["LOOKS", "Look", "node_name", "render", "run_dot", "to_dot"]
 
 FONT = "DejaVu Sans"
 
-_SHAPES = {
-    "sequence": "box",
-    "parallel": "box",
-    "selector": "box",
-    "mission": "diamond",
-    "finally": "diamond",
-    "task": "diamond",
-    "precondition": "diamond",
-    "late_guard": "diamond",
-    "monitor": "diamond",
-    "action": "box",
-    "condition": "ellipse",
-}
+@dataclass(frozen=True, slots=True)
+class Look:
+    """How a node kind is drawn: its shape, extra attributes, how its label is laid out
+    (``composite``: big symbol over the name; ``condition``: role over formula; ``plain``:
+    bold head over body) and whether its subtree is a labelled cluster (a task)."""
+
+    shape: str
+    attrs: tuple[str, ...] = ()
+    layout: str = "plain"
+    cluster: bool = False
+
+
+LOOKS: KindTable[Look] = KindTable("DOT look")
+"""Node class → how it is drawn."""
+
+LOOKS.add(Look("box", ('style="filled,rounded"',), "composite"), Sequence, StickySequence, Parallel, StickyParallel,
+          Selector, StickySelector)
+LOOKS.add(Look("diamond", ("margin=0.02",)), MissionDecorator, FinallyDecorator, SoundFinally, RecoverFinally,
+          PreconditionMemory, LateGuard)
+LOOKS.add(Look("diamond", ("margin=0.02",), cluster=True), TaskDecorator, SoundTask, RecoverTask)
+# runtime verification: drawn apart from the paper's nodes
+LOOKS.add(Look("diamond", ('style="filled,bold"', 'color="#6a3d9a"', "penwidth=2.2", "margin=0.02")), MonitorDecorator)
+LOOKS.add(Look("box", ("penwidth=1.6",)), Action)
+LOOKS.add(Look("ellipse", (), "condition"), Condition)
 
 
 def node_name(node: Node) -> str:
@@ -53,9 +85,10 @@ def _html_label(node: Node, extra: str = "") -> str:
     """An HTML-like label: big symbol over name for composites, role over formula for
     conditions; ``extra`` (a recovery note) in small blue type below."""
     lab = label(node)
-    if node.kind in ("sequence", "parallel", "selector"):
+    layout = LOOKS.of(node).layout
+    if layout == "composite":
         rows = [f'<FONT POINT-SIZE="20">{escape(lab.symbol)}</FONT>', f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>']
-    elif node.kind == "condition" and lab.body:
+    elif layout == "condition" and lab.body:
         rows = [f'<FONT POINT-SIZE="9">{escape(lab.head)}</FONT>', escape(lab.body)]
     else:
         rows = [f"<B>{escape(lab.head)}</B>"] + ([f'<FONT POINT-SIZE="9">{escape(lab.body)}</FONT>'] if lab.body else [])
@@ -69,29 +102,22 @@ def _node_line(node: Node, statuses: bool) -> str:
     lab = label(node)
     status = node.status.value
     fill = STATUS_COLORS.get(status, "#ffffff") if statuses else "#ffffff"
-    shape = _SHAPES.get(node.kind, "box")
+    look = LOOKS.of(node)
     extra = note(node) if statuses else ""
     attrs = [
         f"label={_html_label(node, extra)}",
-        f"shape={shape}",
+        f"shape={look.shape}",
         f'fillcolor="{fill}"',
         f"tooltip={_quote(f'{node.id}: {lab.line}' + (f' [{status}]' if statuses else '') + (f' {extra}' if extra else ''))}",
     ]
-    if node.kind in ("sequence", "parallel", "selector"):
-        attrs.append('style="filled,rounded"')
-    elif node.kind == "action":
-        attrs.append("penwidth=1.6")
-    elif node.kind == "monitor":  # runtime verification: drawn apart from the paper's nodes
-        attrs += ['style="filled,bold"', 'color="#6a3d9a"', "penwidth=2.2"]
-    if shape == "diamond":
-        attrs.append("margin=0.02")
+    attrs += look.attrs
     return f"{node_name(node)} [{', '.join(attrs)}];"
 
 
 def _emit(node: Node, statuses: bool, out: list[str], depth: int) -> None:
     """Node statements of ``node``'s subtree, a task's subtree inside its own cluster."""
     pad = "  " * depth
-    cluster = node.kind == "task"
+    cluster = LOOKS.of(node).cluster
     if cluster:
         out.append(f"{pad}subgraph cluster_{node_name(node)} {{")
         out.append(f'{pad}  label={_quote(node.name)}; tooltip={_quote("task " + node.name)};')

@@ -6,51 +6,94 @@ re-openings (``recovery``)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
-from ..nodes import Node
+from ..guard import MonitorDecorator
+from ..kinds import KindTable
+from ..nodes import (
+    Action,
+    Condition,
+    FinallyDecorator,
+    LateGuard,
+    MissionDecorator,
+    Node,
+    Parallel,
+    PreconditionMemory,
+    Selector,
+    Sequence,
+    SoundFinally,
+    SoundTask,
+    StickyParallel,
+    StickySelector,
+    StickySequence,
+    TaskDecorator,
+)
+from ..recover import RecoverFinally, RecoverTask
 from ..printer import to_prefix
 from ..tree import BehaviorTree
 from ._labels import label, note, recovery_links
 
-__all__ = ["FORMAT_VERSION", "to_json"]
+__all__ = ["FIELDS", "FORMAT_VERSION", "to_json"]
 
 FORMAT_VERSION = 1
 
 
-def _fields(node: Node) -> dict[str, Any]:
-    """The kind-specific fields of ``node``."""
-    kind = node.kind
-    if kind == "mission":
-        return {"time_limit": node.time_limit}  # type: ignore[attr-defined]
-    if kind == "finally":
-        out: dict[str, Any] = {"theta": node.theta}  # type: ignore[attr-defined]
-        if getattr(node, "recover", False):
-            out["recover"] = {"reopens": node.reopens, "reopened_for": node.reopened_for or None,  # type: ignore[attr-defined]
-                              "waiting_for": [f.id for f in node.waiting], "note": note(node) or None}  # type: ignore[attr-defined]
-        return out
-    if kind == "task":
-        links = recovery_links(node)
-        if links:
-            return {"task": node.name, "recovery": [
-                {"task": task.name, "id": task.id, "conditions": conds} for task, conds in links]}
-        return {"task": node.name}
-    if kind == "late_guard":
-        task = getattr(node, "task", None)
-        return {"task": task.name if task is not None else None}
-    if kind == "action":
-        return {"t_task_max": node.t_max, "postcondition": getattr(node, "post_text", ""), "task": getattr(node, "task_name", "")}  # type: ignore[attr-defined]
-    if kind == "condition":
-        return {"text": getattr(node, "text", node.name)}
-    if kind == "monitor":
-        v = getattr(node, "verdict", None)
-        return {
-            "formula": to_prefix(node.formula),  # type: ignore[attr-defined]
-            "unkept": [{"subformula": to_prefix(u.formula), "rule": u.rule, "why": u.why}
-                       for u in getattr(node, "unkept", ())],
-            "verdict": None if v is None else {"satisfied": v.satisfied, "final": v.final, "steps": v.steps},
-        }
-    return {}
+FIELDS: KindTable[Callable[[Node], dict[str, Any]]] = KindTable("JSON fields")
+"""Node class → the kind-specific fields of its JSON object."""
+
+FIELDS.add(lambda node: {}, Sequence, StickySequence, Parallel, StickyParallel, Selector, StickySelector,
+           PreconditionMemory)
+
+
+@FIELDS.register(MissionDecorator)
+def _mission(node: MissionDecorator) -> dict[str, Any]:
+    return {"time_limit": node.time_limit}
+
+
+@FIELDS.register(FinallyDecorator, SoundFinally)
+def _finally(node: FinallyDecorator) -> dict[str, Any]:
+    return {"theta": node.theta}
+
+
+@FIELDS.register(RecoverFinally)
+def _recover_finally(node: RecoverFinally) -> dict[str, Any]:
+    return {"theta": node.theta, "recover": {"reopens": node.reopens, "reopened_for": node.reopened_for or None,
+                                             "waiting_for": [f.id for f in node.waiting], "note": note(node) or None}}
+
+
+@FIELDS.register(TaskDecorator, SoundTask, RecoverTask)
+def _task(node: TaskDecorator) -> dict[str, Any]:
+    links = recovery_links(node)
+    if links:
+        return {"task": node.name, "recovery": [
+            {"task": task.name, "id": task.id, "conditions": conds} for task, conds in links]}
+    return {"task": node.name}
+
+
+@FIELDS.register(LateGuard)
+def _late_guard(node: LateGuard) -> dict[str, Any]:
+    return {"task": node.task.name if node.task is not None else None}
+
+
+@FIELDS.register(Action)
+def _action(node: Action) -> dict[str, Any]:
+    return {"t_task_max": node.t_max, "postcondition": node.post_text, "task": node.task_name}
+
+
+@FIELDS.register(Condition)
+def _condition(node: Condition) -> dict[str, Any]:
+    return {"text": node.text}
+
+
+@FIELDS.register(MonitorDecorator)
+def _monitor(node: MonitorDecorator) -> dict[str, Any]:
+    v = node.verdict
+    return {
+        "formula": to_prefix(node.formula),
+        "unkept": [{"subformula": to_prefix(u.formula), "rule": u.rule, "why": u.why} for u in node.unkept],
+        "verdict": None if v is None else {"satisfied": v.satisfied, "final": v.final, "steps": v.steps},
+    }
 
 
 def _node(node: Node) -> dict[str, Any]:
@@ -62,7 +105,7 @@ def _node(node: Node) -> dict[str, Any]:
         "label": lab.text,
         "symbol": lab.symbol,
         "status": node.status.value,
-        **_fields(node),
+        **FIELDS.of(node)(node),
         "children": [_node(c) for c in node.children],
     }
 
