@@ -20,6 +20,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from .formula import And, Atom, Const, Finally, Formula, Globally, Next, Not, Or, Until
+from .formula import atoms as atoms_of
+from .predicates import compile_condition
 
 __all__ = ["Monitor", "MonitorDfa", "Verdict", "bounded_witness", "explicit_dfa"]
 
@@ -411,42 +413,51 @@ def explicit_dfa(formula: Formula, derived: Mapping[str, Formula] | None = None,
 def _explicit_dfa(formula: Formula, derived_items: tuple[tuple[str, Formula], ...], max_states: int,
                   max_inputs: int, max_explored: int, max_transitions: int) -> MonitorDfa:
     """:func:`explicit_dfa` with ``derived`` as sorted pairs (hashable, for the cache)."""
-    from .predicates import compile_condition
-    from .formula import atoms as atoms_of
+    en = _Enumeration(formula, dict(derived_items))
+    order, ids, raw = en.explore(max_inputs, max_explored, max_transitions)
+    return _minimise(en.auto, order, ids, raw, max_states)
 
-    derived = dict(derived_items)
-    auto = _Automaton(formula)  # a private one: the enumeration must not evict the shared memo
-    fns = {a: compile_condition(f) for a, f in derived.items()}
-    term_atoms: dict[int, frozenset[str]] = {}
 
-    def atoms_of_term(term: int) -> frozenset[str]:
-        got = term_atoms.get(term)
+class _Enumeration:
+    """Every state the monitor of a formula reaches, over every valuation of what each
+    state reads (:func:`explicit_dfa`'s first half)."""
+
+    def __init__(self, formula: Formula, derived: dict[str, Formula]) -> None:
+        self.derived = derived
+        self.auto = _Automaton(formula)  # a private one: the enumeration must not evict the shared memo
+        self.fns = {a: compile_condition(f) for a, f in derived.items()}
+        self.term_atoms: dict[int, frozenset[str]] = {}
+        self.ands: dict[tuple, frozenset] = {}
+        self.ors: dict[tuple, frozenset] = {}
+
+    def atoms_of_term(self, term: int) -> frozenset[str]:
+        got = self.term_atoms.get(term)
         if got is None:
-            node = auto.nodes[term]
+            node = self.auto.nodes[term]
             if node[0] == "p":
-                got = frozenset((auto.atoms[node[1]],))
+                got = frozenset((self.auto.atoms[node[1]],))
             else:
-                got = frozenset().union(*(atoms_of_term(t) for t in node[1:]))
-            term_atoms[term] = got
+                got = frozenset().union(*(self.atoms_of_term(t) for t in node[1:]))
+            self.term_atoms[term] = got
         return got
 
-    def inputs(state: frozenset) -> tuple[str, ...]:
+    def inputs(self, state: frozenset) -> tuple[str, ...]:
+        """The propositions ``state``'s transition reads (a derived atom: its formula's)."""
         names: set[str] = set()
+        derived = self.derived
         for clause in state:
             for o in clause:
-                for a in atoms_of_term(o >> 1):
+                for a in self.atoms_of_term(o >> 1):
                     names |= atoms_of(derived[a]) if a in derived else {a}
         return tuple(sorted(names))
 
-    ands: dict[tuple, frozenset] = {}
-    ors: dict[tuple, frozenset] = {}
-
-    def advance(clauses: list[list[int]], letter: int) -> frozenset:
+    def advance(self, clauses: list[list[int]], letter: int) -> frozenset:
         """_Automaton.advance, memoised on what the letter makes of each obligation (many
         valuations progress the obligations alike). The monitor folds a clause's
         obligations in its frozenset's order, so whether an intermediate product passes
         MAX_CLAUSES (its fallback to the DP semantics) could depend on that order: a clause
         whose progressed parts could multiply past it in *some* order is refused."""
+        auto, ands = self.auto, self.ands
         parts = []
         for clause in clauses:
             key = tuple(auto.prog(o >> 1, letter) for o in clause)
@@ -465,50 +476,65 @@ def _explicit_dfa(formula: Formula, derived_items: tuple[tuple[str, Formula], ..
                 ands[key] = got
             parts.append(got)
         key2 = tuple(parts)
-        out = ors.get(key2)
+        out = self.ors.get(key2)
         if out is None:
             out = _FALSE
             for c in parts:
                 out = _or(out, c)
                 if out == _TRUE:
                     break
-            ors[key2] = out
+            self.ors[key2] = out
         return out
 
-    ids: dict[frozenset, int] = {auto.start: 0}
-    order = [auto.start]
-    raw: list[tuple[tuple[str, ...], list[int]]] = []
-    k = spent = 0
-    while k < len(order):
-        state = order[k]
-        k += 1
-        names = inputs(state)
-        clauses = [sorted(c) for c in state]
-        if len(names) > max_inputs:
-            raise ValueError(f"a monitor state reads {len(names)} propositions (more than {max_inputs})")
-        spent += 1 << len(names)
-        if spent > max_transitions:
-            raise ValueError(f"enumerating the monitor's states takes more than {max_transitions} progression steps")
-        succ: list[int] = []
-        for bits in itertools.product((False, True), repeat=len(names)):
-            s = dict(zip(names, bits))
-            letter = 0
-            for i, a in enumerate(auto.atoms):
-                fn = fns.get(a)
-                if (fn(s) if fn is not None else s.get(a, False)):
-                    letter |= 1 << i
-            try:
-                nxt = advance(clauses, letter)
-            except _TooBig:
-                raise ValueError(f"a monitor state may grow past {MAX_CLAUSES} clauses") from None
-            j = ids.get(nxt)
-            if j is None:
-                if len(order) >= max_explored:
-                    raise ValueError(f"the monitor reaches more than {max_explored} states")
-                j = ids[nxt] = len(order)
-                order.append(nxt)
-            succ.append(j)
-        raw.append((names, succ))
+    def letter(self, s: dict[str, bool]) -> int:
+        """The monitor's letter (a bit per atom) for the valuation ``s`` of the inputs."""
+        fns = self.fns
+        letter = 0
+        for i, a in enumerate(self.auto.atoms):
+            fn = fns.get(a)
+            if (fn(s) if fn is not None else s.get(a, False)):
+                letter |= 1 << i
+        return letter
+
+    def explore(self, max_inputs: int, max_explored: int,
+                max_transitions: int) -> tuple[list[frozenset], dict[frozenset, int], list[tuple[tuple[str, ...], list[int]]]]:
+        """The reachable states in order of discovery, their numbers, and per state the
+        names it reads with its successor for each valuation of them."""
+        auto = self.auto
+        ids: dict[frozenset, int] = {auto.start: 0}
+        order = [auto.start]
+        raw: list[tuple[tuple[str, ...], list[int]]] = []
+        k = spent = 0
+        while k < len(order):
+            state = order[k]
+            k += 1
+            names = self.inputs(state)
+            clauses = [sorted(c) for c in state]
+            if len(names) > max_inputs:
+                raise ValueError(f"a monitor state reads {len(names)} propositions (more than {max_inputs})")
+            spent += 1 << len(names)
+            if spent > max_transitions:
+                raise ValueError(f"enumerating the monitor's states takes more than {max_transitions} progression steps")
+            succ: list[int] = []
+            for bits in itertools.product((False, True), repeat=len(names)):
+                try:
+                    nxt = self.advance(clauses, self.letter(dict(zip(names, bits))))
+                except _TooBig:
+                    raise ValueError(f"a monitor state may grow past {MAX_CLAUSES} clauses") from None
+                j = ids.get(nxt)
+                if j is None:
+                    if len(order) >= max_explored:
+                        raise ValueError(f"the monitor reaches more than {max_explored} states")
+                    j = ids[nxt] = len(order)
+                    order.append(nxt)
+                succ.append(j)
+            raw.append((names, succ))
+        return order, ids, raw
+
+
+def _minimise(auto: _Automaton, order: list[frozenset], ids: dict[frozenset, int],
+              raw: list[tuple[tuple[str, ...], list[int]]], max_states: int) -> MonitorDfa:
+    """:func:`explicit_dfa`'s second half: the enumerated states minimised and numbered."""
     # Minimise (Moore): states with the same verdict whose transitions lead to the same
     # classes are one. The verdict is (satisfied, final-true, final-false); a reduced
     # decision tree over the sorted names is canonical, so equal functions compare equal.

@@ -16,7 +16,7 @@ from bt_engine.export.jsondata import FIELDS
 from bt_engine.kinds import KindTable, UnmappedKind, node_classes
 from bt_engine.tree import BehaviorTree
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, ROOT
 
 EVERY_NODE_CLASS = [
     "Action", "Condition", "FinallyDecorator", "LateGuard", "MissionDecorator", "MonitorDecorator", "Parallel",
@@ -118,3 +118,52 @@ def test_the_builder_hands_recover_tasks_their_named_parts():
         from bt_engine.recover import RecoverTask
 
         RecoverTask("T", tree.tasks[0].children[0], tree.ctx)
+
+
+def _architecture_example() -> str:
+    """The worked example of docs/architecture.md § Adding a node kind (its Python block)."""
+    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    section = text.split("## Adding a node kind", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_worked_example_of_adding_a_node_kind_works():
+    """The docs' δNot, put over a PoC of a compiled tree: every exporter writes it and its
+    BT.CPP export and py_trees mirror tick as it does, node for node."""
+    pytest.importorskip("py_trees")
+    pytest.importorskip("behaviortreepy")
+    import random
+
+    from bench.pytrees_mirror import MIRRORS
+    from bench.tick import compare, mirror
+
+    from .btcpp_diff import replay
+
+    ns: dict = {"__name__": "architecture_example"}
+    exec(compile(_architecture_example(), "docs/architecture.md", "exec"), ns)  # noqa: S102 - the docs' own code
+    Not = ns["Not"]
+    try:
+        tree = bt.compile_mission(str(MISSIONS / "c2h.toml"), "paper")
+        for task in tree.tasks:
+            post = task.ppa.post_branch
+            post.children = tuple(Not("not PoC", c, tree.ctx) if c is task.ppa.postcondition else c for c in post.children)
+        tree = BehaviorTree(tree.root, tree.ctx, tree.mission, tree.construction)
+        assert sum(type(n) is Not for n in tree.nodes) == len(tree.tasks)
+        assert "◇ δNot" in export(tree, "ascii") and '"kind": "not"' in export(tree, "json")
+        assert "δNot" in export(tree, "dot")
+        rng = random.Random(3)
+        ex = to_btcpp(tree)
+        ticks = 0
+        for _ in range(40):
+            bias = {p: rng.choice((0.05, 0.5, 0.95)) for p in ex.propositions}
+            states = [{p: rng.random() < bias[p] for p in ex.propositions} for _ in range(40)]
+            tree.reset()
+            out = replay(tree, states, ex)
+            assert out.mismatch is None
+            ticks += out.ticks
+            root, env, reset = mirror(tree)
+            assert compare(tree, root, env, reset, states)[1:] == (0, 0)
+        assert ticks > 60  # not only first ticks
+    finally:
+        for table in (*_tables().values(), MIRRORS):
+            table.entries.pop(Not, None)

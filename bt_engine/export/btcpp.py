@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Mapping as _AbcMapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,7 +69,8 @@ from ..recover import RecoverFinally, RecoverTask, conjuncts
 from ..tree import BehaviorTree
 from ._labels import label
 
-__all__ = ["MAPPINGS", "BtcppExport", "ExportError", "NodeMapping", "STATUS_CODES", "TICK", "status_var", "to_btcpp"]
+__all__ = ["BASE_STATE", "MAPPINGS", "BtcppExport", "ExportError", "NodeMapping", "STATUS_CODES", "TICK", "status_var",
+           "to_btcpp"]
 
 TICK = "_t"
 """The blackboard entry that counts ticks (0 on the first)."""
@@ -730,23 +732,24 @@ class NodeMapping:
     check: Callable[[_Emitter, Any], None] = _no_check
 
 
-_BASE = frozenset({"children", "ctx", "id", "name", "status"})
-_TASK = _BASE | {"obligations", "start", "task", "witnessed", "ppa"}
-_FINALLY = _BASE | {"done", "resets", "theta"}
+BASE_STATE = frozenset({"children", "ctx", "id", "name", "status"})
+"""The state (slots) of every node: :class:`bt_engine.nodes.Node`'s."""
+_TASK = BASE_STATE | {"obligations", "start", "task", "witnessed", "ppa"}
+_FINALLY = BASE_STATE | {"done", "resets", "theta"}
 
 MAPPINGS: KindTable[NodeMapping] = KindTable("BehaviorTree.CPP mapping")
 """Node class → how it is written."""
 
-MAPPINGS.add(NodeMapping(_BASE | {"_text", "fn", "formula", "role"}, _emit_condition, check=_check_condition), Condition)
-MAPPINGS.add(NodeMapping(_BASE | {"_post_text", "active", "goal", "planner", "poc", "post_formula", "start", "t_max",
+MAPPINGS.add(NodeMapping(BASE_STATE | {"_text", "fn", "formula", "role"}, _emit_condition, check=_check_condition), Condition)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"_post_text", "active", "goal", "planner", "poc", "post_formula", "start", "t_max",
                               "task_name"}, _emit_action, check=_check_action), Action)
-MAPPINGS.add(NodeMapping(_BASE, _sequence(False)), Sequence)
-MAPPINGS.add(NodeMapping(_BASE, _sequence(True)), StickySequence)
-MAPPINGS.add(NodeMapping(_BASE | {"floating", "start"}, _selector(False), check=_check_selector), Selector)
-MAPPINGS.add(NodeMapping(_BASE | {"floating", "start"}, _selector(True), check=_check_selector), StickySelector)
-MAPPINGS.add(NodeMapping(_BASE, _parallel(False)), Parallel)
-MAPPINGS.add(NodeMapping(_BASE, _parallel(True)), StickyParallel)
-MAPPINGS.add(NodeMapping(_BASE | {"time_limit"}, _emit_mission), MissionDecorator)
+MAPPINGS.add(NodeMapping(BASE_STATE, _sequence(False)), Sequence)
+MAPPINGS.add(NodeMapping(BASE_STATE, _sequence(True)), StickySequence)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"floating", "start"}, _selector(False), check=_check_selector), Selector)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"floating", "start"}, _selector(True), check=_check_selector), StickySelector)
+MAPPINGS.add(NodeMapping(BASE_STATE, _parallel(False)), Parallel)
+MAPPINGS.add(NodeMapping(BASE_STATE, _parallel(True)), StickyParallel)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"time_limit"}, _emit_mission), MissionDecorator)
 MAPPINGS.add(NodeMapping(_TASK, _task(False, False), _task_memory, _check_task), TaskDecorator)
 MAPPINGS.add(NodeMapping(_TASK, _task(True, False), _task_memory, _check_task), SoundTask)
 MAPPINGS.add(NodeMapping(_TASK | {"failed_at", "succeeded_at", "cause", "fins", "links"}, _task(True, True),
@@ -755,13 +758,28 @@ MAPPINGS.add(NodeMapping(_FINALLY, _finally(False), _finally_memory), FinallyDec
 MAPPINGS.add(NodeMapping(_FINALLY | {"tasks"}, _finally(True), _finally_memory, _check_finally), SoundFinally)
 MAPPINGS.add(NodeMapping(_FINALLY | {"tasks", "subtasks", "waiting", "chains", "reopens", "reopened_for", "index", "log"},
                      _finally(True), _finally_memory, _check_recover_finally), RecoverFinally)
-MAPPINGS.add(NodeMapping(_BASE | {"latched"}, _emit_precondition, lambda em, n: [_var("_l", n)]), PreconditionMemory)
-MAPPINGS.add(NodeMapping(_BASE | {"task"}, _emit_late_guard, check=_check_late_guard), LateGuard)
-MAPPINGS.add(NodeMapping(_BASE | {"formula", "unkept", "monitor", "verdict", "_step"}, _emit_monitor,
+MAPPINGS.add(NodeMapping(BASE_STATE | {"latched"}, _emit_precondition, lambda em, n: [_var("_l", n)]), PreconditionMemory)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"task"}, _emit_late_guard, check=_check_late_guard), LateGuard)
+MAPPINGS.add(NodeMapping(BASE_STATE | {"formula", "unkept", "monitor", "verdict", "_step"}, _emit_monitor,
                      lambda em, n: [_var("_m", n)], _check_monitor), MonitorDecorator)
 
-_KNOWN: dict[type, frozenset[str]] = {cls: m.state for cls, m in MAPPINGS.entries.items()}
-"""Node class → the state its mapping was written for (what :meth:`_Emitter._check` compares)."""
+
+
+class _States(_AbcMapping):
+    """Node class → the state its mapping was written for: a live view of :data:`MAPPINGS`
+    (what :meth:`_Emitter._check` compares with each class's slots)."""
+
+    def __getitem__(self, cls: type) -> frozenset[str]:
+        return MAPPINGS.entries[cls].state
+
+    def __iter__(self) -> Iterator[type]:
+        return iter(MAPPINGS.entries)
+
+    def __len__(self) -> int:
+        return len(MAPPINGS.entries)
+
+
+_KNOWN: _AbcMapping[type, frozenset[str]] = _States()
 
 
 def _decision(tree: object) -> str:
