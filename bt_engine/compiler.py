@@ -18,6 +18,12 @@ Three constructions:
     The sound tree whose δF re-open an earlier finished task when a later task fails
     for want of that task's postcondition (bt_engine/recover.py, docs/soundness.md). It
     refuses what ``sound`` refuses, through the same hook, so it gets the δMonitor too.
+
+Each construction is a builder class (``_PaperBuilder``, ``_SoundBuilder``,
+``_RecoverBuilder``; :data:`_BUILDERS`) whose methods pick the node class of each part —
+the tree's shape is written once, in ``_PaperBuilder`` — and hand the named parts of each
+task's PPA subtree (a :class:`~bt_engine.nodes.PPA` record) to the nodes that read them.
+Conditions are compiled to predicates by :mod:`bt_engine.predicates` (re-exported here).
 """
 
 from __future__ import annotations

@@ -385,7 +385,8 @@ class SoundTask(TaskDecorator):
 
 class FinallyDecorator(Node):
     """δF, the paper's: SUCCESS once its child has succeeded; on child FAILURE resets the
-    child and returns RUNNING, at most ``theta`` times, then FAILURE for good."""
+    child and returns RUNNING, at most ``theta`` times, then FAILURE for good.
+    (``sound=True`` makes a :class:`SoundFinally`, which reads ``tasks``.)"""
 
     __slots__ = ("theta", "resets", "done")
     kind = "finally"
@@ -412,7 +413,11 @@ class FinallyDecorator(Node):
         if self.done:
             self.status = SUCCESS
             return SUCCESS
-        return self._settle(self.children[0].tick(s))
+        st = self.children[0].tick(s)
+        if st is RUNNING:  # the common case, without the call
+            self.status = RUNNING
+            return RUNNING
+        return self._settle(st)
 
     def _settle(self, st: Status) -> Status:
         """The end of a tick on the child's status ``st``: a SUCCESS remembered, a FAILURE
@@ -456,7 +461,11 @@ class SoundFinally(FinallyDecorator):
             return FAILURE
         if self.done:
             return self._recall(s)
-        return self._settle(self.children[0].tick(s))
+        st = self.children[0].tick(s)
+        if st is RUNNING:
+            self.status = RUNNING
+            return RUNNING
+        return self._settle(st)
 
     def _recall(self, s: State) -> Status:
         """A tick with a remembered success: SUCCESS while the G constraints are kept, else

@@ -209,6 +209,9 @@ class RecoverFinally(SoundFinally):
         if self.done:
             return self._recall(s)
         st = self.children[0].tick(s)
+        if st is RUNNING:
+            self.status = RUNNING
+            return RUNNING
         if st is FAILURE and self._recovered(s):
             self.status = RUNNING
             return RUNNING
