@@ -13,6 +13,7 @@ from bt_engine.export._labels import LABELS
 from bt_engine.export.btcpp import MAPPINGS, ExportError
 from bt_engine.export.dot import LOOKS
 from bt_engine.export.jsondata import FIELDS
+from bt_engine.export.text import PANEL
 from bt_engine.kinds import KindTable, UnmappedKind, node_classes
 from bt_engine.tree import BehaviorTree
 
@@ -30,7 +31,7 @@ def _tables() -> dict[str, KindTable]:
     from bench.pytrees_mirror import MIRRORS
 
     return {"btcpp": MAPPINGS, "json": FIELDS, "dot": LOOKS, "labels (ascii, dot, json, groot)": LABELS,
-            "py_trees mirror": MIRRORS}
+            "status panel": PANEL, "py_trees mirror": MIRRORS}
 
 
 def test_the_node_classes_are_the_listed_ones():

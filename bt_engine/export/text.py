@@ -5,13 +5,33 @@ psi_key``) and, with statuses, a δF line says what it is doing about a recovery
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
-from ..nodes import Node
+from ..guard import MonitorDecorator
+from ..kinds import KindTable
+from ..nodes import (
+    Action,
+    Condition,
+    FinallyDecorator,
+    LateGuard,
+    MissionDecorator,
+    Node,
+    Parallel,
+    PreconditionMemory,
+    Selector,
+    Sequence,
+    SoundFinally,
+    SoundTask,
+    StickyParallel,
+    StickySelector,
+    StickySequence,
+    TaskDecorator,
+)
+from ..recover import RecoverFinally, RecoverTask
 from ..tree import BehaviorTree
 from ._labels import label, note, plain, recovery_text
 
-__all__ = ["to_ascii", "to_status_panel"]
+__all__ = ["PANEL", "to_ascii", "to_status_panel"]
 
 _UNICODE_BRANCHES = ("├── ", "└── ", "│   ", "    ")
 _ASCII_BRANCHES = ("|-- ", "`-- ", "|   ", "    ")
@@ -53,7 +73,13 @@ def to_ascii(tree: BehaviorTree, statuses: bool = True, unicode: bool = True, co
     return "\n".join(lines) + "\n"
 
 
-_PANEL_KINDS = {"mission", "finally", "task", "selector", "action"}
+PANEL: KindTable[Callable[[Node], bool]] = KindTable("status panel rule")
+"""Node class → whether the status panel shows a node of it."""
+
+PANEL.add(lambda node: True, MissionDecorator, FinallyDecorator, SoundFinally, RecoverFinally, TaskDecorator, SoundTask,
+          RecoverTask, Selector, StickySelector, Action)
+PANEL.add(lambda node: node.name == "∧", Parallel, StickyParallel)  # of the parallels, only the mission's ∧
+PANEL.add(lambda node: False, Sequence, StickySequence, Condition, PreconditionMemory, LateGuard, MonitorDecorator)
 
 
 def to_status_panel(tree: BehaviorTree) -> str:
@@ -61,5 +87,4 @@ def to_status_panel(tree: BehaviorTree) -> str:
     beside a camera image (perception/video.py): no sequences or conditions, and of the
     parallels only the mission's ∧."""
     lines = to_ascii(tree, statuses=True, unicode=False).splitlines()
-    return "\n".join(line for node, line in zip(tree.nodes, lines)
-                     if node.kind in _PANEL_KINDS or (node.kind == "parallel" and node.name == "∧"))
+    return "\n".join(line for node, line in zip(tree.nodes, lines) if PANEL.of(node)(node))
