@@ -9,7 +9,8 @@ mission→BT compiler and the BT runtime. No Zenoh, no simulator, no clocks.
 
 from __future__ import annotations
 
-from .compiler import compile_condition, compile_mission
+from .compiler import compile_mission
+from .predicates import compile_condition
 from .errors import (
     BindingError,
     CompileError,
