@@ -119,7 +119,7 @@ def run_trial(
     trace: list[dict[str, bool]] = []
 
     def view() -> View:
-        return View(perception.detections, perception.valid_at)
+        return View(perception.detections, perception.valid_at, perception.props)
 
     source = None  # the tree or the chain: its tick count stamps the planners' messages
 

@@ -168,7 +168,8 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
               "step": ((int,), _OPT), "epoch": ((int,), _OPT)},
     # perception -> planners: the blocks seen in the last usable frame
     "detections": {"seq": ((int,), _REQ), "t": (_NUM, _REQ), "dets": ((dict,), _REQ),
-                   "valid_at": (_NUM + (type(None),), _OPT), "step": ((int,), _OPT), "epoch": ((int,), _OPT)},
+                   "valid_at": (_NUM + (type(None),), _OPT), "step": ((int,), _OPT), "epoch": ((int,), _OPT),
+                   "props": ((dict,), _OPT)},
     # ticker -> planner: the planner queryable's request and reply
     "goal": {
         "op": ((str,), _REQ), "goal_id": ((int,), _REQ), "action": ((str,), _REQ), "task": ((str,), _OPT),
@@ -324,6 +325,8 @@ def _check_dets(m: Mapping[str, Any]) -> None:
             v = d.get(f)
             if isinstance(v, bool) or not isinstance(v, _NUM) or not math.isfinite(v):
                 raise BadMessage(f"detections: {name}.{f} must be a number")
+    if "props" in m:
+        _bool_map("detections", "props", m["props"])
 
 
 def _check_goal(m: Mapping[str, Any]) -> None:

@@ -16,6 +16,11 @@ from .keys import Rejects, encode
 
 __all__ = ["FrameToProps", "main"]
 
+KEEP_ALIVE = 0.5
+"""Wall seconds without a frame after which the last propositions and detections go out again
+(the same values: a process that joined since — a ticker after a reset — has something to
+start from while the world waits for it, as the planner's NoErr beat does)."""
+
 
 class FrameToProps:
     """The service's work without Zenoh: a decoded ``camera`` message in, the fields of the
@@ -51,7 +56,7 @@ class FrameToProps:
         dets = {n: d.to_wire() for n, d in p.detections.items()}
         frame = {k: msg[k] for k in ("step", "epoch") if k in msg}
         return {"props": dict(seq=self.seq, t=now, props=dict(props), valid_at=p.valid_at, **frame),
-                "detections": dict(seq=self.seq, t=now, dets=dets, valid_at=p.valid_at, **frame)}
+                "detections": dict(seq=self.seq, t=now, dets=dets, valid_at=p.valid_at, props=dict(props), **frame)}
 
 
 def main(conf, ns: str) -> None:
@@ -68,12 +73,21 @@ def main(conf, ns: str) -> None:
         sync = svc.own(Participant(session, svc.keys, "sense", "perception"))
         svc.log.info("perception up")
 
+        last: dict[str, bytes] = {}
+        beat = [time.monotonic()]
+
         def turn() -> bool:
             if (msg := svc.health.latest(sub, "camera")) is None:
+                if last and time.monotonic() - beat[0] >= KEEP_ALIVE:  # a ticker that joined late hears us
+                    for kind, payload in last.items():
+                        pubs[kind].put(payload)
+                    beat[0] = time.monotonic()
                 return False
             for kind, fields in frames.take(msg, time.time(), svc.keys.camera("head")).items():
-                pubs[kind].put(encode(kind, **fields))
+                last[kind] = encode(kind, **fields)
+                pubs[kind].put(last[kind])
                 svc.health.sent(kind)
+            beat[0] = time.monotonic()
             if "step" in msg:  # lock-step: this frame is answered (services/lockstep.py)
                 sync.ack(msg["step"], msg.get("next", msg["step"] + 1))
             return True

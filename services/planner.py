@@ -78,7 +78,8 @@ class FetchArm:
             if step is not None and msg.get("step", -1) >= step:
                 keep.append(msg)
             else:
-                self.view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"))
+                self.view = View({n: Detection.from_wire(n, v) for n, v in msg["dets"].items()}, msg.get("valid_at"),
+                                 msg.get("props", {}))
         self.later = keep
 
     def joints(self, msg: dict) -> tuple[tuple[np.ndarray, float] | None, bool]:

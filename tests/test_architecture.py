@@ -10,11 +10,7 @@ import re
 from .conftest import ROOT
 from .test_import_cycles import PACKAGES, import_graph
 
-KNOWN_CROSSINGS: dict[tuple[str, str], str] = {
-    ("planners.fetch.planner", "perception.keydoor"):
-        "issue 22 item 4: the skill planner recomputes propositions from detections; owner: planners/ "
-        "(the lock-step clock work), not bt_engine's",
-}
+KNOWN_CROSSINGS: dict[tuple[str, str], str] = {}
 """Imports the drawing forbids that the code still makes, each with who owns the fix."""
 
 

@@ -179,7 +179,8 @@ def test_a_fresh_view_that_shows_the_postcondition_plans_nothing(monkeypatch):
 
     t = [0.0]
     stacked = {"key": det("key", -0.40, -0.1, top=0.09), "door": det("door", -0.40, -0.1)}
-    p, d, errors = _planner(monkeypatch, lambda: View(stacked, t[0]), lambda: t[0])
+    props = {"KeyStacked": True, "IsKeyDoor": True}  # what perception says of that frame
+    p, d, errors = _planner(monkeypatch, lambda: View(stacked, t[0], props), lambda: t[0])
     p.start(Goal("Action_KeyStacked", "psi_key", "KeyStacked"), {})
     p.poll({})
     t[0] = 2.0

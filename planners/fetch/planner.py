@@ -20,7 +20,6 @@ import numpy as np
 import sapien
 
 from bt_engine.planning import Feedback, Goal
-from perception.keydoor import propositions_from
 from sim.keydoor.layout import TABLE_Z
 
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
@@ -192,11 +191,13 @@ def retime(plan: Plan, factor: float) -> Plan:
 
 @dataclass(frozen=True, slots=True)
 class View:
-    """What perception last saw from a clear view: detections by name and the sim time of the
-    frame they come from (``at`` None: nothing usable seen yet)."""
+    """What perception last saw from a clear view: detections by name, the sim time of the
+    frame they come from (``at`` None: nothing usable seen yet) and perception's propositions
+    of that frame (the planner takes them as perception says, never recomputes them)."""
 
     dets: Mapping[str, Any]
     at: float | None
+    props: Mapping[str, bool] = field(default_factory=dict)
 
 
 LOOK_TIMEOUT = 15.0  # sim seconds at the look pose without a usable frame: report an error
@@ -308,7 +309,7 @@ class SkillPlanner:
             if now - self.look_from > LOOK_TIMEOUT:
                 self._fail(f"no clear view of the table for {LOOK_TIMEOUT:.0f} s")
             return Feedback.RUNNING
-        if propositions_from(dict(view.dets)).get(self.post, False):
+        if view.props.get(self.post, False):
             return Feedback.RUNNING  # done as far as the camera can tell: the tree ends the goal
         if self.attempts:
             self._say(f"attempt {self.attempts} ended without {self.post}: planning again from a fresh view")
