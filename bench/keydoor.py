@@ -37,20 +37,11 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.stats import wilson
+
 from . import REPO, machine_info
 
 DOC = REPO / "docs" / "keydoor-bench.md"
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score 95 % interval of k successes in n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
 
 
 def rate(k: int, n: int) -> str:

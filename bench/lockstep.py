@@ -47,7 +47,12 @@ def busy(n: int):
 
 
 def same_summary(a: dict, b: dict) -> bool:
-    strip = lambda d: {k: v for k, v in d.items() if k not in WALL_FIELDS}  # noqa: E731
+    """Equal but for wall times: the run's wall seconds and the goals' wire ids (made from the
+    ticker's start time, so that a restarted ticker's goals never collide)."""
+    def strip(d: dict) -> dict:
+        out = {k: v for k, v in d.items() if k not in WALL_FIELDS}
+        out["planners"] = {n: {k: v for k, v in p.items() if k != "goal_id"} for n, p in d.get("planners", {}).items()}
+        return out
     return strip(a) == strip(b)
 
 

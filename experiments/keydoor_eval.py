@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from experiments.keydoor_study import wilson
+from experiments.stats import wilson
 
 __all__ = ["CARRIED", "KINDS", "InView", "Tally", "border_spot", "carry_scene", "main", "markdown", "measure"]
 

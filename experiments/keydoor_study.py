@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import random
 import shutil
 import subprocess
@@ -75,6 +74,8 @@ from pathlib import Path
 
 from bt_engine.mission import mission_file
 from sim.keydoor.disturb import KINDS, NOTHING_HELD, STAGE_TICKS, STAGES, parse_disturbance
+
+from .stats import wilson
 
 ROOT = Path(__file__).resolve().parent.parent  # the checkout: the stack's processes start there
 KEYDOOR = mission_file("keydoor")
@@ -339,17 +340,6 @@ def pending(out: Path, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], dic
 
 
 # ---------------------------------------------------------------- statistics and the tables
-
-
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval for k successes out of n (95 % by default); (0, 1) when n = 0."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _rate(k: int, n: int) -> str:
@@ -972,6 +962,7 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
 
     events: list[str] = []
     effect = ""
+    every = max(1, round(cfg.period * 20))  # control steps per tick (the sim's 20 Hz)
     first_step = last_step = None
     final_truth: dict[str, bool] = {}
     last_tick = 0
@@ -1019,7 +1010,7 @@ def _watch(ss: StudyStack, cfg: Config, spec: TrialSpec, trialdir: Path, proc: s
                 final_truth = st["predicates"]
             if go is not None:
                 step = decode("sync", go.payload)["step"]
-                sync.ack(step, step + 1)
+                sync.ack(step, (step // every + 1) * every)  # statuses come at ticks: the next tick's step
             if ended:
                 break
             if time.monotonic() - t0 > cfg.trial_timeout:

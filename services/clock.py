@@ -92,14 +92,17 @@ class SimTime:
 
 
 class SimClock:
-    """:class:`SimTime` fed by ``<ns>/sim/clock`` (a ring of 1: only the newest matters)."""
+    """:class:`SimTime` fed by ``<ns>/sim/clock`` (only the newest message matters; each one
+    wakes :meth:`wait_until` at once: in lock-step the sim waits on the ticker's answer)."""
 
     def __init__(self, session, keys, rejects, stall: float = 5.0) -> None:
-        import zenoh
+        import threading
+
+        from .common import Inbox
 
         self.state = SimTime(stall=stall)
         self.rejects = rejects
-        self.sub = session.declare_subscriber(keys.sim_clock, zenoh.handlers.RingChannel(1))
+        self.sub = Inbox(session, keys.sim_clock, 1, threading.Event())
 
     def poll(self) -> None:
         """Take the newest clock message, if any (never blocks)."""
@@ -115,12 +118,13 @@ class SimClock:
 
     def wait_until(self, t: float, stop) -> bool:
         while not stop:
+            self.sub.event.clear()
             self.poll()
             if self.state.t is not None and self.state.t >= t - 1e-9:
                 return True
             if self.state.stalled():
                 return False
-            stop.wait(0.001)
+            self.sub.event.wait(0.01)
         return False
 
     def close(self) -> None:

@@ -61,6 +61,19 @@ def _disturb_when_due(session, keys: Keys, rejects: Rejects, stop, log, action: 
     sync = Participant(session, keys, "observe", "disturber")
     started: float | None = None
     step: int | None = None  # the step the sim waits on us for
+    seen: list[float] = []  # sim times of the last two statuses: the tick period, when to look again
+
+    def next_step(n: int) -> int:
+        """The next step worth a look: the disturbance's, else the next tick's, else the next."""
+        st = clock.state
+        if st.t is None:
+            return n + 1
+        if started is not None:
+            return max(n + 1, st.step_at(started + delay - 1e-9))
+        if len(seen) == 2 and seen[1] > seen[0]:
+            return max(n + 1, st.step_at(seen[1] + (seen[1] - seen[0]) - 1e-9))
+        return n + 1
+
     try:
         while not stop and time.monotonic() < end:
             if (g := go.try_recv()) is not None and (m := rejects.decode("sync", g.payload, "sim/sync")) is not None:
@@ -70,13 +83,15 @@ def _disturb_when_due(session, keys: Keys, rejects: Rejects, stop, log, action: 
                 if msg is not None and msg["status"] != "RUNNING":
                     log.info("the mission ended (%s) before %s ran: nothing done", msg["status"], action)
                     return 1
+                if msg is not None and msg.get("sim_t") is not None:
+                    seen[:] = [*seen[-1:], msg["sim_t"]]
                 if msg is not None and started is None and action in msg["running"]:
                     started = msg.get("sim_t") if msg.get("sim_t") is not None else clock.now() or 0.0
                     log.info("%s runs (sim %.2f s): %s in %.1f sim seconds", action, started, kind, delay)
             if started is not None and (clock.now() or 0.0) >= started + delay - 1e-9:
                 return _disturb(session, keys, rejects, log, kind, seed)
             if step is not None:
-                sync.ack(step, step + 1)
+                sync.ack(step, next_step(step))
                 step = None
             elif g is None:
                 go.event.wait(0.01)

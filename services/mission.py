@@ -181,13 +181,20 @@ class MissionIO:
         if not self.feed.wait_heard(wait_for, wait_timeout, stop, self.log):
             return None
 
+        later: list[TickReport] = []
+
         def report(r: TickReport) -> None:
             self.report(runner, r)
-            on_tick(r)
+            later.append(r)
+
+        def after_turn(now: float | None, due: float | None) -> None:
+            self._ack(now, due)  # the turn's status and trace are out: the world may go on
+            while later:
+                on_tick(later.pop(0))  # the video, while the sim steps
 
         self._first_clock(min(wait_timeout, 2.0), stop)  # a world without a sim clock (the grid) ticks on wall time
         loop = MissionLoop(runner, self.store, self.clock, period, limit, self.mission.formula,
-                           drain=self.feed.drain, report=report, wake=wake, after_turn=self._ack)
+                           drain=self.feed.drain, report=report, wake=wake, after_turn=after_turn)
         result = loop.run(stop)
         self._leave()
         if result is not None:

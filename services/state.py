@@ -105,7 +105,9 @@ class PropStore:
             return None, sorted(stale)  # pause: a source just went quiet
         state: dict[str, bool] = {}
         skip = False
-        for name, src in sorted(self.sources.items(), key=lambda kv: kv[0] in stale):
+        # Fresh sources first, each group by name: the state's (and the trace line's) order is the
+        # same whichever source happened to speak first.
+        for name, src in sorted(self.sources.items(), key=lambda kv: (kv[0] in stale, kv[0])):
             for prop, value in src.props.items():
                 if name in stale:
                     pol = self.polarity.get(prop)

@@ -75,7 +75,9 @@ def test_the_same_scene_gives_the_same_trace_idle_and_with_both_cores_busy(stack
     assert "moved the door" in stack.log("disturber-ticker-idle") and "moved the door" in stack.log("disturber-ticker-busy")
     assert trace_a == trace_b, next(f"line {i + 1}:\n{x}\n{y}" for i, (x, y) in
                                     enumerate(zip(lines, trace_b.decode().splitlines())) if x != y)
-    for d in (a, b):
+    for d in (a, b):  # but for wall times: the run's wall seconds, the goals' wire ids (the ticker's start time)
         d.pop("wall_time")
+        for p in d["planners"].values():
+            p.pop("goal_id")
     assert a == b
     assert a["sync_stalls"] == [] and a["sim_resumes"] == []
