@@ -164,20 +164,11 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             out.write(f"wrote {f}\n")
         return EXIT_OK
     modes = tuple(dict.fromkeys(ks.LEGACY_MODES.get(m.strip(), m.strip()) for m in args.modes.split(",") if m.strip()))
-    unknown = [m for m in modes if m not in ks.MODES]
-    if not modes or unknown:
-        raise bad(f"--modes: give some of {', '.join(ks.MODES)}" + (f" (not {', '.join(unknown)})" if unknown else ""))
-    if args.trials is not None and args.trials < 1:
-        raise bad(f"--trials must be at least 1, got {args.trials}")
-    if args.per_kind is not None and args.per_kind < 0:
-        raise bad(f"--per-kind must be ≥ 0, got {args.per_kind}")
-    if args.delay is not None and not 0 <= args.delay:
-        raise bad(f"--delay must be ≥ 0, got {args.delay}")
-    if not args.period > 0:
-        raise bad("--period must be positive")
-    if args.trial_timeout <= 0:
-        raise bad("--trial-timeout must be positive")
-    try:
+    per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
+    try:  # the study's numbers are checked by its Config, the kinds by parse_kinds
+        cfg = ks.Config(out=outdir, trials=100 if args.trials is None else args.trials, per_kind=per_kind,
+                        modes=modes, seed=args.seed, delay=args.delay, speed=args.speed, period=args.period,
+                        video=not args.no_video, trial_timeout=args.trial_timeout, docs=docs, free_run=args.free_run)
         kinds = ks.parse_kinds(args.kinds or "")
     except ValueError as exc:
         raise bad(str(exc)) from None
@@ -187,13 +178,9 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
     if args.undisturbed is not None and (args.undisturbed < 1 or args.trials is not None or args.quick):
         raise bad("--undisturbed N: N ≥ 1, and neither --trials nor --quick beside it")
     cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
-    per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
     if args.undisturbed is not None:
         cells, per_kind = {"normal": args.undisturbed}, 0
-    cfg = ks.Config(out=outdir, trials=args.trials or 100, per_kind=per_kind, modes=modes, seed=args.seed,
-                    delay=args.delay, speed=args.speed, period=args.period, video=not args.no_video, kinds=kinds,
-                    cells=cells, trial_timeout=args.trial_timeout, mission=mission.resolve(), docs=docs,
-                    free_run=args.free_run)
+    cfg = dataclasses.replace(cfg, per_kind=per_kind, kinds=kinds, cells=cells, mission=mission.resolve())
     try:
         specs = ks.plan(cfg)
         todo, _done = ks.pending(outdir, specs)

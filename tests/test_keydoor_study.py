@@ -456,6 +456,25 @@ def test_cli_refuses_bad_input(args, tmp_path):
     assert "keydoor: error:" in p.stderr and "Traceback" not in p.stderr
 
 
+@pytest.mark.parametrize("kw,message", [
+    ({"trials": 0}, "--trials must be at least 1, got 0"), ({"per_kind": -1}, "--per-kind must be ≥ 0, got -1"),
+    ({"delay": -3}, "--delay must be ≥ 0, got -3"), ({"period": 0.0}, "--period must be positive"),
+    ({"trial_timeout": 0.0}, "--trial-timeout must be positive"),
+    ({"modes": ("sound", "robot")}, "--modes: give some of baseline, sound, recover (not robot)"),
+    ({"modes": ()}, "--modes: give some of baseline, sound, recover")])
+def test_the_config_checks_the_studys_numbers(kw, message):
+    """Config refuses numbers a study cannot run with, in the command's words (``keydoor: error: …``)."""
+    with pytest.raises(ValueError) as err:
+        ks.Config(out=Path("x"), **kw)
+    assert str(err.value) == message
+
+
+def test_cli_reports_a_config_error_as_bad_input(tmp_path):
+    p = _cli("--out", str(tmp_path / "o"), "--trial-timeout", "0")
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "keydoor: error: --trial-timeout must be positive" in p.stderr and "Traceback" not in p.stderr
+
+
 def test_an_undisturbed_only_plan_has_only_normal_trials():
     """``--undisturbed N`` is the plan ``cells={"normal": N}``, no per-kind top-up: N undisturbed trials per mode."""
     specs = ks.plan(ks.Config(out=Path("/nonexistent"), cells={"normal": 7}, per_kind=0, modes=("sound",)))

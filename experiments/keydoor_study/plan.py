@@ -119,6 +119,23 @@ class Config:
     docs: Path | None = None  # copy the figure into this directory (docs/img) at the end
     free_run: bool = False  # the sim does not wait for the stack (services/lockstep.py): not reproducible
 
+    def __post_init__(self) -> None:
+        """ValueError (its message the command's error, the option named) on numbers a study cannot run with."""
+        unknown = [m for m in self.modes if m not in MODES]
+        if not self.modes or unknown:
+            raise ValueError(f"--modes: give some of {', '.join(MODES)}"
+                             + (f" (not {', '.join(unknown)})" if unknown else ""))
+        if self.trials < 1:
+            raise ValueError(f"--trials must be at least 1, got {self.trials}")
+        if self.per_kind < 0:
+            raise ValueError(f"--per-kind must be ≥ 0, got {self.per_kind}")
+        if self.delay is not None and not 0 <= self.delay:
+            raise ValueError(f"--delay must be ≥ 0, got {self.delay}")
+        if not self.period > 0:
+            raise ValueError("--period must be positive")
+        if self.trial_timeout <= 0:
+            raise ValueError("--trial-timeout must be positive")
+
 
 # ---------------------------------------------------------------- the trial plan
 
