@@ -62,7 +62,9 @@ Config, the trial plan), :mod:`.stack` (StudyStack), :mod:`.run` (a trial run an
 the study), :mod:`.explain` (failure reasons from the replayed traces), :mod:`.results`
 (results.csv), :mod:`.tally` (the statistics, Wilson intervals from experiments/stats.py),
 :mod:`.report` (the Markdown, table.md), :mod:`.figures` (the figure). Every name below is
-re-exported here: ``from experiments import keydoor_study as ks; ks.plan(...)``.
+re-exported here: ``from experiments import keydoor_study as ks; ks.plan(...)``. ``ks.plan`` and
+``ks.run`` are the functions, not the modules of those names: reach a module with
+``from experiments.keydoor_study.plan import …``.
 """
 
 from __future__ import annotations
