@@ -2,7 +2,7 @@
 
 The same key-door trials (scenes, disturbances and moments from the study's plan, seeds not
 tuned on) run three times on the distributed stack at ``--speed max``, through the study's
-own runner (experiments/keydoor_study.py: one stack, a reset per trial):
+own runner (experiments/keydoor_study/: one stack, a reset per trial):
 
 1. lock-step, the machine otherwise idle;
 2. lock-step again, with both cores kept busy by two CPU-bound processes;

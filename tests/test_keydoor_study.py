@@ -1,4 +1,4 @@
-"""The key-door study (experiments/keydoor_study.py, ``ltlfbt experiment keydoor``) and the
+"""The key-door study (the package experiments/keydoor_study/, ``ltlfbt experiment keydoor``) and the
 if-else baseline service (services/baseline.py).
 
 Fast tests: the trial plan (the paper's 40 : 20 : 20 : 20 split, the per-kind top-up, the same
