@@ -64,10 +64,11 @@ def _files(run: Path, name: str) -> tuple[bytes, dict]:
 
 
 def barrier_waits(run: Path) -> list[str]:
-    """The sim's closing lines about the lock ("lock-step: N steps waited, p50 …")."""
+    """The sim's closing lines about the lock ("lock-step: N waits on a stage of a step, … p50 …")."""
     out = []
     for log in sorted((run / "logs").glob("stack*/sim.log")):
-        out += re.findall(r"lock-step: \d+ steps waited.*|lock-step: no step waited|free-run$", log.read_text())
+        out += re.findall(r"lock-step: \d+ (?:steps waited|waits on a stage).*|lock-step: no (?:step waited|wait)|free-run$",
+                          log.read_text())
     return out
 
 

@@ -222,10 +222,10 @@ class SimLoop:
             return "free-run"
         w = sorted(self.sync.waits)
         if not w:
-            return "lock-step: no step waited"
+            return "lock-step: no wait"
         q = lambda p: 1000 * w[min(len(w) - 1, int(p * len(w)))]  # noqa: E731
-        return (f"lock-step: {len(w)} steps waited, p50 {q(0.5):.2f} ms, p99 {q(0.99):.2f} ms, "
-                f"{len(self.sync.stalls)} stalls")
+        return (f"lock-step: {len(w)} waits on a stage of a step, {sum(w):.1f} s in all, p50 {q(0.5):.2f} ms, "
+                f"p99 {q(0.99):.2f} ms, {len(self.sync.stalls)} stalls")
 
 
 def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: int = 10, lockstep: bool = True,
