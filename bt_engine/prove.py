@@ -1,0 +1,644 @@
+"""Proved, not sampled: does a mission's tree ever succeed on a trace that violates Ψ?
+
+:func:`prove` is an explicit-state, breadth-first search over every sequence of
+proposition states and action statuses on the *compiled tree itself*, in product with an
+automaton of Ψ built from our own semantics (:func:`bt_engine.monitor.explicit_dfa`, the
+incremental monitor's progression, minimised; the monitor's own progression when that
+automaton is too big). Breadth first, so a counterexample is a shortest one.
+
+**The tree's state.** Between two ticks a compiled tree is its nodes' memories: statuses,
+latches, δF memories and resets, witnesses, the δMonitor's progression state, the
+recover construction's waiting lists, and clocks (an action's start, the tick). Every
+slot of every node class is classified in :data:`STATIC_SLOTS` (set when the tree is
+built, never changed by a tick) or :data:`STATE_SLOTS` (saved and restored by value; a
+test lists every slot of every node class, so a new node kind must be classified here).
+A state's *key* — what decides the tree's future — is the saved vector with the clocks
+made relative: a selector's or task's start only ever compares equal to the current tick
+on the tick it is set, so it drops out; an action's start becomes its elapsed ticks
+(exact counters) or drops out (abstract); the recover construction's ``succeeded_at``
+becomes a rank.
+
+**One tick, every way.** The tick runs the real node code on a state object whose every
+read of a proposition is a choice (false first, then true), and every choice an action
+could make is a choice too: a bound planner may report FAILED at any tick (the action
+fails while its postcondition is false), and with abstract counters an action whose
+postcondition holds may fail (its T_TaskMax passed). A tick is deterministic given its
+choices, so the search enumerates the choice sequences of each tick by replaying it
+from the saved state (an odometer over the choices the tick actually made): only
+propositions the tree or the automaton reads at that state branch.
+
+**Counters.** The time limit needs no abstraction: it only ever turns a tick into a
+FAILURE, so the successful runs under a limit L are exactly the successful runs of at
+most L ticks without it. The search ignores it; a shortest counterexample longer than L
+means the mission is safe *with its own limit* (said in the output), and a search that
+closes proves the tree for every limit. T_TaskMax: ``exact`` keeps each action's elapsed
+ticks in the state (the mission's own limits); ``abstract`` lets every action's timer
+expire at any tick (its postcondition true and the action failing), an over-approximation
+of every limit, so a PROVED holds for every T_TaskMax; ``auto`` is exact when every limit
+is at most :data:`EXACT_T_MAX`. An action's status is otherwise the node's contract:
+SUCCESS only when its postcondition holds (what ``Action_X`` means in the trace), RUNNING
+only when it does not.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from .compiler import compile_mission
+from .guard import MonitorDecorator, MonitorMode
+from .mission import Mission, load_mission
+from .nodes import Action, Node, Selector, TaskDecorator
+from .planning import Feedback, PlannerRegistry
+from .semantics import holds
+from .status import Status
+from .tree import BehaviorTree
+
+__all__ = ["EXACT_T_MAX", "ProofResult", "STATE_SLOTS", "STATIC_SLOTS", "prove", "replay"]
+
+SUCCESS, FAILURE, RUNNING, IDLE = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.IDLE
+Counters = Literal["auto", "exact", "abstract"]
+
+EXACT_T_MAX = 8
+"""``counters="auto"`` keeps T_TaskMax exactly when every action's limit is at most this."""
+
+STATIC_SLOTS = frozenset({
+    "id", "name", "children", "ctx", "fn", "_text", "formula", "role", "floating", "theta", "time_limit",
+    "obligations", "task", "ppa", "poc", "t_max", "task_name", "_post_text", "post_formula", "planner", "tasks",
+    "unkept", "_step", "fins", "links", "subtasks", "index", "log",
+})
+"""Slots a tick never writes (structure, conditions, limits, links)."""
+
+STATE_SLOTS = frozenset({
+    "status", "start", "witnessed", "resets", "done", "latched", "active", "goal", "monitor", "verdict",
+    "failed_at", "succeeded_at", "cause", "waiting", "chains", "reopens", "reopened_for",
+})
+"""Slots a tick may write: saved and restored by value."""
+
+_KEY_DROP = {"goal", "active", "failed_at", "cause", "reopened_for", "reopens"}
+"""State slots that never decide a later tick (planner bookkeeping, a failure read on the
+tick it happens, display notes): restored, but not part of a state's key."""
+
+BIG = 1 << 60
+
+
+def _slots(cls: type) -> list[str]:
+    out: list[str] = []
+    for k in cls.__mro__:
+        for s in getattr(k, "__slots__", ()):
+            if s not in out and s not in ("__weakref__", "__dict__"):
+                out.append(s)
+    return out
+
+
+def unclassified_slots(cls: type) -> list[str]:
+    """Slots of ``cls`` neither in :data:`STATIC_SLOTS` nor in :data:`STATE_SLOTS` (a test
+    keeps this empty for every node class)."""
+    return [s for s in _slots(cls) if s not in STATIC_SLOTS and s not in STATE_SLOTS]
+
+
+# ---------------------------------------------------------------- choices
+
+
+class _Chooser:
+    """The choices of one tick: replayed from ``prefix``, then the first option of each new
+    one; :meth:`advance` moves to the next sequence (an odometer over the last choices)."""
+
+    __slots__ = ("prefix", "arity", "pos")
+
+    def __init__(self) -> None:
+        self.prefix: list[int] = []
+        self.arity: list[int] = []
+        self.pos = 0
+
+    def choose(self, n: int = 2) -> int:
+        p = self.pos
+        self.pos = p + 1
+        if p < len(self.prefix):
+            return self.prefix[p]
+        self.prefix.append(0)
+        self.arity.append(n)
+        return 0
+
+    def advance(self) -> bool:
+        del self.prefix[self.pos:], self.arity[self.pos:]
+        while self.prefix:
+            if self.prefix[-1] + 1 < self.arity[-1]:
+                self.prefix[-1] += 1
+                self.pos = 0
+                return True
+            self.prefix.pop()
+            self.arity.pop()
+        return False
+
+    def start(self) -> None:
+        self.prefix.clear()
+        self.arity.clear()
+        self.pos = 0
+
+
+class _LazyState(Mapping):
+    """A state whose propositions are chosen when first read (false first)."""
+
+    __slots__ = ("vals", "ch")
+
+    def __init__(self, ch: _Chooser) -> None:
+        self.vals: dict[str, bool] = {}
+        self.ch = ch
+
+    def get(self, k: str, default: Any = False) -> bool:  # type: ignore[override]
+        v = self.vals.get(k)
+        if v is None:
+            v = self.vals[k] = bool(self.ch.choose(2))
+        return v
+
+    def __getitem__(self, k: str) -> bool:
+        return self.get(k)
+
+    def __contains__(self, k: object) -> bool:
+        return True
+
+    def __iter__(self):  # the state's propositions are whatever is read
+        return iter(self.vals)
+
+    def __len__(self) -> int:
+        return len(self.vals)
+
+
+class _ChoicePlanner:
+    """A planner whose every poll may report FAILED (a choice)."""
+
+    __slots__ = ("hooks", "node")
+
+    def __init__(self, hooks: _Hooks) -> None:
+        self.hooks = hooks
+        self.node: Action | None = None
+
+    def start(self, goal: Any, state: Mapping[str, bool]) -> None:
+        pass
+
+    def poll(self, state: Mapping[str, bool]) -> Feedback:
+        return self.hooks.poll(self.node)  # type: ignore[arg-type]
+
+    def cancel(self) -> None:
+        pass
+
+
+class _Hooks:
+    """Where the actions' choices come from: the search's chooser, or a replay's script
+    (action id → what it does at a tick: ``fails`` or ``times out``)."""
+
+    def __init__(self, ch: _Chooser | None, abstract: bool, may_fail: bool = True) -> None:
+        self.ch = ch
+        self.abstract = abstract
+        self.may_fail = may_fail
+        self.events: list[tuple[str, str]] = []
+        self.script: set[tuple[str, str]] = set()
+        self.ticked: list[Action] = []
+
+    def poll(self, a: Action) -> Feedback:
+        if not self.may_fail:
+            return Feedback.RUNNING
+        if self.ch is None:
+            return Feedback.FAILED if (a.id, "fails") in self.script else Feedback.RUNNING
+        if self.ch.choose(2):
+            self.events.append((a.id, "fails"))
+            return Feedback.FAILED
+        return Feedback.RUNNING
+
+    def expired(self, a: Action) -> bool:
+        if self.ch is None:
+            return (a.id, "times out") in self.script
+        if self.ch.choose(2):
+            self.events.append((a.id, "times out"))
+            return True
+        return False
+
+
+def _instrument(tree: BehaviorTree, hooks: _Hooks) -> None:
+    """Bind every action to a choice planner; with abstract counters, wrap its postcondition
+    so that, when it holds, the action may have timed out (its limit set below the elapsed
+    ticks for this tick; :func:`_restore` puts it back)."""
+    reg = PlannerRegistry()
+
+    def make(_name: str) -> _ChoicePlanner:
+        return _ChoicePlanner(hooks)
+
+    reg.register("*", make)
+    tree.bind(reg)
+    for a in tree.actions:
+        a.planner.node = a  # type: ignore[union-attr]
+        if hooks.abstract:
+            a.t_max = BIG
+        orig = a.poc
+
+        def poc(s: Mapping[str, bool], a: Action = a, orig: Any = orig) -> bool:
+            v = orig(s)
+            hooks.ticked.append(a)  # an action's tick reads its postcondition once
+            if v and hooks.abstract and hooks.expired(a):
+                a.t_max = -1
+            return v
+
+        a.poc = poc
+    tree.root.time_limit = BIG  # type: ignore[attr-defined]  # the limit is compared with the shortest run instead
+
+
+# ---------------------------------------------------------------- the tree's state
+
+
+class _TreeState:
+    """Save, restore and key the memories of one compiled tree."""
+
+    def __init__(self, tree: BehaviorTree, abstract: bool) -> None:
+        self.tree = tree
+        self.abstract = abstract
+        self.nodes = list(tree.nodes)
+        self.plan: list[tuple[Node, tuple[str, ...]]] = []
+        for n in self.nodes:
+            bad = unclassified_slots(type(n))
+            if bad:
+                raise TypeError(f"prove: node class {type(n).__name__} has unclassified slots {bad} "
+                                "(classify them in bt_engine.prove.STATIC_SLOTS / STATE_SLOTS)")
+            self.plan.append((n, tuple(s for s in _slots(type(n)) if s in STATE_SLOTS)))
+        self.actions = [a for a in tree.actions]
+        self.recover_tasks = [n for n in self.nodes if hasattr(n, "succeeded_at")]
+
+    def save(self) -> tuple:
+        out = []
+        for n, slots in self.plan:
+            vals = []
+            for s in slots:
+                v = getattr(n, s)
+                if s == "monitor":
+                    v = _copy_monitor(v)
+                vals.append(v)
+            out.append(tuple(vals))
+        return tuple(out)
+
+    def restore(self, snap: tuple) -> None:
+        for (n, slots), vals in zip(self.plan, snap):
+            for s, v in zip(slots, vals):
+                if s == "monitor":
+                    v = _copy_monitor(v)
+                setattr(n, s, v)
+        if self.abstract:
+            for a in self.actions:
+                a.t_max = BIG
+        if self.tree.recovery is not None:
+            self.tree.recovery.clear()
+
+    def key(self, t_next: int) -> tuple:
+        """What decides the tree's future from tick ``t_next`` on."""
+        out: list[Any] = []
+        for n, slots in self.plan:
+            for s in slots:
+                if s in _KEY_DROP:
+                    continue
+                v = getattr(n, s)
+                if s == "start":
+                    if isinstance(n, Action):
+                        if self.abstract or n.status is IDLE or n.status is SUCCESS:
+                            continue
+                        v = min(t_next - v, n.t_max + 1)
+                    else:  # a selector's or task's start equals the tick only on the tick it is set
+                        continue
+                elif s == "succeeded_at":
+                    v = sum(1 for x in self.recover_tasks if x.succeeded_at < v) if v >= 0 else -1
+                elif s == "monitor":
+                    v = (v._state, v._trace is None)
+                elif s == "verdict":
+                    v = None if v is None else (v.satisfied, v.final)
+                out.append(v)
+        return tuple(out)
+
+
+def _copy_monitor(m: Any) -> Any:
+    c = object.__new__(type(m))
+    for s in type(m).__slots__:
+        v = getattr(m, s)
+        if isinstance(v, list):
+            v = list(v)
+        elif s == "_trace" and v is not None:
+            import copy
+
+            v = copy.deepcopy(v)
+        setattr(c, s, v)
+    return c
+
+
+# ---------------------------------------------------------------- Ψ's automaton
+
+
+class _Psi:
+    """Ψ's automaton over the trace the tree records (``Action_X`` read as X's
+    postcondition): the minimised explicit DFA of the monitor when it is small enough,
+    else the monitor's own progression (every atom read)."""
+
+    def __init__(self, m: Mission, tree: BehaviorTree) -> None:
+        from .monitor import _automaton, explicit_dfa
+
+        derived = {a.name: a.post_formula for a in tree.actions if a.post_formula is not None}
+        self.pocs = {a.name: a.poc for a in tree.actions}
+        self.dfa = None
+        try:
+            self.dfa = explicit_dfa(m.formula, derived, max_states=4096, max_inputs=16, max_explored=20_000,
+                                    max_transitions=400_000)
+        except ValueError as exc:
+            self.why = str(exc)
+        if self.dfa is not None:
+            self.kind = f"explicit DFA of Ψ ({self.dfa.states} states, minimised)"
+            self.start = 0
+        else:
+            self.auto = _automaton(m.formula)
+            self.kind = f"progression of Ψ (the monitor's; no explicit DFA: {self.why})"
+            self.start = self.auto.start
+
+    def step(self, q: Any, s: Mapping[str, bool]) -> Any:
+        if self.dfa is not None:
+            node = self.dfa.step[q]
+            while not isinstance(node, int):
+                name, hi, lo = node  # type: ignore[misc]
+                node = hi if s.get(name, False) else lo
+            return node
+        auto = self.auto
+        bits = 0
+        for i, a in enumerate(auto.atoms):
+            fn = self.pocs.get(a)
+            if (fn(s) if fn is not None else s.get(a, False)):
+                bits |= 1 << i
+        return auto.advance(q, bits)
+
+    def accepting(self, q: Any) -> bool:
+        if self.dfa is not None:
+            return q >= self.dfa.satisfied_from
+        return self.auto.at_end(q)
+
+    def true_forever(self, q: Any) -> bool:
+        if self.dfa is not None:
+            return q == self.dfa.true_state
+        return len(q) == 1 and not next(iter(q))
+
+    def false_forever(self, q: Any) -> bool:
+        if self.dfa is not None:
+            return q == self.dfa.false_state
+        return not q
+
+
+# ---------------------------------------------------------------- the search
+
+
+@dataclass
+class Step:
+    """One tick of a counterexample: the propositions chosen (the rest false), what the
+    actions did beside doing their job, and the root's status."""
+
+    state: dict[str, bool]
+    events: list[tuple[str, str]]
+    status: str = "RUNNING"
+
+
+@dataclass
+class ProofResult:
+    """What :func:`prove` found."""
+
+    verdict: str  # PROVED, VIOLATED, UNKNOWN
+    mission: Mission
+    construction: str
+    counters: str
+    states: int
+    transitions: int
+    depth: int
+    seconds: float
+    automaton: str
+    steps: list[Step] = field(default_factory=list)
+    trace: list[dict[str, bool]] = field(default_factory=list)
+    actions: list[dict[str, str]] = field(default_factory=list)
+    statuses: list[str] = field(default_factory=list)
+    action_names: dict[str, str] = field(default_factory=dict)
+    reason: str = ""
+    beyond_limit: bool = False
+    direction: str = "violation"
+
+    @property
+    def exit_code(self) -> int:
+        return {"PROVED": 0, "VIOLATED": 1}.get(self.verdict, 3)
+
+    def summary(self) -> str:
+        what = ("a successful run on a trace violating Ψ" if self.direction == "violation" else
+                "a failing run on a trace satisfying Ψ with every action doing its job")
+        head = (f"{self.verdict}: {self.mission.name} ({self.construction} construction, θ {self.mission.theta}); "
+                f"{self.states} states, {self.transitions} transitions, depth {self.depth}, {self.seconds:.3f} s")
+        lines = [head, f"  counters: {self.counters}", f"  automaton: {self.automaton}"]
+        if self.verdict == "PROVED":
+            lines.append(f"  no {what} exists" + (
+                f" within the time limit {self.mission.time_limit} (the shortest is longer)" if self.beyond_limit
+                else " (for every time limit)"))
+        elif self.verdict == "VIOLATED":
+            lines.append(f"  shortest counterexample: {len(self.trace)} steps, {what}")
+        else:
+            lines.append(f"  stopped: {self.reason}")
+        return "\n".join(lines)
+
+
+def _counters(m: Mission, tree: BehaviorTree, counters: Counters) -> bool:
+    """True when the counters are abstracted."""
+    if counters == "exact":
+        return False
+    if counters == "abstract":
+        return True
+    return max((a.t_max for a in tree.actions), default=0) > EXACT_T_MAX
+
+
+def prove(
+    mission: Mission | str,
+    construction: str | None = None,
+    monitor: MonitorMode = "auto",
+    max_states: int = 1_000_000,
+    timeout: float | None = None,
+    counters: Counters = "auto",
+    direction: Literal["violation", "completeness"] = "violation",
+) -> ProofResult:
+    """Decide whether the mission's tree can return SUCCESS on a trace where Ψ is false
+    (``direction="completeness"``: FAILURE on a trace where Ψ holds while no action fails
+    or times out); the shortest such run when it can (module docstring)."""
+    t0 = time.perf_counter()
+    m = load_mission(mission) if not isinstance(mission, Mission) else mission
+    tree = compile_mission(m, construction, monitor)
+    construction = tree.construction
+    abstract = _counters(m, tree, counters)
+    completeness = direction == "completeness"
+    ch = _Chooser()
+    hooks = _Hooks(ch, abstract and not completeness, not completeness)  # doing its job: no failure, no timeout
+    _instrument(tree, hooks)
+    ts = _TreeState(tree, abstract)
+    psi = _Psi(m, tree)
+    tmaxes = sorted({a.t_max for a in tree.actions}) if not abstract else []
+    cdesc = ("abstract: every action's T_TaskMax may expire at any tick, so a PROVED holds for every T_TaskMax"
+             if abstract else f"exact: T_TaskMax {', '.join(map(str, tmaxes)) or '-'} as the mission gives")
+    if completeness:
+        cdesc = ("every action does its job: no planner failure, and no timeout" + (
+            f" (T_TaskMax {', '.join(map(str, tmaxes))} exact)" if tmaxes else "") +
+            f"; time limit {m.time_limit}: runs of fewer ticks")
+    else:
+        cdesc += f"; time limit: any (a shortest counterexample is compared with the mission's {m.time_limit})"
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 4 * tree.stack_depth + 1000))
+    root = tree.root
+    ctx = tree.ctx
+    tree.reset()
+    init = ts.save()
+    # per state: (snapshot, automaton state, depth); parents for the path
+    snaps: list[tuple] = [init]
+    qs: list[Any] = [psi.start]
+    depth_of: list[int] = [0]
+    parent: list[tuple[int, Step] | None] = [None]
+    seen: dict[tuple, int] = {(ts.key(0), psi.start): 0}
+    frontier: deque[int] = deque([0])
+    transitions = 0
+    found: tuple[int, Step] | None = None
+    reason = ""
+
+    def out(verdict: str, steps: list[Step] | None = None, beyond: bool = False) -> ProofResult:
+        sys.setrecursionlimit(old)
+        res = ProofResult(verdict, m, construction, cdesc, len(snaps), transitions,
+                          max(depth_of) if depth_of else 0, time.perf_counter() - t0, psi.kind,
+                          reason=reason, beyond_limit=beyond, direction=direction,
+                          action_names={a.id: a.name for a in tree.actions})
+        if steps:
+            res.steps = steps
+            rep = replay(m, construction, steps, monitor, abstract)
+            res.trace, res.actions, res.statuses = rep
+        return res
+
+    while frontier:
+        i = frontier.popleft()
+        d = depth_of[i]
+        if completeness and d >= m.time_limit:
+            continue
+        if timeout is not None and time.perf_counter() - t0 > timeout:
+            reason = f"timeout {timeout:g} s after {len(snaps)} states, every run of up to {d} ticks explored"
+            return out("UNKNOWN")
+        ch.start()
+        while True:
+            ts.restore(snaps[i])
+            ctx.t = d
+            hooks.events = []
+            lazy = _LazyState(ch)
+            st = root.tick(lazy)
+            q2 = psi.step(qs[i], lazy)
+            transitions += 1
+            step = Step(dict(lazy.vals), list(hooks.events), st.value)
+            if not completeness:
+                if st is SUCCESS and not psi.accepting(q2):
+                    found = (i, step)
+                    break
+                if st is RUNNING and not psi.true_forever(q2):
+                    k = (ts.key(d + 1), q2)
+                    if k not in seen:
+                        seen[k] = len(snaps)
+                        snaps.append(ts.save())
+                        qs.append(q2)
+                        depth_of.append(d + 1)
+                        parent.append((i, step))
+                        frontier.append(len(snaps) - 1)
+            else:
+                if st is FAILURE and psi.accepting(q2):
+                    found = (i, step)
+                    break
+                if st is RUNNING and not psi.false_forever(q2):
+                    k = (ts.key(d + 1), q2)
+                    if k not in seen:
+                        seen[k] = len(snaps)
+                        snaps.append(ts.save())
+                        qs.append(q2)
+                        depth_of.append(d + 1)
+                        parent.append((i, step))
+                        frontier.append(len(snaps) - 1)
+            if len(snaps) > max_states:
+                reason = (f"--max-states {max_states} reached; every run of up to {d} ticks explored "
+                          f"({len(frontier)} states at depth {d}–{d + 1} left)")
+                return out("UNKNOWN")
+            if not ch.advance():
+                break
+        if found is not None:
+            break
+    if found is None:
+        return out("PROVED")
+    steps = [found[1]]
+    j = found[0]
+    while parent[j] is not None:
+        pj, sj = parent[j]  # type: ignore[misc]
+        steps.append(sj)
+        j = pj
+    steps.reverse()
+    if not completeness and len(steps) > m.time_limit:
+        reason = f"a violation needs {len(steps)} ticks, more than the time limit {m.time_limit}"
+        return out("PROVED", None, beyond=True)
+    return out("VIOLATED", steps)
+
+
+def replay(mission: Mission, construction: str, steps: list[Step], monitor: MonitorMode = "auto",
+           abstract: bool = True) -> tuple[list[dict[str, bool]], list[dict[str, str]], list[str]]:
+    """Tick a fresh tree on a counterexample's states, its actions failing (or timing out)
+    where the counterexample says: the recorded trace, each tick's action statuses (the
+    actions ticked then) and the root's statuses."""
+    tree = compile_mission(mission, construction, monitor)
+    pocs = [(a.name, a.poc) for a in tree.actions]
+    hooks = _Hooks(None, abstract)
+    _instrument(tree, hooks)
+    tree.root.time_limit = mission.time_limit  # type: ignore[attr-defined]  # the real limit
+    props = mission.propositions
+    trace: list[dict[str, bool]] = []
+    acts: list[dict[str, str]] = []
+    statuses: list[str] = []
+    for s in steps:
+        hooks.script = set(s.events)
+        if abstract:
+            for a in tree.actions:
+                a.t_max = BIG
+        hooks.ticked = []
+        state = dict(s.state)
+        st = tree.tick(state)
+        step = {k: bool(state.get(k, False)) for k in props}
+        for name, fn in pocs:
+            step[name] = bool(fn(state))
+        trace.append(step)
+        acts.append({a.name: a.status.value for a in hooks.ticked})
+        statuses.append(st.value)
+        if st is not RUNNING:
+            break
+    return trace, acts, statuses
+
+
+def write_counterexample(res: ProofResult, fh: Any) -> None:
+    """The counterexample as a trace file (JSON Lines) that ``ltlfbt check`` and ``explain``
+    read: each step's propositions, and beside them (keys starting with ``@``, which
+    readers skip) the tick, the root's status and the actions' statuses."""
+    import json
+
+    for k, step in enumerate(res.trace):
+        head: dict[str, Any] = {"@t": k, "@status": res.statuses[k] if k < len(res.statuses) else ""}
+        if k < len(res.actions) and res.actions[k]:
+            head["@actions"] = res.actions[k]
+        if k < len(res.steps) and res.steps[k].events:
+            head["@events"] = [f"{res.action_names.get(aid, aid)} {what}" for aid, what in res.steps[k].events]
+        fh.write(json.dumps({**head, **step}, ensure_ascii=False, separators=(",", ":")) + "\n")
+
+
+def check_replay(res: ProofResult) -> bool:
+    """True when the counterexample's replay on the real tree ends as the verdict says:
+    SUCCESS with Ψ false (violation), FAILURE with Ψ true (completeness)."""
+    if not res.trace or not res.statuses:
+        return False
+    ok = holds(res.mission.formula, res.trace)
+    if res.direction == "violation":
+        return res.statuses[-1] == "SUCCESS" and not ok
+    return res.statuses[-1] != "SUCCESS" and ok
+
+
+_ = (itertools, Selector, TaskDecorator, MonitorDecorator)
