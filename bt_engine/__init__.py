@@ -27,6 +27,7 @@ from .monitor import Monitor, Verdict
 from .parser import parse, parse_document
 from .planning import Feedback, Goal, Planner, PlannerRegistry
 from .printer import to_infix, to_prefix
+from .prove import ProofResult, prove
 from .semantics import Trace, evaluate, holds
 from .status import Status
 from .tree import BehaviorTree
@@ -34,7 +35,7 @@ from .tree import BehaviorTree
 __all__ = [
     "And", "Atom", "BehaviorTree", "BindingError", "CompileError", "Const", "Feedback", "Finally",
     "Formula", "Globally", "Goal", "LtlfbtError", "Mission", "MissionFileError", "MissionGrammarError",
-    "Monitor", "Next", "Not", "Or", "ParseError", "Planner", "PlannerRegistry", "Status", "Trace",
+    "Monitor", "Next", "Not", "Or", "ParseError", "Planner", "PlannerRegistry", "ProofResult", "Status", "Trace",
     "TraceError", "Until", "Verdict", "compile_condition", "compile_mission", "evaluate", "holds",
-    "load_mission", "parse", "parse_document", "recognise_mission", "recognise_task", "to_infix", "to_prefix",
+    "load_mission", "parse", "parse_document", "prove", "recognise_mission", "recognise_task", "to_infix", "to_prefix",
 ]

@@ -1,4 +1,4 @@
-"""The pure ``ltlfbt`` commands: parse, check, compile, verify and demo.
+"""The pure ``ltlfbt`` commands: parse, check, compile, verify, prove and demo.
 
 They need nothing beyond bt_engine (no simulator, no Zenoh), so ``ltlfbt.cli`` adds the
 robot-side commands around them. Bad input of any kind prints one message per problem on
@@ -234,6 +234,65 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
     if report.violations:
         out.write(f"{len(report.violations)} successful trace(s) violate the formula\n")
     return EXIT_OK if not report.violations else EXIT_FALSE
+
+
+# ---------------------------------------------------------------- prove
+
+
+EXIT_UNKNOWN = 3
+
+
+def _cex_table(res) -> str:  # noqa: ANN001
+    """A counterexample, one line per tick: the true propositions, the actions ticked and
+    their statuses (and any failure the run needs), the root's status."""
+    lines = []
+    for k, step in enumerate(res.trace):
+        true = [n for n, v in step.items() if v and not n.startswith("Action_")] or ["·"]
+        acts = res.actions[k] if k < len(res.actions) else {}
+        ev = res.steps[k].events if k < len(res.steps) else []
+        a = ", ".join(f"{n} {v}" for n, v in acts.items()) or "-"
+        if ev:
+            a += "; " + ", ".join(f"{res.action_names.get(i, i)} {w}" for i, w in ev)
+        lines.append(f"  {k:>3}  {' '.join(true):<40} actions: {a:<40} root {res.statuses[k] if k < len(res.statuses) else ''}")
+    return "\n".join(lines)
+
+
+def _write_cex(res, path: Path) -> None:  # noqa: ANN001
+    import io
+
+    from .prove import write_counterexample
+
+    buf = io.StringIO()
+    write_counterexample(res, buf)
+    _write(path, buf.getvalue())
+
+
+def cmd_prove(args: argparse.Namespace, out: IO[str]) -> int:
+    from .prove import prove
+
+    m = _mission_arg(args)
+    _notes(m)
+    kw = dict(monitor=args.monitor, max_states=args.max_states, timeout=args.timeout, counters=args.counters)
+    res = prove(m, args.construction, **kw)
+    out.write(res.summary() + "\n")
+    if res.verdict == "VIOLATED":
+        out.write(_cex_table(res) + "\n")
+        if args.out:
+            _write_cex(res, Path(args.out))
+            out.write(f"  wrote {args.out}: ltlfbt check / explain MISSION {args.out} show the violation\n")
+        else:
+            out.write("  (--out FILE writes it as a trace file for ltlfbt check and explain)\n")
+    if args.both:
+        both = prove(m, args.construction, direction="completeness", **kw)
+        out.write(both.summary() + "\n")
+        if both.verdict == "VIOLATED":
+            out.write(_cex_table(both) + "\n")
+            if args.out:
+                p = Path(args.out)
+                q = p.with_name(p.stem + "-fails" + (p.suffix or ".jsonl"))
+                _write_cex(both, q)
+                out.write(f"  wrote {q}\n")
+    return {"PROVED": EXIT_OK, "VIOLATED": EXIT_FALSE}.get(res.verdict, EXIT_UNKNOWN)
 
 
 # ---------------------------------------------------------------- lint and explain
@@ -495,6 +554,33 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_mission_options(p)
     p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("prove", help="prove that every successful run of a mission's tree satisfies Ψ, or give "
+                       "the shortest run that breaks it", formatter_class=fmt, description=(
+        "Explore every sequence of proposition states and action statuses (an action may fail at\n"
+        "any tick, and with abstract counters time out) on the compiled tree, in product with\n"
+        "an automaton of Ψ, breadth first. PROVED: no run returns SUCCESS on a trace where Ψ is\n"
+        "false. VIOLATED: the shortest such run (--out FILE writes it as a trace file, with the\n"
+        "root's and the actions' statuses beside it). Counters: exact T_TaskMax when every limit\n"
+        "is small (≤ 8), else abstracted (a timer may expire at any tick: PROVED holds for every\n"
+        "limit); the time limit only shortens runs and is compared with the shortest one.\n"
+        "--both also looks for the shortest trace satisfying Ψ on which the tree fails while\n"
+        "every action does its job (informational: the exit code is the first search's).\n"
+        "Exit: 0 proved, 1 violated, 2 bad input, 3 unknown (--max-states or --timeout hit)."), epilog=(
+        "examples:\n"
+        "  ltlfbt prove missions/keydoor.toml\n"
+        "  ltlfbt prove missions/c2h.toml --construction paper --both\n"
+        "  ltlfbt prove MISSION --construction paper --out cex.jsonl && ltlfbt explain MISSION cex.jsonl"))
+    p.add_argument("mission", help=_MISSION_HELP)
+    p.add_argument("--max-states", type=int, default=1_000_000, metavar="N",
+                   help="stop with UNKNOWN after N product states (default 1000000)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop with UNKNOWN after S seconds")
+    p.add_argument("--counters", choices=("auto", "exact", "abstract"), default="auto",
+                   help="T_TaskMax: exact, abstract (any limit), or auto (exact when every limit is ≤ 8)")
+    p.add_argument("--both", action="store_true", help="also the shortest satisfying trace on which the tree fails")
+    p.add_argument("--out", metavar="FILE", help="write the counterexample as a JSON Lines trace file")
+    _add_mission_options(p)
+    p.set_defaults(func=cmd_prove)
 
     p = sub.add_parser("lint", help="what the formula really requires, and conditions that can never hold",
                        formatter_class=fmt, description=(

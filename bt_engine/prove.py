@@ -429,9 +429,11 @@ class ProofResult:
         return {"PROVED": 0, "VIOLATED": 1}.get(self.verdict, 3)
 
     def summary(self) -> str:
-        what = ("a successful run on a trace violating Ψ" if self.direction == "violation" else
-                "a failing run on a trace satisfying Ψ with every action doing its job")
-        head = (f"{self.verdict}: {self.mission.name} ({self.construction} construction, θ {self.mission.theta}); "
+        what = ("successful run on a trace violating Ψ" if self.direction == "violation" else
+                "failing run on a trace satisfying Ψ with every action doing its job")
+        word = self.verdict if self.direction == "violation" else {
+            "PROVED": "COMPLETE", "VIOLATED": "INCOMPLETE"}.get(self.verdict, self.verdict)
+        head = (f"{word}: {self.mission.name} ({self.construction} construction, θ {self.mission.theta}); "
                 f"{self.states} states, {self.transitions} transitions, depth {self.depth}, {self.seconds:.3f} s")
         lines = [head, f"  counters: {self.counters}", f"  automaton: {self.automaton}"]
         if self.verdict == "PROVED":
@@ -439,7 +441,7 @@ class ProofResult:
                 f" within the time limit {self.mission.time_limit} (the shortest is longer)" if self.beyond_limit
                 else " (for every time limit)"))
         elif self.verdict == "VIOLATED":
-            lines.append(f"  shortest counterexample: {len(self.trace)} steps, {what}")
+            lines.append(f"  shortest counterexample: {len(self.trace)} steps, a {what}")
         else:
             lines.append(f"  stopped: {self.reason}")
         return "\n".join(lines)
@@ -608,7 +610,7 @@ def replay(mission: Mission, construction: str, steps: list[Step], monitor: Moni
         for name, fn in pocs:
             step[name] = bool(fn(state))
         trace.append(step)
-        acts.append({a.name: a.status.value for a in hooks.ticked})
+        acts.append({a.name: a.status.value if a.status is not IDLE else "halted" for a in hooks.ticked})
         statuses.append(st.value)
         if st is not RUNNING:
             break
