@@ -92,6 +92,9 @@ def _markdown(tables: list[Table], summary: Table, info: dict[str, str], command
             done.add(head)
         out.append(t.markdown())
         out.append("")
+    proved = REPO / "bench" / "prove_results.md"
+    if proved.exists():  # python -m bench prove's section, run by its own command
+        out.append(proved.read_text(encoding="utf-8"))
     robot = REPO / "bench" / "robot_results.md"
     if robot.exists():  # the simulator and stack benchmarks, run by their own commands
         out.append(robot.read_text(encoding="utf-8"))
@@ -108,6 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import keydoor
 
         return keydoor.main(argv[1:])
+    if argv[:1] == ["prove"]:  # ltlfbt prove's reach: its own options and section
+        from . import prove
+
+        return prove.main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n\n")[1])
     ap.add_argument("benchmarks", nargs="*", metavar="BENCH",
                     help="compile, tick, check (default: all)")

@@ -336,57 +336,90 @@ def _copy_monitor(m: Any) -> Any:
 
 class _Psi:
     """Ψ's automaton over the trace the tree records (``Action_X`` read as X's
-    postcondition): the minimised explicit DFA of the monitor when it is small enough,
-    else the monitor's own progression (every atom read)."""
+    postcondition). Ψ's top-level ∧ and ∨ become a product (state: a tuple); every other
+    part is the minimised explicit DFA of the monitor (:func:`explicit_dfa`, the same
+    progression and verdicts as the δMonitor), or, when that is too big, the monitor's own
+    progression (then every atom is read at every step)."""
 
     def __init__(self, m: Mission, tree: BehaviorTree) -> None:
+        self.derived = {a.name: a.post_formula for a in tree.actions if a.post_formula is not None}
+        self.pocs = {a.name: a.poc for a in tree.actions}
+        self.kinds: list[str] = []
+        self.shape = self._build(m.formula)
+        self.start = self._start(self.shape)
+        n = len(self.kinds)
+        dfas = [k for k in self.kinds if k.startswith("dfa")]
+        sizes = "×".join(k.split(":")[1] for k in dfas)
+        self.kind = (f"explicit DFA of Ψ ({sizes} states, minimised)" if n == 1 and dfas else
+                     f"product of {n} automata of Ψ's ∧/∨ operands (DFA states {sizes or '-'}"
+                     f"{', ' + str(n - len(dfas)) + ' by progression' if n > len(dfas) else ''})")
+
+    def _build(self, f: Any) -> tuple:
+        from .formula import And, Or
         from .monitor import _automaton, explicit_dfa
 
-        derived = {a.name: a.post_formula for a in tree.actions if a.post_formula is not None}
-        self.pocs = {a.name: a.poc for a in tree.actions}
-        self.dfa = None
+        if isinstance(f, (And, Or)):
+            return ("and" if isinstance(f, And) else "or", self._build(f.left), self._build(f.right))
         try:
-            self.dfa = explicit_dfa(m.formula, derived, max_states=4096, max_inputs=16, max_explored=20_000,
-                                    max_transitions=400_000)
+            d = explicit_dfa(f, {k: v for k, v in self.derived.items()}, max_states=4096, max_inputs=14,
+                             max_explored=8192, max_transitions=60_000)
+            self.kinds.append(f"dfa:{d.states}")
+            return ("dfa", d)
         except ValueError as exc:
-            self.why = str(exc)
-        if self.dfa is not None:
-            self.kind = f"explicit DFA of Ψ ({self.dfa.states} states, minimised)"
-            self.start = 0
-        else:
-            self.auto = _automaton(m.formula)
-            self.kind = f"progression of Ψ (the monitor's; no explicit DFA: {self.why})"
-            self.start = self.auto.start
+            self.kinds.append(f"progression: {exc}")
+            return ("prog", _automaton(f))
 
-    def step(self, q: Any, s: Mapping[str, bool]) -> Any:
-        if self.dfa is not None:
-            node = self.dfa.step[q]
+    def _start(self, sh: tuple) -> Any:
+        if sh[0] == "dfa":
+            return 0
+        if sh[0] == "prog":
+            return sh[1].start
+        return (self._start(sh[1]), self._start(sh[2]))
+
+    def step(self, q: Any, s: Mapping[str, bool], sh: tuple | None = None) -> Any:
+        sh = sh or self.shape
+        tag = sh[0]
+        if tag == "dfa":
+            node = sh[1].step[q]
             while not isinstance(node, int):
                 name, hi, lo = node  # type: ignore[misc]
                 node = hi if s.get(name, False) else lo
             return node
-        auto = self.auto
-        bits = 0
-        for i, a in enumerate(auto.atoms):
-            fn = self.pocs.get(a)
-            if (fn(s) if fn is not None else s.get(a, False)):
-                bits |= 1 << i
-        return auto.advance(q, bits)
+        if tag == "prog":
+            auto = sh[1]
+            bits = 0
+            for i, a in enumerate(auto.atoms):
+                fn = self.pocs.get(a)
+                if (fn(s) if fn is not None else s.get(a, False)):
+                    bits |= 1 << i
+            return auto.advance(q, bits)
+        return (self.step(q[0], s, sh[1]), self.step(q[1], s, sh[2]))
 
-    def accepting(self, q: Any) -> bool:
-        if self.dfa is not None:
-            return q >= self.dfa.satisfied_from
-        return self.auto.at_end(q)
+    def accepting(self, q: Any, sh: tuple | None = None) -> bool:
+        sh = sh or self.shape
+        tag = sh[0]
+        if tag == "dfa":
+            return q >= sh[1].satisfied_from
+        if tag == "prog":
+            return sh[1].at_end(q)
+        a, b = self.accepting(q[0], sh[1]), self.accepting(q[1], sh[2])
+        return a and b if tag == "and" else a or b
+
+    def _final(self, q: Any, value: bool, sh: tuple) -> bool:
+        """True when ``q``'s verdict is final and equals ``value`` (sound: may say False)."""
+        tag = sh[0]
+        if tag == "dfa":
+            return q == (sh[1].true_state if value else sh[1].false_state)
+        if tag == "prog":
+            return (len(q) == 1 and not next(iter(q))) if value else not q
+        a, b = self._final(q[0], value, sh[1]), self._final(q[1], value, sh[2])
+        return a and b if (tag == "and") == value else a or b
 
     def true_forever(self, q: Any) -> bool:
-        if self.dfa is not None:
-            return q == self.dfa.true_state
-        return len(q) == 1 and not next(iter(q))
+        return self._final(q, True, self.shape)
 
     def false_forever(self, q: Any) -> bool:
-        if self.dfa is not None:
-            return q == self.dfa.false_state
-        return not q
+        return self._final(q, False, self.shape)
 
 
 # ---------------------------------------------------------------- the search
