@@ -42,7 +42,6 @@ only when it does not.
 
 from __future__ import annotations
 
-import itertools
 import sys
 import time
 from collections import deque
@@ -51,9 +50,9 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from .compiler import compile_mission
-from .guard import MonitorDecorator, MonitorMode
+from .guard import MonitorMode
 from .mission import Mission, load_mission
-from .nodes import Action, Node, Selector, TaskDecorator
+from .nodes import Action, Node
 from .planning import Feedback, PlannerRegistry
 from .semantics import holds
 from .status import Status
@@ -220,10 +219,11 @@ class _Hooks:
         return False
 
 
-def _instrument(tree: BehaviorTree, hooks: _Hooks) -> None:
+def _instrument(tree: BehaviorTree, hooks: _Hooks, untimed: bool = False) -> None:
     """Bind every action to a choice planner; with abstract counters, wrap its postcondition
     so that, when it holds, the action may have timed out (its limit set below the elapsed
-    ticks for this tick; :func:`_restore` puts it back)."""
+    ticks for this tick; :meth:`_TreeState.restore` puts it back). ``untimed`` (abstract
+    counters) lifts every T_TaskMax: a timeout is then only ever such a choice."""
     reg = PlannerRegistry()
 
     def make(_name: str) -> _ChoicePlanner:
@@ -233,7 +233,7 @@ def _instrument(tree: BehaviorTree, hooks: _Hooks) -> None:
     tree.bind(reg)
     for a in tree.actions:
         a.planner.node = a  # type: ignore[union-attr]
-        if hooks.abstract:
+        if hooks.abstract or untimed:
             a.t_max = BIG
         orig = a.poc
 
@@ -309,8 +309,8 @@ class _TreeState:
                         continue
                 elif s == "succeeded_at":
                     v = sum(1 for x in self.recover_tasks if x.succeeded_at < v) if v >= 0 else -1
-                elif s == "monitor":
-                    v = (v._state, v._trace is None)
+                elif s == "monitor":  # past MAX_CLAUSES the monitor keeps the whole trace: never merged
+                    v = v._state if v._trace is None else object()
                 elif s == "verdict":
                     v = None if v is None else (v.satisfied, v.final)
                 out.append(v)
@@ -508,10 +508,10 @@ def prove(
     abstract = _counters(m, tree, counters)
     completeness = direction == "completeness"
     ch = _Chooser()
+    psi = _Psi(m, tree)  # before the actions' postconditions are instrumented
     hooks = _Hooks(ch, abstract and not completeness, not completeness)  # doing its job: no failure, no timeout
-    _instrument(tree, hooks)
+    _instrument(tree, hooks, untimed=abstract)
     ts = _TreeState(tree, abstract)
-    psi = _Psi(m, tree)
     tmaxes = sorted({a.t_max for a in tree.actions}) if not abstract else []
     cdesc = ("abstract: every action's T_TaskMax may expire at any tick, so a PROVED holds for every T_TaskMax"
              if abstract else f"exact: T_TaskMax {', '.join(map(str, tmaxes)) or '-'} as the mission gives")
@@ -676,4 +676,113 @@ def check_replay(res: ProofResult) -> bool:
     return res.statuses[-1] != "SUCCESS" and ok
 
 
-_ = (itertools, Selector, TaskDecorator, MonitorDecorator)
+
+
+
+# ---------------------------------------------------------------- docs/soundness.md: what is proved
+
+
+def proved_section(random_missions: int = 30, seed: int = 5, timeout: float = 10.0,
+                   command: str = "python -m bt_engine.prove") -> str:
+    """The "What is proved" section that leads docs/soundness.md: prove's verdict on the
+    documented classes, the recover shapes, the shipped missions and small random missions."""
+    import random
+
+    from .fuzz import random_mission
+    from .soundness import CLASSES, RECOVER_SHAPES
+
+    rows = ["| mission | construction | verdict | states | seconds | shortest counterexample |",
+            "|---|---|---|---:|---:|---:|"]
+
+    def row(label: str, m: Mission, c: str) -> ProofResult:
+        r = prove(m, c, timeout=timeout)
+        cex = f"{len(r.trace)} steps" if r.verdict == "VIOLATED" else "—"
+        rows.append(f"| {label} | {c} | **{r.verdict}** | {r.states} | {r.seconds:.2f} | {cex} |")
+        return r
+
+    counters = ""
+    for name in ("keydoor", "c2h"):
+        m = load_mission(name)
+        for c in ("sound", "recover", "paper"):
+            counters = row(f"`missions/{name}.toml` (θ {m.theta}, T_TaskMax {m.t_task_max})", m, c).counters
+    for cls in CLASSES:
+        for c in ("paper", "sound", "recover"):
+            row(f"§ {CLASSES.index(cls) + 1} `{cls.key}`", cls.mission(), c)
+    for sh in RECOVER_SHAPES:
+        for c in ("recover", "sound"):
+            row(f"recover shape `{sh.key}`", sh.mission(), c)
+    rng = random.Random(seed)
+    tally: dict[str, dict[str, int]] = {c: {"PROVED": 0, "VIOLATED": 0, "UNKNOWN": 0} for c in ("sound", "recover", "paper")}
+    for _ in range(random_missions):
+        m = random_mission(rng, max_tasks=2, time_limit=30, t_task_max=10)
+        for c in tally:
+            r = prove(m, c, max_states=50_000, timeout=timeout)
+            tally[c][r.verdict] += 1
+    bad = [c for c in ("sound", "recover") if tally[c]["VIOLATED"]]
+    never = ("Sound and recover are never VIOLATED." if not bad else
+             f"VIOLATED in {', '.join(bad)}: a bug in the construction — please report.")
+    rnd = "; ".join(f"{c}: {t['PROVED']} proved, {t['VIOLATED']} violated, {t['UNKNOWN']} unknown"
+                    for c, t in tally.items())
+    return f"""## What is proved (`ltlfbt prove`)
+
+*Generated by `{command}`; the sampled results further down are the fuzzer's.*
+
+`ltlfbt prove MISSION` (`bt.prove`) searches, breadth first, every sequence of
+proposition states and action statuses — an action may fail at any tick, and may time out
+at any tick — on the compiled tree itself (its node code, its memories saved and restored
+between ticks), in product with an automaton of Ψ built from our own progression
+(bt_engine/monitor.py, minimised, a product over Ψ's top-level ∧ and ∨). PROVED means
+no run of the tree returns SUCCESS on a trace that violates Ψ; VIOLATED comes with the
+shortest such run, replayed on a fresh tree. With the abstract counters used below
+({counters.split(';')[0]}), a PROVED holds for every T_TaskMax and every time limit (the
+time limit only ever turns a tick into a FAILURE). It is exhaustive, so it is exact for
+the mission it is given — and it is explicit-state: it reaches about three tasks of
+independent random conditions (docs/benchmarks.md § 5), not the 1000-task missions the
+compiler builds. Larger missions are sampled, by the fuzzer, as below.
+
+{chr(10).join(rows)}
+
+Random missions from M1–M8 (≤ 2 tasks, general-form tasks included, seed {seed}), each
+proved in every construction: {rnd}. (UNKNOWN: the search hit {timeout:g} s or 50 000
+states.) {never} (tests/test_prove.py checks prove against the fuzzer on random pairs).
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bt_engine.prove``: print the "What is proved" section of docs/soundness.md."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--random-missions", type=int, default=30)
+    ap.add_argument("--timeout", type=float, default=10.0)
+    ap.add_argument("--write", metavar="DOC", help="put the section at the top of DOC (docs/soundness.md) "
+                    "instead of printing it, replacing the one there")
+    a = ap.parse_args(argv)
+    sec = proved_section(a.random_missions, timeout=a.timeout)
+    if not a.write:
+        sys.stdout.write(sec)
+        return 0
+    from pathlib import Path
+
+    path = Path(a.write)
+    sys.stdout.write(f"wrote {path}\n")
+    path.write_text(splice_proved(path.read_text(encoding="utf-8"), sec), encoding="utf-8")
+    return 0
+
+
+def splice_proved(doc: str, sec: str) -> str:
+    """``doc`` with ``sec`` as its first section: the one there replaced, else put after the
+    title and its first paragraph."""
+    import re
+
+    pat = re.compile(r"^## What is proved \(`ltlfbt prove`\)\n.*?(?=^## )", re.S | re.M)
+    if pat.search(doc):
+        return pat.sub(lambda _m: sec.rstrip() + "\n\n", doc, count=1)
+    head, sep, rest = doc.partition("\n\n")  # the title
+    para, sep2, rest2 = rest.partition("\n\n")  # "Generated by …"
+    return (head + sep + para + sep2 + sec.rstrip() + "\n\n## What is sampled: the fuzzer, and where the paper's "
+            "tree breaks its promise\n\n" + rest2)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
