@@ -733,12 +733,15 @@ at any tick — on the compiled tree itself (its node code, its memories saved a
 between ticks), in product with an automaton of Ψ built from our own progression
 (bt_engine/monitor.py, minimised, a product over Ψ's top-level ∧ and ∨). PROVED means
 no run of the tree returns SUCCESS on a trace that violates Ψ; VIOLATED comes with the
-shortest such run, replayed on a fresh tree. With the abstract counters used below
-({counters.split(';')[0]}), a PROVED holds for every T_TaskMax and every time limit (the
-time limit only ever turns a tick into a FAILURE). It is exhaustive, so it is exact for
-the mission it is given — and it is explicit-state: it reaches about three tasks of
-independent random conditions (docs/benchmarks.md § 5), not the 1000-task missions the
-compiler builds. Larger missions are sampled, by the fuzzer, as below.
+shortest such run, replayed on a fresh tree. Counters ({counters.split(';')[0].split(':')[0]} here): every
+action's T_TaskMax may expire at any tick, an over-approximation of every limit, so a
+PROVED holds for every T_TaskMax; the time limit only ever turns a tick into a FAILURE,
+so a PROVED holds for every time limit too. A VIOLATED needs no more than the tree's own
+behaviour, except where its replay injects a timeout (an `@events` entry of the trace
+file). The search is explicit-state: it proves missions of up to about three tasks with
+independent random conditions within a minute (docs/benchmarks.md § 5), not the
+1000-task missions the compiler builds; larger missions are sampled, by the fuzzer, as
+below.
 
 {chr(10).join(rows)}
 

@@ -73,21 +73,7 @@ def test_recover_shapes_proved(shape):
 
 def test_prove_and_fuzzer_agree_on_random_missions():
     """A fuzzer violation is a PROVED bug; a VIOLATED the fuzzer missed is shown real by replay."""
-    rng = random.Random(11)
-    pairs = 0
-    while pairs < 12:
-        m = random_mission(rng, max_tasks=2, time_limit=30, t_task_max=10)
-        construction = ("paper", "sound", "recover")[pairs % 3]
-        res = prove(m, construction, max_states=20_000, timeout=10)
-        if res.verdict == "UNKNOWN":
-            continue
-        pairs += 1
-        rep = fuzz(m, 300, construction, seed=pairs)
-        if rep.violations:
-            assert res.verdict == "VIOLATED", (construction, bt.to_prefix(m.formula))
-        if res.verdict == "VIOLATED":
-            assert check_replay(res)
-            assert construction == "paper", (construction, bt.to_prefix(m.formula))
+    _agreement(12, 300, seed=11)
 
 
 def test_completeness_direction_finds_a_satisfying_trace_the_tree_fails_on():
@@ -145,3 +131,40 @@ def test_cli_bad_input_exit_2(capsys):
     err = capsys.readouterr().err
     assert main(["compile", text, "--monitor", "never"]) == 2
     assert capsys.readouterr().err == err
+
+
+def _agreement(pairs: int, episodes: int, seed: int) -> int:
+    """prove vs the fuzzer on ``pairs`` random (mission, construction) pairs: a fuzzer
+    violation must be VIOLATED; a VIOLATED must replay as real, and only in the paper's
+    construction. The number of VIOLATED the fuzzer missed."""
+    rng = random.Random(seed)
+    done = missed = 0
+    while done < pairs:
+        m = random_mission(rng, max_tasks=2, time_limit=30, t_task_max=10)
+        construction = ("paper", "sound", "recover")[done % 3]
+        res = prove(m, construction, max_states=20_000, timeout=10)
+        if res.verdict == "UNKNOWN":
+            continue
+        done += 1
+        rep = fuzz(m, episodes, construction, seed=done)
+        if rep.violations:
+            assert res.verdict == "VIOLATED", (construction, bt.to_prefix(m.formula))
+        if res.verdict == "VIOLATED":
+            assert check_replay(res)
+            assert construction == "paper", (construction, bt.to_prefix(m.formula))
+            missed += not rep.violations
+    return missed
+
+
+@pytest.mark.chaos
+def test_prove_and_fuzzer_agree_on_a_thousand_random_pairs():
+    _agreement(1000, 10_000, seed=23)
+
+
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_authors_tasks_and_missions_proved(construction):
+    from .authors_corpus import MISSIONS as AUTHORS, TASKS
+
+    for name, text, *_ in list(TASKS) + list(AUTHORS):
+        res = prove(bt.load_mission(text, time_limit=60, t_task_max=20), construction, timeout=30)
+        assert res.verdict == "PROVED", (name, res.summary())
