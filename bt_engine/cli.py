@@ -272,7 +272,8 @@ def cmd_prove(args: argparse.Namespace, out: IO[str]) -> int:
 
     m = _mission_arg(args)
     _notes(m)
-    kw = dict(monitor=args.monitor, max_states=args.max_states, timeout=args.timeout, counters=args.counters)
+    kw = dict(monitor=args.monitor, max_states=args.max_states, timeout=args.timeout, counters=args.counters,
+              compositional=not args.whole)
     res = prove(m, args.construction, **kw)
     out.write(res.summary() + "\n")
     if res.verdict == "VIOLATED":
@@ -578,6 +579,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--counters", choices=("auto", "exact", "abstract"), default="auto",
                    help="T_TaskMax: exact, abstract (any limit), or auto (exact when every limit is ≤ 8)")
     p.add_argument("--both", action="store_true", help="also the shortest satisfying trace on which the tree fails")
+    p.add_argument("--whole", action="store_true", help="search the whole tree even for a top-level ∧ (no "
+                   "operand-by-operand proof)")
     p.add_argument("--out", metavar="FILE", help="write the counterexample as a JSON Lines trace file")
     _add_mission_options(p)
     p.set_defaults(func=cmd_prove)

@@ -27,6 +27,13 @@ choices, so the search enumerates the choice sequences of each tick by replaying
 from the saved state (an odometer over the choices the tick actually made): only
 propositions the tree or the automaton reads at that state branch.
 
+**Composition.** A top-level ∧ of the sound or paper construction is proved operand by
+operand (:func:`_by_operands`): the root succeeds only when every operand's subtree
+succeeds on the same tick, so it is enough that each subtree, searched alone and ticked on
+past its successes, never returns SUCCESS on a prefix that violates its operand. When an
+operand's search does not prove it, the whole tree is searched (a counterexample is
+always one of the whole tree).
+
 **Counters.** The time limit needs no abstraction: it only ever turns a tick into a
 FAILURE, so the successful runs under a limit L are exactly the successful runs of at
 most L ticks without it. The search ignores it; a shortest counterexample longer than L
@@ -497,14 +504,26 @@ def prove(
     timeout: float | None = None,
     counters: Counters = "auto",
     direction: Literal["violation", "completeness"] = "violation",
+    compositional: bool = True,
+    _after_success: bool = False,
 ) -> ProofResult:
     """Decide whether the mission's tree can return SUCCESS on a trace where Ψ is false
     (``direction="completeness"``: FAILURE on a trace where Ψ holds while no action fails
-    or times out); the shortest such run when it can (module docstring)."""
+    or times out); the shortest such run when it can (module docstring).
+
+    ``compositional``: a mission ``∧ L R`` of the sound or paper construction (no δMonitor)
+    is proved operand by operand (:func:`_by_operands`) when each operand's proof succeeds;
+    otherwise, or for a VIOLATED, the whole tree is searched."""
     t0 = time.perf_counter()
     m = load_mission(mission) if not isinstance(mission, Mission) else mission
     tree = compile_mission(m, construction, monitor)
     construction = tree.construction
+    if compositional and direction == "violation" and not _after_success:
+        got = _by_operands(m, tree, monitor, max_states, timeout, counters)
+        if got is not None:
+            return got
+        if timeout is not None:
+            timeout = max(0.0, timeout - (time.perf_counter() - t0))
     abstract = _counters(m, tree, counters)
     completeness = direction == "completeness"
     ch = _Chooser()
@@ -572,7 +591,7 @@ def prove(
                 if st is SUCCESS and not psi.accepting(q2):
                     found = (i, step)
                     break
-                if st is RUNNING and not psi.true_forever(q2):
+                if (st is RUNNING or st is SUCCESS and _after_success) and not psi.true_forever(q2):
                     k = (ts.key(d + 1), q2)
                     if k not in seen:
                         seen[k] = len(snaps)
@@ -615,6 +634,57 @@ def prove(
         reason = f"a violation needs {len(steps)} ticks, more than the time limit {m.time_limit}"
         return out("PROVED", None, beyond=True)
     return out("VIOLATED", steps)
+
+
+def _operands(f: Any, e: Any) -> list[tuple[Any, Any]]:
+    """The operands of a top-level chain of ∧ (formula and mission expression, in step)."""
+    from .formula import And
+    from .grammar import MAnd
+
+    if isinstance(f, And) and isinstance(e, MAnd):
+        return _operands(f.left, e.left) + _operands(f.right, e.right)
+    return [(f, e)]
+
+
+def _by_operands(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_states: int, timeout: float | None,
+                 counters: Counters) -> ProofResult | None:
+    """The compositional proof of a mission ``∧ L R …`` (None when it does not apply or an
+    operand's proof does not go through).
+
+    Under δMission, a top-level ∧ is a parallel whose children are ticked every tick from
+    the first (a parallel never halts a child, δMission only at the time limit, and the
+    tree stops at the first FAILURE). The root succeeds at tick t only when every operand's
+    subtree returns SUCCESS at t. So it suffices that, for each operand O, *every* tick on
+    which O's subtree returns SUCCESS — the first or a later one, the subtree being ticked
+    on after its successes — ends a prefix on which O's formula holds: then Ψ = ∧ of them
+    holds at t. Each operand is searched alone (its own subtree as the builder makes it,
+    its own formula's automaton), continuing after SUCCESS. The recover construction is
+    left whole (a δF may re-open a task of another operand), as is a tree with a δMonitor."""
+    import dataclasses
+
+    from .nodes import Parallel
+
+    ops = _operands(m.formula, m.expr)
+    if len(ops) < 2 or tree.construction not in ("sound", "paper") or not isinstance(tree.root.children[0], Parallel):
+        return None
+    t0 = time.perf_counter()
+    parts: list[ProofResult] = []
+    for k, (f, e) in enumerate(ops):
+        left = None if timeout is None else timeout - (time.perf_counter() - t0)
+        if left is not None and left <= 0:
+            return None
+        sub = dataclasses.replace(m, name=f"{m.name}[{k}]", formula=f, expr=e, construction=None)
+        r = prove(sub, tree.construction, monitor, max_states=max_states, timeout=left, counters=counters,
+                  compositional=False, _after_success=True)
+        if r.verdict != "PROVED":
+            return None
+        parts.append(r)
+    res = ProofResult("PROVED", m, tree.construction, parts[0].counters, sum(p.states for p in parts),
+                      sum(p.transitions for p in parts), max(p.depth for p in parts), time.perf_counter() - t0,
+                      f"compositional: {len(parts)} ∧-operands proved one by one (each continued past its "
+                      f"successes), automata {', '.join(p.automaton.removeprefix('explicit DFA of Ψ ') for p in parts[:3])}"
+                      f"{' …' if len(parts) > 3 else ''}")
+    return res
 
 
 def replay(mission: Mission, construction: str, steps: list[Step], monitor: MonitorMode = "auto",
@@ -738,10 +808,13 @@ action's T_TaskMax may expire at any tick, an over-approximation of every limit,
 PROVED holds for every T_TaskMax; the time limit only ever turns a tick into a FAILURE,
 so a PROVED holds for every time limit too. A VIOLATED needs no more than the tree's own
 behaviour, except where its replay injects a timeout (an `@events` entry of the trace
-file). The search is explicit-state: it proves missions of up to about three tasks with
-independent random conditions within a minute (docs/benchmarks.md § 5), not the
-1000-task missions the compiler builds; larger missions are sampled, by the fuzzer, as
-below.
+file). The search is explicit-state: one search proves missions of up to about three to
+five tasks with independent random conditions within a minute; a top-level ∧ of the
+sound construction is proved operand by operand (each operand's subtree searched alone
+and past its successes — `bt_engine/prove.py` `_by_operands` has the argument), which
+takes ∧-chains of 100 tasks in under a second (docs/benchmarks.md § 5). Other large
+missions — an F over a big ∧, the recover construction's cross-links — are sampled, by
+the fuzzer, as below.
 
 {chr(10).join(rows)}
 

@@ -168,3 +168,28 @@ def test_authors_tasks_and_missions_proved(construction):
     for name, text, *_ in list(TASKS) + list(AUTHORS):
         res = prove(bt.load_mission(text, time_limit=60, t_task_max=20), construction, timeout=30)
         assert res.verdict == "PROVED", (name, res.summary())
+
+
+@pytest.mark.parametrize("shape", ["chain", "balanced"])
+def test_compositional_agrees_with_the_whole_search(shape):
+    from bench.compile import mission_text
+
+    m = bt.load_mission(mission_text(2, shape))
+    whole = prove(m, "sound", compositional=False)
+    parts = prove(m, "sound")
+    assert whole.verdict == parts.verdict == "PROVED"
+    assert parts.automaton.startswith("compositional") and not whole.automaton.startswith("compositional")
+
+
+def test_compositional_falls_back_to_the_whole_tree_for_a_violation():
+    cls = next(c for c in CLASSES if c.key == "g-global-outlives")  # ∧ (F T0) (F T1)
+    res = prove(cls.mission(), "paper")
+    assert res.verdict == "VIOLATED" and check_replay(res) and len(res.trace) == 2
+    assert prove(cls.mission(), "sound").automaton.startswith("compositional")
+
+
+def test_twenty_task_chain_proved_within_a_minute():
+    from bench.compile import mission_text
+
+    res = prove(bt.load_mission(mission_text(20, "chain")), "sound", timeout=60)
+    assert res.verdict == "PROVED" and res.seconds < 60
