@@ -24,7 +24,8 @@ HEAD = "## 5. prove"
 
 
 def _row(t: Table, label: str, tasks: int | str, construction: str, res, nodes: int) -> None:  # noqa: ANN001
-    t.add(label, tasks, nodes, construction, res.verdict, res.states, res.transitions, res.depth,
+    method = "∧-operands" if res.automaton.startswith("compositional") else "whole tree"
+    t.add(label, tasks, nodes, construction, method, res.verdict, res.states, res.transitions, res.depth,
           f"{res.seconds:.2f}")
 
 
@@ -35,7 +36,7 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
 
     from .compile import SHAPES, mission_text
 
-    cols = ["mission", "tasks", "nodes", "construction", "verdict", "states", "transitions", "depth", "seconds"]
+    cols = ["mission", "tasks", "nodes", "construction", "method", "verdict", "states", "transitions", "depth", "seconds"]
     t = Table("prove", "prove: explicit-state search, tree × Ψ automaton (abstract counters)", cols)
     kd_time = None
     for name in ("keydoor", "c2h"):
@@ -64,6 +65,14 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
             reached[shape] = n
             if n == 20 and shape == "chain":
                 t20 = res.seconds
+    # the whole-tree search alone, for scale: how far one search goes without composition
+    for n in (QUICK_SIZES if quick else (1, 2, 3, 4)):
+        m = bt.load_mission(mission_text(n, "chain"))
+        res = prove(m, "sound", timeout=timeout, compositional=False)
+        _row(t, "chain (--whole)", n, "sound", res, len(bt.compile_mission(m)))
+        print(f"  chain --whole {n}: {res.verdict} {res.states} states {res.seconds:.1f} s", flush=True)
+        if res.verdict != "PROVED":
+            break
     t.targets = [
         ("key-door proved < 1 s", f"{kd_time:.2f} s" if kd_time is not None else "-", kd_time is not None and kd_time < 1),
         ("20 tasks proved < 60 s", f"{t20:.1f} s" if t20 is not None else
@@ -81,6 +90,8 @@ def section(tables: list[Table], command: str) -> str:
            "- `ltlfbt prove`: breadth-first explicit-state search over every proposition state and action status "
            "(a planner may fail at any tick; abstract counters: any T_TaskMax may expire at any tick) on the compiled "
            "tree, in product with Ψ's automaton (a product over Ψ's top-level ∧/∨ of minimised explicit DFAs). "
+           "method: `∧-operands` = a top-level ∧ proved operand by operand (each subtree alone, past its successes; "
+           "bt_engine/prove.py `_by_operands`), `whole tree` = one search. "
            "states = distinct product states (tree memories × automaton state); transitions = ticks replayed.",
            "- a shape stops at its first UNKNOWN (the per-mission timeout); larger sizes were not run.", ""]
     for tb in tables:

@@ -535,9 +535,9 @@ def prove(
     cdesc = ("abstract: every action's T_TaskMax may expire at any tick, so a PROVED holds for every T_TaskMax"
              if abstract else f"exact: T_TaskMax {', '.join(map(str, tmaxes)) or '-'} as the mission gives")
     if completeness:
-        cdesc = ("every action does its job: no planner failure, and no timeout" + (
-            f" (T_TaskMax {', '.join(map(str, tmaxes))} exact)" if tmaxes else "") +
-            f"; time limit {m.time_limit}: runs of fewer ticks")
+        cdesc = ("every action does its job: no planner failure" + (
+            f"; T_TaskMax {', '.join(map(str, tmaxes))} exact (an action the world does not finish in time times out)"
+            if tmaxes else ", and no timeout") + f"; time limit {m.time_limit}: runs of fewer ticks")
     else:
         cdesc += f"; time limit: any (a shortest counterexample is compared with the mission's {m.time_limit})"
     old = sys.getrecursionlimit()
@@ -670,14 +670,18 @@ def _by_operands(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_state
     t0 = time.perf_counter()
     parts: list[ProofResult] = []
     for k, (f, e) in enumerate(ops):
-        left = None if timeout is None else timeout - (time.perf_counter() - t0)
-        if left is not None and left <= 0:
-            return None
+        left = None if timeout is None else max(0.0, timeout - (time.perf_counter() - t0))
         sub = dataclasses.replace(m, name=f"{m.name}[{k}]", formula=f, expr=e, construction=None)
         r = prove(sub, tree.construction, monitor, max_states=max_states, timeout=left, counters=counters,
                   compositional=False, _after_success=True)
+        if r.verdict == "UNKNOWN":  # the whole tree is no easier: say which operand stopped the proof
+            r.mission, r.states = m, r.states + sum(p.states for p in parts)
+            r.seconds = time.perf_counter() - t0
+            r.reason = f"∧-operand {k + 1} of {len(ops)} (the first {k} proved): {r.reason}"
+            r.automaton = f"compositional, operand {k + 1}: {r.automaton}"
+            return r
         if r.verdict != "PROVED":
-            return None
+            return None  # the whole tree's search gives the counterexample, if there is one
         parts.append(r)
     res = ProofResult("PROVED", m, tree.construction, parts[0].counters, sum(p.states for p in parts),
                       sum(p.transitions for p in parts), max(p.depth for p in parts), time.perf_counter() - t0,
