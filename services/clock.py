@@ -13,6 +13,7 @@ without a simulator, tests).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -79,9 +80,11 @@ class SimTime:
             self.epoch = epoch
 
     def step_at(self, t: float) -> int:
-        """The first step at or after sim time ``t`` (on this clock's grid)."""
+        """The first step after the current one whose time is at or after sim time ``t`` (a
+        tick period off the 20 Hz grid rounds up: a ticker waiting for ``t`` is never waited
+        for at a step before it)."""
         assert self.t is not None
-        return self.step + max(1, round((t - self.t) * self.hz))
+        return self.step + max(1, math.ceil((t - self.t) * self.hz - 1e-6))
 
     def now(self) -> float | None:
         return self.t

@@ -165,3 +165,15 @@ def test_a_last_ack_handed_over_after_the_token_went_joins_nobody():
     b.join(T)  # the same name back (a restart): waited for again
     b.begin(1)
     assert b.waiting(1, "decide") == [T]
+
+
+def test_the_ticker_asks_to_be_waited_for_at_the_first_step_at_or_after_its_next_tick():
+    """A period off the 20 Hz grid rounds up: the sim never waits for a ticker at a step
+    before the time it waits for (that would hold both for ever)."""
+    from services.clock import SimTime
+
+    st = SimTime()
+    st.update(1.0, 20, 20.0)
+    assert st.step_at(1.5) == 30 and st.step_at(1.5 - 1e-12) == 30 and st.step_at(1.5 + 1e-12) == 30
+    assert st.step_at(1.33) == 27  # 1.35 s: the first step at or after 1.33 s
+    assert st.step_at(1.0) == 21  # never the current step again
