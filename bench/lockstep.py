@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=5001, help="scene seed of the first (default 5001: not tuned on)")
     ap.add_argument("--modes", default="sound,recover,baseline")
     ap.add_argument("--free-run-scenes", type=int, default=4, help="scenes also run free (default 4)")
+    ap.add_argument("--busy-scenes", type=int, help="run only the first N scenes again under load (default: all)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-lockstep"))
     ap.add_argument("--doc", type=Path, help="also write the tables as Markdown to this file")
     a = ap.parse_args(argv)
@@ -99,16 +100,17 @@ def main(argv: list[str] | None = None) -> int:
     counts = {"normal": a.scenes - n_dist, "key": n_dist // 3, "door": n_dist // 3, "prize": n_dist - 2 * (n_dist // 3)}
     specs = ks.plan_trials(counts, seed=a.seed, modes=modes, per_kind=0)
     free_specs = [s for s in specs if s.index < a.free_run_scenes]
+    busy_specs = [s for s in specs if a.busy_scenes is None or s.index < a.busy_scenes]
     runs = {"idle": a.out / "lockstep-idle", "busy": a.out / "lockstep-busy", "free": a.out / "free-run"}
     t0 = time.monotonic()
-    for label, burn, todo, free in (("idle", 0, specs, False), ("busy", 2, specs, False), ("free", 0, free_specs, True)):
+    for label, burn, todo, free in (("idle", 0, specs, False), ("busy", 2, busy_specs, False), ("free", 0, free_specs, True)):
         cfg = ks.Config(out=runs[label], video=False, docs=None, free_run=free)
         print(f"== {label}: {len(todo)} trials{' beside 2 CPU-bound processes' if burn else ''}", flush=True)
         with busy(burn):
             ks.run(cfg, todo, progress=lambda r: print(f"   {r.mode} {r.index} seed {r.seed} {r.stage}:{r.kind} "
                                                         f"{r.outcome} {r.ticks} ticks {r.wall_s} s", flush=True))
     rows, same_t, same_s = [], 0, 0
-    for s in specs:
+    for s in busy_specs:
         (ta, sa), (tb, sb) = _files(runs["idle"], s.name), _files(runs["busy"], s.name)
         t_ok, s_ok = bool(ta) and ta == tb, bool(sa) and same_summary(sa, sb)
         same_t += t_ok
@@ -121,8 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     cost = 1 - lock[2] / free[2] if free[2] else float("nan")
     lines = [
         f"Command: `python -m bench lockstep {shlex.join(argv or sys.argv[1:])}` ({time.monotonic() - t0:.0f} s).", "",
-        f"**{same_t} of {len(specs)}** trials gave the same `trace.jsonl` byte for byte idle and with both cores busy; "
-        f"**{same_s} of {len(specs)}** the same `summary.json` but for wall times.", "",
+        f"**{same_t} of {len(busy_specs)}** trials gave the same `trace.jsonl` byte for byte idle and with both cores "
+        f"busy; **{same_s} of {len(busy_specs)}** the same `summary.json` but for wall times and wire goal ids.", "",
         "| mode | seed | disturbance | outcome | ticks idle / busy | trace identical | summary identical |",
         "| --- | --- | --- | --- | --- | --- | --- |", *rows, "",
         f"Throughput on the same {len(free_names)} trials, idle, side by side (sim s per wall s of the ticker's loop): "
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if a.doc:
         a.doc.write_text(text, encoding="utf-8")
-    return 0 if same_t == len(specs) else 1
+    return 0 if same_t == len(busy_specs) else 1
 
 
 if __name__ == "__main__":
