@@ -26,7 +26,7 @@ from services.groot2 import Groot2Server, status_codes, tree_xml
 from services.launch import Stack, free_port
 
 from .btcpp_diff import load
-from .conftest import MISSIONS
+from .conftest import MISSIONS, client_session
 
 C2H = MISSIONS / "c2h.toml"
 KEYDOOR = MISSIONS / "keydoor.toml"
@@ -163,15 +163,12 @@ def test_watch_refuses_a_taken_port(tmp_path) -> None:
     with Groot2Server(tree, port) as server, Stack(tmp_path) as st:
         st.start("router", "router")
         assert st.wait_log("router", "up:", 20), st.log("router")
-        import zenoh
-
-        from services.common import make_config
         from services.keys import Keys, encode
 
         watch = subprocess.Popen([sys.executable, "-m", "ltlfbt", "watch", "--connect", st.endpoint, "--ns", st.ns,
                                   "--groot2", str(port), "--mission", str(C2H), "--timeout", "30"],
                                  env=st.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        with zenoh.open(make_config("client", [st.endpoint])) as session:
+        with client_session(st) as session:
             msg = encode("status", tick=1, t=time.time(), status="RUNNING", statuses=tree.statuses(), stale=[],
                          running=[], mission="c2h", planners={}, rejected={})
             while watch.poll() is None:
@@ -190,9 +187,6 @@ def test_btview_follows_a_running_mission(tmp_path, construction) -> None:
     """c2h on the grid-world stack (the ticker's construction: sound, or recover, whose tree
     ``watch`` serves from the status messages): btview fetches the export and polls statuses
     that follow bt/status tick by tick."""
-    import zenoh
-
-    from services.common import make_config
     from services.keys import Keys, Rejects
 
     tree = bt.compile_mission(str(C2H), construction)
@@ -209,7 +203,7 @@ def test_btview_follows_a_running_mission(tmp_path, construction) -> None:
                                   "--groot2", str(gport), "--mission", str(C2H), "--timeout", "120"],
                                  env=st.env, stdout=(tmp_path / "watch.log").open("w"), stderr=subprocess.STDOUT)
         rejects = Rejects()
-        with zenoh.open(make_config("client", [st.endpoint])) as session:
+        with client_session(st) as session:
             def on_status(sample) -> None:
                 msg = rejects.decode("status", sample.payload, str(sample.key_expr))
                 if msg:

@@ -42,7 +42,7 @@ from bt_engine.traceio import read_trace
 from services.keys import Keys, decode, encode
 from services.launch import ROOT, Stack
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded
 
 MAKE = ROOT / "deploy" / "secure" / "make-credentials"
 ROLES = ("sim", "perception", "planner", "ticker", "ops", "observer")
@@ -492,10 +492,7 @@ def test_c2h_mission_under_the_profile(profile, stack, sessions, tmp_path):
             rc = p.wait(120)
         except subprocess.TimeoutExpired:
             pytest.fail("the mission did not finish:\n" + stack.log("ticker")[-3000:])
-        summary = json.loads((out / "summary.json").read_text())
-        assert rc == 0 and summary["outcome"] == "SUCCESS", (summary, stack.log("ticker")[-2000:])
-        assert summary["trace_satisfies"] is True
-        assert holds(load_mission(C2H).formula, read_trace((out / "trace.jsonl").open(), "trace"))
+        assert_mission_succeeded(out, C2H, rc, stack.log("ticker")[-2000:])
         assert "accepted" in stack.log("planner")
         assert result.samples and decode("result", result.samples[-1])["outcome"] == "SUCCESS"  # observers see it
     finally:

@@ -19,11 +19,10 @@ import subprocess
 
 import pytest
 
-from bt_engine import holds, load_mission
 from bt_engine.traceio import read_trace
 from services.launch import Stack
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded, sim_control
 
 C2H = MISSIONS / "c2h.toml"
 PORT = 7457
@@ -44,15 +43,7 @@ def stack(tmp_path_factory):
 
 
 def _reset(st, seed: int) -> None:
-    import zenoh
-
-    from services.common import make_config
-    from services.keys import decode, encode
-
-    with zenoh.open(make_config("client", [st.endpoint])) as s:
-        replies = list(s.get(f"{st.ns}/sim/control", payload=encode("control", op="reset", seed=seed, start="s31"),
-                             timeout=10.0))
-    assert replies and decode("control_reply", replies[0].ok.payload)["ok"]
+    assert sim_control(st, timeout=10.0, op="reset", seed=seed, start="s31")["ok"]
 
 
 def _planner(st, label: str, kind: str) -> None:
@@ -74,8 +65,7 @@ def _finish(st, p: subprocess.Popen, out) -> dict:
     steps = read_trace((out / "trace.jsonl").open(), "trace")
     assert len(steps) == summary["ticks"]
     if summary["outcome"] == "SUCCESS":
-        assert summary["trace_satisfies"] is True
-        assert holds(load_mission(C2H).formula, steps)
+        assert_mission_succeeded(out, C2H, rc)
     return summary
 
 

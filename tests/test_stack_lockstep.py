@@ -19,7 +19,7 @@ import pytest
 
 from services.launch import Stack
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, keydoor_stack, sim_control
 
 pytestmark = pytest.mark.sim
 
@@ -28,28 +28,13 @@ SEED, TICKS = 12, 70  # a scene no other test uses; 70 ticks: the key stacked, t
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = Stack(tmp_path_factory.mktemp("lockstep"))
-    try:
-        st.start_keydoor(seed=1, speed="max")
+    with keydoor_stack(tmp_path_factory, "lockstep", seed=1, speed="max") as st:
         yield st
-    finally:
-        st.close()
-
-
-def _control(stack: Stack, **req) -> dict:
-    import zenoh
-
-    from services.common import make_config
-    from services.keys import decode, encode
-
-    with zenoh.open(make_config("client", [stack.endpoint])) as s:
-        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", **req), timeout=30.0))
-    return decode("control_reply", replies[0].ok.payload)
 
 
 def _run(stack: Stack, name: str, out, busy: int = 0) -> dict:
     """Reset to SEED (step 0 held for the ticker), one ticker for TICKS ticks with a disturbance."""
-    assert _control(stack, op="reset", seed=SEED, expect=["ticker", "disturber"])["ok"]
+    assert sim_control(stack, op="reset", seed=SEED, expect=["ticker", "disturber"])["ok"]
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
     try:
         stack.start(f"disturber-{name}", "disturber", "key:move-door", "--delay", "1.5", "--seed", str(SEED))

@@ -18,36 +18,27 @@ import time
 
 import pytest
 
-from bt_engine import holds, load_mission
-from bt_engine.traceio import read_trace
 from services.launch import Stack
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded, client_session, keydoor_stack, sim_control
 
 pytestmark = pytest.mark.sim
 
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = Stack(tmp_path_factory.mktemp("simclock"))
-    try:
-        st.start_keydoor(seed=4, speed="max")
+    with keydoor_stack(tmp_path_factory, "simclock", seed=4, speed="max") as st:
         yield st
-    finally:
-        st.close()
 
 
 class StatusLog:
     """Every ``bt/status`` message, from a subscriber thread of its own session."""
 
     def __init__(self, st: Stack) -> None:
-        import zenoh
-
-        from services.common import make_config
         from services.keys import Keys, decode
 
         self.msgs: list[dict] = []
-        self.session = zenoh.open(make_config("client", [st.endpoint]))
+        self.session = client_session(st)
         lock = threading.Lock()
 
         def on(sample) -> None:
@@ -85,7 +76,7 @@ def test_trace_is_stamped_in_sim_seconds_and_a_killed_planner_is_noticed_in_wall
         summary = _finish(stack, "ticker", out)
     finally:
         watch.close()
-    assert summary["outcome"] == "SUCCESS" and summary["trace_satisfies"] is True, summary
+    assert_mission_succeeded(out, MISSIONS / "keydoor.toml", rc=None)  # the exit code: _finish
     assert summary["sim_time"] > 0 and summary["wall_time"] > 0
     lines = [json.loads(x) for x in (out / "trace.jsonl").read_text().splitlines()]
     times = [x["@time"] for x in lines]
@@ -96,26 +87,18 @@ def test_trace_is_stamped_in_sim_seconds_and_a_killed_planner_is_noticed_in_wall
     alive = [m["planners"]["Action_KeyStacked"]["alive"] for m in watch.msgs if m.get("planners")]
     assert 0 in alive and alive[-1] >= 1, alive  # seen gone, then back
     assert summary["planners"]["Action_KeyStacked"]["sends"] >= 2  # the goal went out again, to the new planner
-    steps = read_trace((out / "trace.jsonl").open(), "trace")
-    assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
 
 
 @pytest.mark.parametrize("seed", [6])
 def test_one_process_and_the_stack_agree_on_a_scene(stack, tmp_path, seed):
     """The same scene in experiments/keydoor_trial.py and over the stack: the same outcome."""
     from experiments.keydoor_trial import run_trial
-    from services.keys import decode, encode
 
-    import zenoh
-
-    from services.common import make_config
-
-    with zenoh.open(make_config("client", [stack.endpoint])) as s:
-        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", op="reset", seed=seed), timeout=30.0))
-        assert decode("control_reply", replies[0].ok.payload)["ok"]
+    assert sim_control(stack, op="reset", seed=seed)["ok"]
     out = tmp_path / "stack"
     stack.start(f"ticker-{seed}", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
     on_stack = _finish(stack, f"ticker-{seed}", out)
     alone = run_trial("bt", seed, None, tmp_path / "alone")
     assert on_stack["outcome"] == alone.outcome == "SUCCESS", (on_stack, alone)
     assert on_stack["trace_satisfies"] and alone.trace_satisfies
+    assert_mission_succeeded(out, MISSIONS / "keydoor.toml", rc=None)  # the exit code: _finish
