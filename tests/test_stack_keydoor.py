@@ -17,12 +17,11 @@ import time
 
 import pytest
 
-from bt_engine import holds, load_mission
 from bt_engine.traceio import read_trace
 from services.keys import Keys
-from services.launch import ROOT, Stack
+from services.launch import ROOT
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded, client_session, keydoor_stack, sim_control
 from .flood import ACTIONS_KD, HealthWatch, dropped_on, flood
 
 pytestmark = pytest.mark.sim
@@ -32,20 +31,8 @@ SERVICES = ("router", "sim", "perception", "planner")
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = Stack(tmp_path_factory.mktemp("stack"))
-    try:
-        st.start_keydoor(seed=1, speed="max")
+    with keydoor_stack(tmp_path_factory, "stack", seed=1, speed="max") as st:
         yield st
-    finally:
-        st.close()
-
-
-def _session(st):
-    import zenoh
-
-    from services.common import make_config
-
-    return zenoh.open(make_config("client", [st.endpoint]))
 
 
 def test_plain_client_reads_props_and_disturbs(stack):
@@ -64,7 +51,7 @@ def test_planner_props_say_of_when_they_are_true(stack):
     from services.keys import decode
 
     keys = Keys(stack.ns)
-    with _session(stack) as s:
+    with client_session(stack) as s:
         props = s.declare_subscriber(keys.props("planner"), zenoh.handlers.FifoChannel(64))
         joints = s.declare_subscriber(keys.sim_joints, zenoh.handlers.RingChannel(1))
         got: list[dict] = []
@@ -88,7 +75,7 @@ def _flood(st) -> dict[str, dict[str, int]]:
     from services.keys import Keys
 
     keys = Keys(st.ns)
-    with _session(st) as s:
+    with client_session(st) as s:
         watch = HealthWatch(s, keys)
         flood(s, keys, "keydoor", per_key=30)
         time.sleep(2.5)  # the next health beats carry the counts
@@ -117,11 +104,7 @@ def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
         rc = p.wait(240)
     except subprocess.TimeoutExpired:
         pytest.fail("the mission did not finish:\n" + stack.log("ticker")[-3000:])
-    summary = json.loads((out / "summary.json").read_text())
-    assert rc == 0 and summary["outcome"] == "SUCCESS", summary
-    assert summary["trace_satisfies"] is True
-    steps = read_trace((out / "trace.jsonl").open(), "trace")
-    assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
+    summary = assert_mission_succeeded(out, MISSIONS / "keydoor.toml", rc)
     for key in [keys.props("perception"), keys.props("planner"), keys.props("intruder")] + [keys.feedback(a) for a in ACTIONS_KD]:
         assert dropped_on(summary["rejected"], key) > 0, f"the ticker counted no drop on {key}: {summary['rejected']}"
     for name in ("router", "sim", "perception", "planner2"):
@@ -133,11 +116,7 @@ def test_mission_survives_junk_and_a_planner_sigkill(stack, tmp_path):
 
 
 def test_ticker_sigkill_leaves_a_readable_trace(stack, tmp_path):
-    from services.keys import decode, encode
-
-    with _session(stack) as s:
-        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", op="reset", seed=2), timeout=30.0))
-        assert decode("control_reply", replies[0].ok.payload)["ok"]
+    assert sim_control(stack, op="reset", seed=2)["ok"]
     out = tmp_path / "killed"
     stack.start("ticker2", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out), "--period", "0.2")
     trace = out / "trace.jsonl"
@@ -155,11 +134,7 @@ def test_ticker_sigkill_leaves_a_readable_trace(stack, tmp_path):
 
 def test_mission_survives_a_perception_restart(stack, tmp_path):
     """Perception SIGKILLed while the robot works and started again: the mission still finishes."""
-    from services.keys import decode, encode
-
-    with _session(stack) as s:
-        replies = list(s.get(f"{stack.ns}/sim/control", payload=encode("control", op="reset", seed=3), timeout=30.0))
-        assert decode("control_reply", replies[0].ok.payload)["ok"]
+    assert sim_control(stack, op="reset", seed=3)["ok"]
     out = tmp_path / "perception-restart"
     stack.start("ticker3", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
     trace = out / "trace.jsonl"
@@ -173,7 +148,5 @@ def test_mission_survives_a_perception_restart(stack, tmp_path):
         rc = p.wait(240)
     except subprocess.TimeoutExpired:
         pytest.fail("the mission did not finish:\n" + stack.log("ticker3")[-3000:])
-    summary = json.loads((out / "summary.json").read_text())
-    assert rc == 0 and summary["outcome"] == "SUCCESS", (summary, stack.log("ticker3")[-2000:])
-    assert summary["trace_satisfies"] is True
+    assert_mission_succeeded(out, MISSIONS / "keydoor.toml", rc, stack.log("ticker3")[-2000:])
     assert stack.alive("perception2") and stack.alive("sim") and stack.alive("planner2")
