@@ -6,14 +6,10 @@ about half a minute on the CPU.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
-from bt_engine import holds, load_mission
-
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded
 
 pytestmark = pytest.mark.sim
 
@@ -194,9 +190,7 @@ def test_bt_trial_succeeds_and_its_trace_satisfies_the_mission(env, tmp_path):
     assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
     lines = (tmp_path / "trace.jsonl").read_text(encoding="utf-8").splitlines()
     assert len(lines) == s.ticks
-    steps = [{k: v for k, v in json.loads(x).items() if not k.startswith("@")} for x in lines]
-    assert holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
-    assert json.loads((tmp_path / "summary.json").read_text())["outcome"] == "SUCCESS"
+    assert assert_mission_succeeded(tmp_path, MISSIONS / "keydoor.toml", rc=None)["ticks"] == s.ticks
     assert (tmp_path / "video.mp4").stat().st_size > 10_000
 
 
@@ -220,6 +214,7 @@ def test_bt_recovers_from_a_disturbance_during_the_key_task(env, tmp_path):
     s = run_trial("bt", 1, parse_disturbance("key:move-door", 1), tmp_path, env=env)
     assert any("moved the door" in e for e in s.events)
     assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
+    assert_mission_succeeded(tmp_path, MISSIONS / "keydoor.toml", rc=None)
 
 
 def test_recover_stacks_a_knocked_key_again_and_finishes(env, tmp_path):
@@ -232,6 +227,7 @@ def test_recover_stacks_a_knocked_key_again_and_finishes(env, tmp_path):
     assert any("knocked the key" in e for e in s.events)
     assert sum("StackKey: attempt 1" in e for e in s.events) == 2
     assert s.outcome == "SUCCESS" and s.trace_satisfies and s.ground_truth["success"]
+    assert_mission_succeeded(tmp_path, MISSIONS / "keydoor.toml", rc=None)
 
 
 def test_bad_disturbance_is_a_clear_error():
