@@ -12,15 +12,12 @@ fault matrix (each fault alone, repeated) that docs/reliability.md reports.
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
-from bt_engine import holds, load_mission
 from bt_engine.traceio import read_trace
 from experiments.chaos import Fault, check_trace, parse_fault, run_trial
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, assert_mission_succeeded
 
 
 def test_parse_fault():
@@ -56,9 +53,7 @@ def test_mission_survives_a_fault_of_every_service_kind(tmp_path):
     assert r.trace_intact and r.traces == 2, r  # the killed ticker's trace kept as trace.1.jsonl, whole
     assert {"planner", "router", "ticker"} <= set(r.restarted.split()), r
     assert "the ticker is gone" in logs["planner"]  # dead-man: no goal outlives its ticker
-    summary = json.loads((run / "summary.json").read_text())
-    steps = read_trace((run / "trace.jsonl").open(), "trace")
-    assert len(steps) == summary["ticks"] and holds(load_mission(MISSIONS / "keydoor.toml").formula, steps)
+    assert_mission_succeeded(run, MISSIONS / "keydoor.toml", rc=None)  # and the trace one step a tick
     assert read_trace((run / "trace.1.jsonl").open(), "trace")  # the first ticker's trace, readable
 
 
