@@ -80,6 +80,21 @@ class Stack:
         for label, text in (("sim", "steps/s"), ("perception", "perception up"), ("planner", "serving")):
             if not self.wait_log(label, text, timeout):
                 raise RuntimeError(f"the {label} service did not come up:\n" + self.log(label)[-3000:])
+        if not self.heard(f"{self.ns}/props/perception", timeout):  # the first frame rendered and seen
+            raise RuntimeError("perception said nothing:\n" + self.log("sim")[-2000:] + self.log("perception")[-2000:])
+
+    def heard(self, key: str, timeout: float) -> bool:
+        """Whether something is put on ``key`` within ``timeout`` seconds (a client session of its own)."""
+        import zenoh
+
+        from .common import make_config
+
+        got = threading.Event()
+        with zenoh.open(make_config("client", [self.endpoint])) as s:
+            sub = s.declare_subscriber(key, lambda _sample: got.set())
+            ok = got.wait(timeout)
+            sub.undeclare()
+        return ok
 
     def wait_log(self, label: str, text: str, timeout: float) -> bool:
         end = time.monotonic() + timeout
