@@ -587,32 +587,22 @@ def prove(
             q2 = psi.step(qs[i], lazy)
             transitions += 1
             step = Step(dict(lazy.vals), list(hooks.events), st.value)
-            if not completeness:
-                if st is SUCCESS and not psi.accepting(q2):
-                    found = (i, step)
-                    break
-                if (st is RUNNING or st is SUCCESS and _after_success) and not psi.true_forever(q2):
-                    k = (ts.key(d + 1), q2)
-                    if k not in seen:
-                        seen[k] = len(snaps)
-                        snaps.append(ts.save())
-                        qs.append(q2)
-                        depth_of.append(d + 1)
-                        parent.append((i, step))
-                        frontier.append(len(snaps) - 1)
-            else:
-                if st is FAILURE and psi.accepting(q2):
-                    found = (i, step)
-                    break
-                if st is RUNNING and not psi.false_forever(q2):
-                    k = (ts.key(d + 1), q2)
-                    if k not in seen:
-                        seen[k] = len(snaps)
-                        snaps.append(ts.save())
-                        qs.append(q2)
-                        depth_of.append(d + 1)
-                        parent.append((i, step))
-                        frontier.append(len(snaps) - 1)
+            if not completeness:  # soundness: a SUCCESS on a trace that violates Ψ
+                hit = st is SUCCESS and not psi.accepting(q2)
+                go_on = (st is RUNNING or st is SUCCESS and _after_success) and not psi.true_forever(q2)
+            else:  # completeness: a FAILURE on a trace that satisfies Ψ
+                hit = st is FAILURE and psi.accepting(q2)
+                go_on = st is RUNNING and not psi.false_forever(q2)
+            if hit:
+                found = (i, step)
+                break
+            if go_on and (k := (ts.key(d + 1), q2)) not in seen:
+                seen[k] = len(snaps)
+                snaps.append(ts.save())
+                qs.append(q2)
+                depth_of.append(d + 1)
+                parent.append((i, step))
+                frontier.append(len(snaps) - 1)
             if len(snaps) > max_states:
                 reason = (f"--max-states {max_states} reached; every run of up to {d} ticks explored "
                           f"({len(frontier)} states at depth {d}–{d + 1} left)")
