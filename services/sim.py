@@ -248,7 +248,7 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
         sync = svc.own(SimSync(session, keys, svc.rejects, svc.log, sync_timeout)) if lockstep else None
         svc.log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps, %s", seed,
                      "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
-                     camera_every, "lock-step" + (f" (holding step 0 for {', '.join(expect)})" if expect else "")
+                     camera_every, "lock-step" + (f" (holding step 0 for {', '.join(sim.expect)})" if sim.expect else "")
                      if lockstep else "free-run")
         loop = SimLoop(sim, svc, pubs, cmd_sub, control, sync, Pacer(speed, CONTROL_HZ), speed, checkpoint)
         svc.spin(loop.turn)
