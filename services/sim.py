@@ -54,8 +54,12 @@ class KeydoorSim:
         self._reset(seed)
 
     def _reset(self, seed: int) -> None:
-        """The seed's scene, settled, as step 0 (a fresh sim and a reset give the same world)."""
-        self.env.reset(seed=seed)
+        """The seed's scene, settled, as step 0 — built anew (about 0.6 s): PhysX keeps solver
+        and contact state across a plain reset, so the same seed would step ~1e-5 differently
+        after other episodes and a study trial's trace would depend on the trials before it;
+        built anew, a fresh sim and a reset give the same world bit for bit (measured: max
+        difference 0.0 over 120 steps after different histories)."""
+        self.env.reset(seed=seed, options={"reconfigure": True})
         self.arm, self.gripper = self.clear.copy(), 1.0
         for _ in range(5):  # let the scene settle
             self.env.step(self.u.action(self.arm, self.gripper))

@@ -328,8 +328,10 @@ def test_every_disturbance_kind_does_what_it_says(env):
     # the same over the sim service's control requests (the study asks once per tick)
     from services.sim import KeydoorSim
 
-    sim = KeydoorSim(env, 41)
+    sim = KeydoorSim(env, 41)  # its reset builds the scene anew: the kinematics are bound to the new robot
     stacked_scene(env, 41)
+    kin = ArmKinematics(u)
+    driver = ArmDriver(kin, np.asarray(kd.ARM_CLEAR, dtype=float))
     f = u.capture_head()
     driver.run("Action_KeyDoorPassive", plan_skill(kin, "MoveKeyDoorPassive", detect(f.rgb, f.depth, f.intrinsic,
                                                                                       f.extrinsic), kd.ARM_CLEAR)[0])

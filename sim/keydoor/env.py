@@ -121,6 +121,7 @@ class FetchKeyDoorEnv(BaseEnv):
 
     def __init__(self, *args: Any, robot_uids: str = "fetch_keydoor", **kwargs: Any) -> None:
         self.perturbation = Perturbation()
+        self._built_sizes: dict[str, tuple[float, float, float]] | None = None
         self.head_pan, self.head_tilt = HEAD_PAN, HEAD_TILT
         self.initial_poses: dict[str, np.ndarray] = {}  # name → the block's pose at the last reset
         kwargs.setdefault("sim_backend", "physx_cpu")
@@ -155,6 +156,7 @@ class FetchKeyDoorEnv(BaseEnv):
                 b = actors.build_box(self.scene, half_sizes=list(half), color=spec.color, name=name,
                                      body_type="dynamic", initial_pose=sapien.Pose(p=[0, 0, 1]))
             self.blocks[name] = b
+        self._built_sizes = dict(self.half)
         for region, color in ((ACTIVE, [0.85, 0.85, 0.8, 1]), (PASSIVE, [0.55, 0.8, 0.55, 1])):
             self._mark(region, color)
 
@@ -171,12 +173,9 @@ class FetchKeyDoorEnv(BaseEnv):
         self.perturbation = p
 
     def reset(self, *args: Any, seed=None, options: dict | None = None):
-        """A new episode in a scene built anew (about 0.6 s): PhysX keeps solver and contact
-        state across a plain reset, so the same seed would step ~1e-5 differently after
-        another episode, and a trial's trace would depend on the trials before it; built
-        anew, the same seed gives the same world bit for bit, whatever ran before (measured:
-        max difference 0.0 over 120 steps after different histories)."""
-        options = {"reconfigure": True, **(options or {})}
+        options = dict(options or {})
+        if {n: self.perturbation.half(n) for n in BLOCKS} != self._built_sizes and self._built_sizes is not None:
+            options["reconfigure"] = True  # other block sizes: build the scene anew
         return super().reset(*args, seed=seed, options=options)
 
     def _apply_physics(self) -> None:
