@@ -23,7 +23,8 @@ Every message of a stage is published before its participants' acks, and a Zenoh
 the router are FIFO, so a participant that starts a later stage has every earlier output.
 
 Faults: a participant whose token goes (it died) leaves the barrier at once; one that comes
-back rejoins at the next step the sim publishes. One alive but silent past ``--sync-timeout``
+back is waited for again from its first ack (one there before the first step — the held start,
+a reset — from that step). One alive but silent past ``--sync-timeout``
 wall seconds is named in the sim's log and on ``<ns>/sync/stall`` (the ticker's
 ``summary.json`` lists them as ``sync_stalls``), and the sim keeps waiting for it: never a
 silent free-run.
@@ -63,8 +64,9 @@ def add_sync_arguments(ap) -> None:
 @dataclass(slots=True)
 class _Member:
     stage: str
-    due: int | None  # the first step it must acknowledge (None: from the next step published)
+    due: int | None  # the first step it must acknowledge (None: not yet known)
     acked: int = -1
+    eager: bool = False  # there before the first step: due at it (else from its first ack)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +88,7 @@ class Barrier:
 
     members: dict[str, _Member] = field(default_factory=dict)
     step: int = -1  # the step published last
+    fresh: bool = True  # no step published since the start or a reset: who joins now is due at the first
     gone: set[str] = field(default_factory=set)  # whose token went: a late ack of theirs joins nobody
 
     @staticmethod
@@ -96,11 +99,12 @@ class Barrier:
         return stage
 
     def join(self, who: str) -> None:
-        """A token appeared: it is waited for from the next step published (it has not seen
-        the messages of the current one)."""
+        """A token appeared. Before the first step (the start, a reset: step 0 is held for the
+        expected ones) it is waited for from that step; later (a restart) from its first ack —
+        the next step published may be none of its business (perception between two frames)."""
         self.gone.discard(who)
         if who not in self.members:
-            self.members[who] = _Member(self.stage_of(who), None)
+            self.members[who] = _Member(self.stage_of(who), None, eager=self.fresh)
 
     def leave(self, who: str) -> None:
         """Its token went: nobody waits for it any more (Zenoh may hand over its last ack
@@ -120,17 +124,20 @@ class Barrier:
         m.due = max(m.due if m.due is not None else -1, next_step, step + 1)
 
     def begin(self, step: int) -> None:
-        """The sim publishes ``step``: participants new since the last one are due at it."""
+        """The sim publishes ``step``: the participants that were there before the first step
+        are due at it."""
         self.step = step
         for m in self.members.values():
-            if m.due is None:
+            if m.due is None and m.eager:
                 m.due = step
+        self.fresh = False
 
     def reset(self) -> None:
         """The scene was reset (its steps count from 0 again): everyone is due at the next step."""
         for m in self.members.values():
-            m.due, m.acked = None, -1
+            m.due, m.acked, m.eager = None, -1, True
         self.step = -1
+        self.fresh = True
 
     def waiting(self, step: int, stage: str) -> list[str]:
         """The participants of ``stage`` that owe ``step``, sorted."""

@@ -241,7 +241,8 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
     svc = Service("sim", ns)
     sim, keys = KeydoorSim(make_env(), seed), svc.keys
     sim.camera_every, sim.expect = camera_every, tuple(expect) if lockstep else ()
-    if checkpoint is not None and checkpoint.is_file():
+    resumed = checkpoint is not None and checkpoint.is_file()
+    if resumed:
         svc.log.warning("%s", sim.resume(checkpoint.read_bytes()))
     with svc.session(conf, "keydoor") as session:
         svc.own(sim.env)
@@ -250,6 +251,8 @@ def main(conf, ns: str, seed: int = 1, speed: float | None = 1.0, camera_every: 
         pubs = {k: session.declare_publisher(key) for k, key in (("camera", keys.camera("head")), ("clock", keys.sim_clock),
                                                                   ("joints", keys.sim_joints), ("state", keys.sim_state))}
         sync = svc.own(SimSync(session, keys, svc.rejects, svc.log, sync_timeout)) if lockstep else None
+        if sync is not None and resumed:
+            sync.barrier.fresh = False  # the others are mid-run: each is waited for from its next ack
         svc.log.info("FetchKeyDoor-v1 seed %d, speed %s (%s steps/s), a camera frame every %d steps, %s", seed,
                      "max" if speed is None else f"{speed:g}", "max" if speed is None else f"{speed * CONTROL_HZ:.0f}",
                      camera_every, "lock-step" + (f" (holding step 0 for {', '.join(sim.expect)})" if sim.expect else "")

@@ -11,17 +11,20 @@ from services.lockstep import Barrier, SimSync
 P, T, D = "sense/perception/1", "decide/ticker/7", "observe/disturber/9"
 
 
-def test_a_participant_is_waited_for_from_the_next_step_published():
+def test_one_there_before_the_first_step_is_waited_for_from_it_one_joining_later_from_its_first_ack():
     b = Barrier()
+    b.join(T)  # before step 0 (the held start)
     b.begin(0)
-    b.join(P)  # joined while step 0 was out: it has not seen step 0
-    assert b.waiting(0, "sense") == []
+    assert b.waiting(0, "decide") == [T]
+    b.join(P)  # joined while step 0 was out (a restart): the next step may be none of its business
     b.begin(1)
-    assert b.waiting(1, "sense") == [P]
-    b.ack(P, 1, 2)
-    assert b.waiting(1, "sense") == []
-    b.begin(2)
-    assert b.waiting(2, "sense") == [P]
+    assert b.waiting(1, "sense") == []  # step 1 is no frame step: perception is not waited for
+    b.ack(P, 10, 20)  # its first frame answered
+    for step in range(11, 20):
+        b.begin(step)
+        assert b.waiting(step, "sense") == [], step
+    b.begin(20)
+    assert b.waiting(20, "sense") == [P]
 
 
 def test_next_skips_the_steps_a_participant_does_not_need():
@@ -38,7 +41,7 @@ def test_next_skips_the_steps_a_participant_does_not_need():
     assert b.waiting(10, "decide") == [T]
 
 
-def test_a_participant_that_leaves_is_no_longer_waited_for_and_rejoins_at_the_next_step():
+def test_a_participant_that_leaves_is_no_longer_waited_for_and_a_restart_rejoins_at_its_first_ack():
     b = Barrier()
     b.join(P)
     b.begin(0)
@@ -48,9 +51,11 @@ def test_a_participant_that_leaves_is_no_longer_waited_for_and_rejoins_at_the_ne
     b.leave(P)  # died mid-step: the barrier releases
     assert b.waiting(1, "sense") == []
     b.join(P)  # restarted while step 1 is out
-    assert b.waiting(1, "sense") == []
     b.begin(2)
-    assert b.waiting(2, "sense") == [P]
+    assert b.waiting(2, "sense") == []
+    b.ack(P, 2, 3)  # its first step answered: from now on waited for
+    b.begin(3)
+    assert b.waiting(3, "sense") == [P]
 
 
 def test_an_ack_before_the_token_joins_and_an_old_ack_changes_nothing():
@@ -162,9 +167,10 @@ def test_a_last_ack_handed_over_after_the_token_went_joins_nobody():
     b.reset()
     b.begin(0)
     assert b.waiting(0, "decide") == []
-    b.join(T)  # the same name back (a restart): waited for again
-    b.begin(1)
-    assert b.waiting(1, "decide") == [T]
+    b.join(T)  # the same name back (a restart): waited for again from its first ack
+    b.ack(T, 1, 2)
+    b.begin(2)
+    assert b.waiting(2, "decide") == [T]
 
 
 def test_the_ticker_asks_to_be_waited_for_at_the_first_step_at_or_after_its_next_tick():
