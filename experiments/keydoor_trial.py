@@ -80,10 +80,10 @@ def run_trial(
     env.reset(seed=seed)
     u = env.unwrapped
     kin = ArmKinematics(u)
-    from planners.fetch.planner import ArmDriver, View, planners_for
+    from planners.fetch.planner import ArmDriver, View, no_err, planners_for, skill_errors
 
     driver = ArmDriver(kin, kd.ARM_CLEAR)
-    errors: dict[str, str] = {}
+    skills: dict = {}  # the action planners (the tree's or the baseline's): NoErr comes from them
     perception = Perception()
     events: list[str] = []
     if out is not None:
@@ -108,7 +108,7 @@ def run_trial(
         frame = u.capture_head()
         in_view = u.arm_in_view(frame)
         props = perception.update(frame.rgb, frame.depth, frame.intrinsic, frame.extrinsic, frame.sim_time, in_view)
-        return {**props, "NoErr": not errors}, frame, in_view
+        return {**props, "NoErr": no_err(skills)}, frame, in_view
 
     sim0, wall0 = clock(), time.time()
     control(5)  # let the scene settle
@@ -130,7 +130,8 @@ def run_trial(
         if mode == "bt":
             source = tree = compile_mission(m, construction)
             reg = PlannerRegistry()
-            for action, planner in planners_for(driver, view, errors, clock, log=say).items():
+            skills.update(planners_for(driver, view, clock, log=say))
+            for action, planner in skills.items():
                 reg.register(action, planner)
             tree.bind(reg)
             tree.record(sink)
@@ -152,7 +153,8 @@ def run_trial(
             from planners.baseline_keydoor import IfElseRunner
 
             try:  # one attempt per skill: the paper's baseline does not retry
-                source = runner = IfElseRunner.for_mission(m, planners_for(driver, view, errors, clock, retries=0, log=say))
+                skills.update(planners_for(driver, view, clock, retries=0, log=say))
+                source = runner = IfElseRunner.for_mission(m, skills)
             except ValueError as exc:
                 raise LtlfbtError(str(exc)) from None
             outcome, ticks, trace = _baseline(runner, u, perception, observe, control, clock, disturbance, events, video,
@@ -163,7 +165,7 @@ def run_trial(
         video.close()
         if sink:
             sink.close()
-    for line in errors.values():
+    for line in skill_errors(skills).values():
         events.append(f"error: {line}")
     gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
     summary = TrialSummary(

@@ -9,7 +9,7 @@ moves on. This is what the paper's Table 3 compares the mission tree against.
 drives remote planners with it, the one-process trial (experiments/keydoor_trial.py) the
 in-process skills. Per tick it advances the chain; a skill is one goal with
 ``params: {retries: 0}`` (one attempt) and ends when its postcondition has been seen for
-``settle`` ticks, when the planner reports an error or fails, or after T_TaskMax ticks;
+``settle`` ticks, when the planner ends it FAILED (its reason kept), or after T_TaskMax ticks;
 whatever happened, the chain moves on. After the last skill: SUCCESS when all three
 postconditions hold, else FAILURE.
 """
@@ -50,7 +50,7 @@ class SkillRun:
     skill: str
     started: int  # ticks numbered from 1, as in bt/status
     ended: int | None = None
-    how: str = ""  # postcondition | error | planner failed | T_TaskMax | time limit
+    how: str = ""  # postcondition | error (FAILED, with the reason) | planner failed (FAILED, none given) | T_TaskMax | time limit
     error: str = ""
 
 
@@ -170,13 +170,11 @@ class IfElseRunner:
             planner = self.planners[run.action]
             fb = planner.poll(state)
             self.held = self.held + 1 if self.posts[run.action](state) else 0
-            error = str(getattr(planner, "error", "") or "")
             if self.held >= self.settle:
                 self._end("postcondition")
             elif fb is Feedback.FAILED:
-                self._end("planner failed", error)
-            elif error:
-                self._end("error", error)
+                error = str(getattr(planner, "error", "") or "")
+                self._end("error" if error else "planner failed", error)
             elif self.ticks + 1 - run.started >= self.t_task_max(run.action):
                 self._end("T_TaskMax")
         self.ticks += 1

@@ -6,8 +6,9 @@ direct`` or ``gentle``, the same skills retimed 1.6× slower).
   for the goal already running is acknowledged again (the ticker re-sends after a restart
   or silence); a goal is accepted at once and begins when joint state and detections
   have arrived;
-- ``<ns>/planner/<action>/feedback``: goal id and state every ``poll_every`` sim steps;
-- ``<ns>/props/planner``: ``NoErr`` (no skill reports an error), twice a second, with
+- ``<ns>/planner/<action>/feedback``: goal id and state every ``poll_every`` sim steps
+  (``failed`` with the skill's reason in ``error`` once it has failed);
+- ``<ns>/props/planner``: ``NoErr`` (no skill's goal has failed: planners.fetch.planner.no_err), twice a second, with
   ``valid_at`` the sim time of the last joint state it had taken in (None before any);
 - ``<ns>/sim/cmd``: an arm target and gripper command per sim step while it moves the arm;
 - ``<ns>/@alive/planner/<action>/<instance>``: one liveliness token per action served.
@@ -54,11 +55,10 @@ class FetchArm:
         from sim.keydoor.layout import ARM_CLEAR
 
         self.driver = ArmDriver(self.kin, ARM_CLEAR)
-        self.errors: dict[str, str] = {}
         self.view = View({}, None)  # the latest detections, and the sim time of their frame
         self.later: list[dict] = []  # detections of a frame at or after the joint state in hand (lock-step)
         self.sim_t: float | None = None  # sim seconds of the latest joint state
-        self.planners = {a: SkillPlanner(a, self.driver, lambda: self.view, self.errors, lambda: self.sim_t or 0.0,
+        self.planners = {a: SkillPlanner(a, self.driver, lambda: self.view, lambda: self.sim_t or 0.0,
                                          strategy=self.strategy, log=self.log) for a in self.actions}
         self.started: str | None = None  # the action whose planner has been started on the active goal
         self.last_step: int | None = None
@@ -109,9 +109,17 @@ class FetchArm:
         due = last is not None and step // self.poll_every != last // self.poll_every
         return (cmd if moving or self.started else None), due
 
+    @property
+    def no_err(self) -> bool:
+        """The paper's NoErr, from the skills' own failures (planners.fetch.planner.no_err)."""
+        from planners.fetch.planner import no_err
+
+        return no_err(self.planners)
+
     def poll(self, action: str | None, goal) -> str | None:
         """Start (once joints and detections are in) and poll the active goal's planner; its
-        feedback state (running / accepted), None without a goal."""
+        feedback state (running / accepted / failed, failed as soon as the skill has), None
+        without a goal."""
         if action is None:
             return None
         if self.started != action and self.sim_t is not None and self.view.at is not None:
@@ -122,7 +130,7 @@ class FetchArm:
         if self.started != action:
             return "accepted"
         self.planners[action].poll({})
-        return "running"
+        return "failed" if self.planners[action].failure else "running"
 
     def end(self, action: str, why: str) -> None:
         """The goal ended: cancelled or replaced, the skill retreats; the ticker gone, the arm
@@ -171,14 +179,14 @@ class _Beat:
         state = self.arm.poll(a, goal)
         self.last = None
         if state is not None:
-            self.last = (a, goal.goal_id, state, self.arm.errors.get(a, "") if state == "running" else "")
+            self.last = (a, goal.goal_id, state, self.arm.planners[a].failure if state == "failed" else "")
         self.publish()
 
     def publish(self) -> None:
         if self.last is not None and self.desk.active == self.last[0]:
             self.desk.feedback(*self.last, t=time.time(), sim_t=self.arm.sim_t or 0.0)
         self.seq += 1
-        self.pub.put(encode("props", seq=self.seq, t=time.time(), props={"NoErr": not self.arm.errors},
+        self.pub.put(encode("props", seq=self.seq, t=time.time(), props={"NoErr": self.arm.no_err},
                             valid_at=self.arm.sim_t))
         self.desk.health.sent("props")
         self.next = time.monotonic() + 0.5

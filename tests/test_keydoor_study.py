@@ -319,7 +319,7 @@ def test_report_and_figure(tmp_path):
 
 
 class Scripted:
-    """A planner whose error and answers the test sets (a unit test of the pure chain)."""
+    """A planner whose failure (and its reason) the test sets (a unit test of the pure chain)."""
 
     def __init__(self) -> None:
         self.started, self.cancelled, self.error = [], 0, ""
@@ -329,7 +329,7 @@ class Scripted:
         self.error = ""
 
     def poll(self, state):
-        return Feedback.RUNNING
+        return Feedback.FAILED if self.error else Feedback.RUNNING
 
     def cancel(self):
         self.cancelled += 1
@@ -346,7 +346,7 @@ def test_if_else_chain_skips_done_steps_moves_on_after_an_error_and_never_retrie
     assert r.running == ["Action_KeyDoorPassive"] and not ps["Action_KeyStacked"].started
     assert ps["Action_KeyDoorPassive"].started[0].params == {"retries": 0}
     ps["Action_KeyDoorPassive"].error = "cannot plan"
-    r.tick(s)  # the planner reports an error: the step ends, no retry
+    r.tick(s)  # the planner fails with its reason: the step ends, no retry
     assert r.running == [] and ps["Action_KeyDoorPassive"].cancelled == 1
     for _ in range(2):  # the settle pause
         r.tick(s)

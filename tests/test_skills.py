@@ -98,10 +98,9 @@ def _planner(monkeypatch, view, clock):
     import planners.fetch.planner as fp
 
     monkeypatch.setattr(fp, "plan_skill", lambda kin, skill, seen, clear: (fp.Plan([], 0), skill_targets(skill, seen)[0]))
-    errors: dict[str, str] = {}
     d = _Driver()
-    p = fp.SkillPlanner("Action_KeyStacked", d, view, errors, clock, retries=1)
-    return p, d, errors
+    p = fp.SkillPlanner("Action_KeyStacked", d, view, clock, retries=1)
+    return p, d
 
 
 def test_a_skill_plans_only_from_a_frame_taken_after_the_arm_reached_the_look_pose(monkeypatch):
@@ -111,24 +110,26 @@ def test_a_skill_plans_only_from_a_frame_taken_after_the_arm_reached_the_look_po
 
     t = [10.0]
     seen = [View({"key": det("key", -0.45, 0.05), "door": det("door", -0.40, -0.1)}, 9.0)]
-    p, d, errors = _planner(monkeypatch, lambda: seen[0], lambda: t[0])
+    p, d = _planner(monkeypatch, lambda: seen[0], lambda: t[0])
     p.start(Goal("Action_KeyStacked", "psi_key", "KeyStacked"), {})
     p.poll({})
     assert d.runs == [] and p.phase == "look"  # the view is from 9.0 s, the arm rests there since 10.0 s
     t[0] = 10.5
     seen[0] = View(seen[0].dets, 10.0 + LOOK_SETTLE + 0.1)
     p.poll({})
-    assert d.runs == ["Action_KeyStacked"] and p.phase == "act" and not errors
+    assert d.runs == ["Action_KeyStacked"] and p.phase == "act" and not p.failure
 
 
-def test_a_missed_grasp_looks_again_and_re_plans_then_reports_an_error(monkeypatch):
-    """A grasp that closed on nothing: back to look, a new plan from a fresh view; after the retries: NoErr false."""
-    from bt_engine.planning import Goal
-    from planners.fetch.planner import View
+def test_a_missed_grasp_looks_again_and_re_plans_then_fails_with_its_reason(monkeypatch):
+    """A grasp that closed on nothing: back to look, a new plan from a fresh view; after the
+    retries the goal ends FAILED with the reason, and NoErr (derived from it) is false until
+    the goal ends."""
+    from bt_engine.planning import Feedback, Goal
+    from planners.fetch.planner import View, no_err, skill_errors
 
     t = [0.0]
     seen = [View({"key": det("key", -0.45, 0.05), "door": det("door", -0.40, -0.1)}, None)]
-    p, d, errors = _planner(monkeypatch, lambda: seen[0], lambda: t[0])
+    p, d = _planner(monkeypatch, lambda: seen[0], lambda: t[0])
     p.start(Goal("Action_KeyStacked", "psi_key", "KeyStacked"), {})
 
     def fresh_view_then_poll() -> None:
@@ -146,9 +147,12 @@ def test_a_missed_grasp_looks_again_and_re_plans_then_reports_an_error(monkeypat
         assert p.phase == "look"
         fresh_view_then_poll()
         if attempt == 2:
-            assert d.runs == ["Action_KeyStacked"] * 2 and not errors
-    assert "KeyStacked still not seen" in errors["Action_KeyStacked"]  # retries=1: two attempts, then NoErr false
-    assert p.error == errors["Action_KeyStacked"]  # what the if-else baseline ends the skill on
+            assert d.runs == ["Action_KeyStacked"] * 2 and not p.failure and no_err({p.action: p})
+    assert "KeyStacked still not seen" in p.failure  # retries=1: two attempts, then the goal fails
+    assert p.poll({}) is Feedback.FAILED and p.error == p.failure  # FAILED with its reason, until the goal ends
+    assert skill_errors({p.action: p}) == {p.action: p.failure} and not no_err({p.action: p})
+    p.cancel()
+    assert no_err({p.action: p}) and p.poll({}) is Feedback.RUNNING
 
 
 def test_the_baseline_ends_a_skill_when_its_in_process_planner_reports_an_error(monkeypatch):
@@ -159,8 +163,8 @@ def test_the_baseline_ends_a_skill_when_its_in_process_planner_reports_an_error(
 
     monkeypatch.setattr(fp, "plan_skill", lambda kin, skill, seen, clear: (fp.Plan([], 0), skill_targets(skill, seen)[0]))
     t = [0.0]
-    d, errors = _Driver(), {}
-    planners = {a: fp.SkillPlanner(a, d, lambda: fp.View({}, t[0]), errors, lambda: t[0], retries=0)
+    d = _Driver()
+    planners = {a: fp.SkillPlanner(a, d, lambda: fp.View({}, t[0]), lambda: t[0], retries=0)
                 for a in ("Action_KeyStacked", "Action_KeyDoorPassive", "Action_PrizePassive")}  # nothing seen: no plan
     chain = IfElseRunner(planners, t_task_max=1000)
     state = dict.fromkeys(("KeyStacked", "KeyDoorPassive", "PrizePassive"), False)
@@ -180,9 +184,9 @@ def test_a_fresh_view_that_shows_the_postcondition_plans_nothing(monkeypatch):
     t = [0.0]
     stacked = {"key": det("key", -0.40, -0.1, top=0.09), "door": det("door", -0.40, -0.1)}
     props = {"KeyStacked": True, "IsKeyDoor": True}  # what perception says of that frame
-    p, d, errors = _planner(monkeypatch, lambda: View(stacked, t[0], props), lambda: t[0])
+    p, d = _planner(monkeypatch, lambda: View(stacked, t[0], props), lambda: t[0])
     p.start(Goal("Action_KeyStacked", "psi_key", "KeyStacked"), {})
     p.poll({})
     t[0] = 2.0
     p.poll({})
-    assert d.runs == [] and not errors
+    assert d.runs == [] and not p.failure

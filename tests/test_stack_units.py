@@ -204,8 +204,8 @@ def test_a_goal_started_and_halted_in_one_tick_never_reaches_the_wire():
 
 
 def test_the_baseline_ends_a_skill_on_the_remote_planners_error():
-    """On the stack the if-else chain reads the planner's error through RemotePlanner.error: a
-    skill whose planner reports one ends at once (it ran to T_TaskMax, 1000 ticks, before)."""
+    """On the stack a skill whose planner ends its goal FAILED ends at once, its reason read
+    through RemotePlanner.error (it ran to T_TaskMax, 1000 ticks, before)."""
     import zenoh
 
     from bt_engine import load_mission
@@ -223,7 +223,7 @@ def test_the_baseline_ends_a_skill_on_the_remote_planners_error():
         first = chain.current
         assert first is not None and first.skill == "StackKey"
         pol = planners[first.action].policy
-        pol.feedback(pol.wire_id(pol.goal), "running", "p", "StackKey: 1 attempts, KeyStacked still not seen")
+        pol.feedback(pol.wire_id(pol.goal), "failed", "p", "StackKey: 1 attempts, KeyStacked still not seen")
         chain.tick(state)
         assert first.how == "error" and first.ended == 2 and "still not seen" in first.error
         for rp in planners.values():

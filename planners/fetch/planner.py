@@ -6,8 +6,9 @@ arm to the look pose (out of the head camera's view), waits for perception's det
 from a frame taken there (never ground truth), plans from them and hands the plan to the
 driver, which the host steps once per control step. A grasp that closes on nothing, or an
 attempt that ends without the postcondition, sends it back to look and plan again (up to
-``retries`` re-plans); it reports an error — the paper's NoErr false — when it cannot plan,
-cannot see, or runs out of attempts. Cancelling sends the arm back to the look pose.
+``retries`` re-plans); it ends FAILED with its reason when it cannot plan, cannot see, or
+runs out of attempts, and the paper's NoErr is derived from those reasons in one place
+(:func:`skill_errors`). Cancelling sends the arm back to the look pose.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from sim.keydoor.layout import TABLE_Z
 from .motion import GRIPPER_CLOSED, GRIPPER_OPEN, ArmKinematics, Waypoint, interpolate
 from .skills import HOVER, SKILLS, Plan, SkillError, plan_skill
 
-__all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "View", "planners_for", "retime"]
+__all__ = ["STRATEGIES", "ArmDriver", "SkillPlanner", "View", "no_err", "planners_for", "retime", "skill_errors"]
 
 STRATEGIES = ("direct", "gentle")
 GENTLE = 1.6  # the "gentle" back end moves through the same waypoints 1.6× slower (less swing at the grasp)
@@ -212,12 +213,13 @@ class SkillPlanner:
     there; if they show the postcondition, it waits for the tree to end the goal; otherwise it
     plans from them and acts. A grasp that closes on nothing (the target moved while the arm
     was on its way), or an attempt that ends without the postcondition (the drop spot moved),
-    sends it back to look and plan again, up to ``retries`` re-plans; then it reports an error
-    — the paper's NoErr false. ``clock`` gives sim seconds; ``seen`` the latest :class:`View`.
+    sends it back to look and plan again, up to ``retries`` re-plans; then the goal ends
+    FAILED with its reason (:attr:`failure`; the paper's NoErr false, :func:`skill_errors`).
+    ``clock`` gives sim seconds; ``seen`` the latest :class:`View`.
     """
 
-    def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], View], errors: dict[str, str],
-                 clock: Callable[[], float], retries: int = 3, strategy: str = "direct",
+    def __init__(self, action: str, driver: ArmDriver, seen: Callable[[], View], clock: Callable[[], float],
+                 retries: int = 3, strategy: str = "direct",
                  log: Callable[[str], None] | None = None) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {strategy!r}: {', '.join(STRATEGIES)}")
@@ -227,7 +229,7 @@ class SkillPlanner:
         self.post = action.removeprefix("Action_")
         self.driver = driver
         self.seen = seen
-        self.errors = errors
+        self.failure = ""  # why the current goal failed ("" while it has not)
         self.clock = clock
         self.retries = retries
         self.log = log or (lambda _msg: None)
@@ -238,15 +240,14 @@ class SkillPlanner:
 
     @property
     def error(self) -> str:
-        """The error this planner reports for its goal ("" while NoErr holds), as a
-        RemotePlanner's ``error``: the if-else baseline ends a skill on it."""
-        return self.errors.get(self.action, "")
+        """Why the current goal failed ("" while it has not), as a RemotePlanner's ``error``."""
+        return self.failure
 
     def _say(self, msg: str) -> None:
         self.log(f"{self.skill}: {msg}")
 
     def _fail(self, why: str) -> None:
-        self.errors[self.action] = f"{self.skill}: {why}"
+        self.failure = f"{self.skill}: {why}"
         self._say(f"error: {why}")
         self.phase = "idle"
         self.driver.retreat()
@@ -278,12 +279,14 @@ class SkillPlanner:
     def start(self, goal: Goal, state: Mapping[str, bool]) -> None:
         self.goal = goal
         self.attempts = 0
-        self.errors.pop(self.action, None)
+        self.failure = ""
         self._look()
 
     def poll(self, state: Mapping[str, bool]) -> Feedback:
-        if self.action in self.errors or self.phase == "idle":
-            return Feedback.RUNNING  # NoErr is false now; the tree reacts through its constraints
+        if self.failure:
+            return Feedback.FAILED  # until the goal ends; NoErr is false meanwhile (skill_errors)
+        if self.phase == "idle":
+            return Feedback.RUNNING
         d = self.driver
         if self.phase == "act":
             if d.grasp_failed_by == self.action:
@@ -317,20 +320,31 @@ class SkillPlanner:
         return Feedback.RUNNING
 
     def cancel(self) -> None:
-        self.errors.pop(self.action, None)
+        self.failure = ""
         self.phase = "idle"
         if self.driver.owner == self.action:
             self.driver.retreat()
 
     def hold(self) -> None:
         """Stop where the arm is, grip unchanged (a protective stop: nobody supervises the goal)."""
-        self.errors.pop(self.action, None)
+        self.failure = ""
         self.phase = "idle"
         if self.driver.owner == self.action:
             self.driver.hold()
 
 
-def planners_for(driver: ArmDriver, seen: Callable[[], View], errors: dict[str, str], clock: Callable[[], float],
+def planners_for(driver: ArmDriver, seen: Callable[[], View], clock: Callable[[], float],
                  **kw: Any) -> dict[str, SkillPlanner]:
     """One planner per Ψ^KD action, all on one arm."""
-    return {a: SkillPlanner(a, driver, seen, errors, clock, **kw) for a in SKILLS}
+    return {a: SkillPlanner(a, driver, seen, clock, **kw) for a in SKILLS}
+
+
+def skill_errors(planners: Mapping[str, SkillPlanner]) -> dict[str, str]:
+    """Each failed goal's reason by action: the one place the paper's NoErr comes from
+    (:func:`no_err`), in the planner service and in the one-process runner alike."""
+    return {a: p.failure for a, p in planners.items() if p.failure}
+
+
+def no_err(planners: Mapping[str, SkillPlanner]) -> bool:
+    """The paper's NoErr: no skill's current goal has failed."""
+    return not skill_errors(planners)
