@@ -27,6 +27,7 @@ the tree gave up (FAILURE) although the trace so far satisfies the formula —
 
 from __future__ import annotations
 
+import functools
 import itertools
 import random
 from collections.abc import Callable, Mapping, Sequence
@@ -51,7 +52,10 @@ WorldKind = Literal["random", "fair", "slow"]
 WORLDS: tuple[str, ...] = ("random", "fair", "slow")
 
 
+@functools.lru_cache(maxsize=4096)
 def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
+    """The assignments of ``f``'s atoms (up to 10 of them) that make it ``want``; cached, as
+    every episode's world needs them (callers never modify them)."""
     names = sorted(atoms(f))
     fn = compile_condition(f)
     out = []
@@ -62,6 +66,12 @@ def _assignments(f: Formula, want: bool) -> list[dict[str, bool]]:
     return out
 
 
+@functools.lru_cache(maxsize=1024)
+def _propositions(f: Formula, actions: tuple[str, ...]) -> list[str]:
+    """:attr:`Mission.propositions` (cached: every episode's world reads it)."""
+    return sorted(atoms(f) - set(actions))
+
+
 class World:
     """A random abstract world for one mission (``kind``: see the module docstring)."""
 
@@ -70,7 +80,7 @@ class World:
             raise ValueError(f"unknown world {kind!r}; use one of {', '.join(WORLDS)}")
         self.rng = rng
         self.kind = kind
-        self.props = mission.propositions
+        self.props = _propositions(mission.formula, tuple(mission.actions))
         self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) if kind == "random" else 0.03 for p in self.props}
         self.state: dict[str, bool] = {p: rng.random() < 0.5 for p in self.props}
         self.active: set[str] = set()
@@ -202,7 +212,7 @@ def _drive(mission: Mission, tree: BehaviorTree, world: World, seed: int) -> Epi
     halts or the time limit passes; the episode."""
     reg = PlannerRegistry()
     reg.register("*", lambda a: _WorldPlanner(world, a))
-    tree.bind(reg).record(keys=mission.propositions)
+    tree.bind(reg).record(keys=_propositions(mission.formula, tuple(mission.actions)))
     states: list[dict[str, bool]] = []
     st = Status.RUNNING
     for _ in range(mission.time_limit + 1):
@@ -226,9 +236,11 @@ def fuzz(
     progress: Callable[[int], None] | None = None,
     world: WorldKind = "random",
     monitor: MonitorMode = "auto",
+    stop_at_violation: bool = False,
 ) -> FuzzReport:
     """Run ``episodes`` episodes; count outcomes, collect violations and count failures on
-    satisfying traces. The tree is compiled once and reset between episodes."""
+    satisfying traces. The tree is compiled once and reset between episodes.
+    ``stop_at_violation``: stop after the first violation (when only whether there is one matters)."""
     rep = FuzzReport()
     tree = compile_mission(mission, construction, monitor)
     for i in range(episodes):
@@ -242,6 +254,8 @@ def fuzz(
             rep.recovered += ep.recoveries > 0
             if not ep.satisfied:
                 rep.violations.append((mission, ep))
+                if stop_at_violation:
+                    break
         elif ep.status is Status.FAILURE:
             rep.failures += 1
             rep.failures_satisfied += bool(ep.satisfied)
