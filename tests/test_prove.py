@@ -6,15 +6,15 @@ shipped missions and the documented shapes, agreement with the fuzzer, and the C
 from __future__ import annotations
 
 import json
-import random
 
 import pytest
 
 import bt_engine as bt
 from bt_engine.cli import main
-from bt_engine.fuzz import fuzz, random_mission, shrink
+from bt_engine.fuzz import shrink
 from bt_engine.kinds import node_classes
 from bt_engine.prove import check_replay, prove, unclassified_slots
+from bt_engine.prove_scale import scale_run
 from bt_engine.soundness import CLASSES, RECOVER_SHAPES, find_counterexample
 
 from .conftest import MISSIONS
@@ -72,8 +72,14 @@ def test_recover_shapes_proved(shape):
 
 
 def test_prove_and_fuzzer_agree_on_random_missions():
-    """A fuzzer violation is a PROVED bug; a VIOLATED the fuzzer missed is shown real by replay."""
-    _agreement(12, 300, seed=11)
+    """A fuzzer violation is a VIOLATED; a VIOLATED the fuzzer missed is shown real by replay;
+    sound and recover are never VIOLATED (the small size of the chaos test below)."""
+    rep = scale_run(missions=6, pairs=12, episodes=300, seed=11, max_tasks=2, timeout=10)
+    assert rep.missions_proved >= 6 and rep.pairs == 12
+    assert rep.disagreements == [] and rep.unsound == []
+    assert rep.replayed_real == rep.prove_violated
+    assert rep.verdicts["sound"]["VIOLATED"] == rep.verdicts["recover"]["VIOLATED"] == 0
+    assert rep.verdicts["paper"]["VIOLATED"] >= 1  # the paper's tree is caught on random missions too
 
 
 def test_completeness_direction_finds_a_satisfying_trace_the_tree_fails_on():
@@ -133,32 +139,15 @@ def test_cli_bad_input_exit_2(capsys):
     assert capsys.readouterr().err == err
 
 
-def _agreement(pairs: int, episodes: int, seed: int) -> int:
-    """prove vs the fuzzer on ``pairs`` random (mission, construction) pairs: a fuzzer
-    violation must be VIOLATED; a VIOLATED must replay as real, and only in the paper's
-    construction. The number of VIOLATED the fuzzer missed."""
-    rng = random.Random(seed)
-    done = missed = 0
-    while done < pairs:
-        m = random_mission(rng, max_tasks=2, time_limit=30, t_task_max=10)
-        construction = ("paper", "sound", "recover")[done % 3]
-        res = prove(m, construction, max_states=20_000, timeout=10)
-        if res.verdict == "UNKNOWN":
-            continue
-        done += 1
-        rep = fuzz(m, episodes, construction, seed=done)
-        if rep.violations:
-            assert res.verdict == "VIOLATED", (construction, bt.to_prefix(m.formula))
-        if res.verdict == "VIOLATED":
-            assert check_replay(res)
-            assert construction == "paper", (construction, bt.to_prefix(m.formula))
-            missed += not rep.violations
-    return missed
-
-
 @pytest.mark.chaos
-def test_prove_and_fuzzer_agree_on_a_thousand_random_pairs():
-    _agreement(1000, 10_000, seed=23)
+def test_prove_at_scale_and_against_the_fuzzer_on_a_thousand_pairs():
+    """The issue's targets: sound and recover decided (PROVED) on ≥ 500 random missions over
+    the whole grammar; prove and the fuzzer (10⁴ episodes) never disagree on ≥ 1000 pairs."""
+    rep = scale_run(missions=500, pairs=1000, episodes=10_000)
+    assert rep.missions_proved >= 500 and rep.pairs >= 1000
+    assert rep.disagreements == [] and rep.unsound == []
+    assert rep.verdicts["sound"]["PROVED"] >= 500 and rep.verdicts["recover"]["PROVED"] >= 500
+    assert rep.replayed_real == rep.prove_violated
 
 
 @pytest.mark.parametrize("construction", ["sound", "recover"])
