@@ -23,10 +23,26 @@ DOC = REPO / "docs" / "benchmarks.md"
 HEAD = "## 5. prove"
 
 
-def _row(t: Table, label: str, tasks: int | str, construction: str, res, nodes: int) -> None:  # noqa: ANN001
+def _row(t: Table, label: str, tasks: int | str, construction: str, res, nodes: int, mona: str = "") -> None:  # noqa: ANN001
     method = "∧-operands" if res.automaton.startswith("compositional") else "whole tree"
     t.add(label, tasks, nodes, construction, method, res.verdict, res.states, res.transitions, res.depth,
-          f"{res.seconds:.2f}")
+          f"{res.seconds:.2f}", mona)
+
+
+def _mona(m) -> str:  # noqa: ANN001
+    """The MONA column: how many of the Ψ automata prove builds for ``m`` equal MONA's DFA
+    (language equivalence, bt_engine/prove_mona.py); ``n/a`` without ltlf2dfa or mona."""
+    from bt_engine.exact import available
+    from bt_engine.prove_mona import mission_automata
+
+    if available() is not None:
+        return "n/a"
+    got = mission_automata(m)
+    equal = sum(ok is True for _, ok in got)
+    differ = sum(ok is False for _, ok in got)
+    if differ:
+        return f"**{differ} of {len(got)} DIFFER**"
+    return f"{equal} of {len(got)} equal" + (f" ({len(got) - equal} > 10 atoms)" if equal < len(got) else "")
 
 
 def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
@@ -36,21 +52,24 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
 
     from .compile import SHAPES, mission_text
 
-    cols = ["mission", "tasks", "nodes", "construction", "method", "verdict", "states", "transitions", "depth", "seconds"]
+    cols = ["mission", "tasks", "nodes", "construction", "method", "verdict", "states", "transitions", "depth", "seconds",
+            "Ψ automata = MONA"]
     t = Table("prove", "prove: explicit-state search, tree × Ψ automaton (abstract counters)", cols)
     kd_time = None
     for name in ("keydoor", "c2h"):
         m = bt.load_mission(name)
+        mona = _mona(m)
         for c in ("paper", "sound", "recover"):
             res = prove(m, c, timeout=timeout)
-            _row(t, name, len(m.tasks), c, res, len(bt.compile_mission(m, c)))
+            _row(t, name, len(m.tasks), c, res, len(bt.compile_mission(m, c)), mona)
             if name == "keydoor" and c == "sound":
                 kd_time = res.seconds
     for cls in CLASSES:
         m = cls.mission()
+        mona = _mona(m)
         for c in ("paper", "sound"):
             res = prove(m, c, timeout=timeout)
-            _row(t, f"class {cls.key}", len(m.tasks), c, res, len(bt.compile_mission(m, c)))
+            _row(t, f"class {cls.key}", len(m.tasks), c, res, len(bt.compile_mission(m, c)), mona)
     reached: dict[str, int] = {}
     t20 = None
     for shape in SHAPES:
@@ -58,7 +77,7 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
             m = bt.load_mission(mission_text(n, shape))
             t0 = time.perf_counter()
             res = prove(m, "sound", timeout=timeout)
-            _row(t, f"{shape}", n, "sound", res, len(bt.compile_mission(m)))
+            _row(t, f"{shape}", n, "sound", res, len(bt.compile_mission(m)), _mona(m) if n <= 20 else "")
             print(f"  {shape} {n}: {res.verdict} {res.states} states {time.perf_counter() - t0:.1f} s", flush=True)
             if res.verdict != "PROVED":
                 break
@@ -92,7 +111,11 @@ def section(tables: list[Table], command: str) -> str:
            "tree, in product with Ψ's automaton (a product over Ψ's top-level ∧/∨ of minimised explicit DFAs). "
            "method: `∧-operands` = a top-level ∧ proved operand by operand (each subtree alone, past its successes; "
            "bt_engine/prove.py `_by_operands`), `whole tree` = one search. "
-           "states = distinct product states (tree memories × automaton state); transitions = ticks replayed.",
+           "states = distinct product states (tree memories × automaton state); transitions = ticks replayed. "
+           "Ψ automata = MONA: each automaton prove builds (one per operand of Ψ's top-level ∧/∨) compared with "
+           "ltlf2dfa 2.0 + MONA's DFA of the same formula by a product search for a distinguishing non-empty trace "
+           "(bt_engine/prove_mona.py; operands over more than 10 propositions, and the shapes past 20 tasks, "
+           "are not compared).",
            "- a shape stops at its first UNKNOWN (the per-mission timeout); larger sizes were not run.", ""]
     for tb in tables:
         out.append(tb.markdown())

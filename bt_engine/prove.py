@@ -352,6 +352,8 @@ class _Psi:
         self.derived = {a.name: a.post_formula for a in tree.actions if a.post_formula is not None}
         self.pocs = {a.name: a.poc for a in tree.actions}
         self.kinds: list[str] = []
+        self.parts: list[tuple[Any, Any]] = []
+        """(operand formula, its MonitorDfa) per explicit DFA (what bt_engine.prove_mona cross-checks)."""
         self.shape = self._build(m.formula)
         self.start = self._start(self.shape)
         n = len(self.kinds)
@@ -371,6 +373,7 @@ class _Psi:
             d = explicit_dfa(f, {k: v for k, v in self.derived.items()}, max_states=4096, max_inputs=14,
                              max_explored=8192, max_transitions=60_000)
             self.kinds.append(f"dfa:{d.states}")
+            self.parts.append((f, d))
             return ("dfa", d)
         except ValueError as exc:
             self.kinds.append(f"progression: {exc}")
