@@ -32,7 +32,7 @@ from .fuzz import fuzz, random_mission
 from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, iter_tasks
 from .mission import Mission
 from .printer import to_prefix
-from .prove import check_replay, prove
+from .prove import ProofResult, check_replay, prove
 
 __all__ = ["ScaleReport", "scale_run", "scale_section"]
 
@@ -64,6 +64,10 @@ class ScaleReport:
     """Fuzzer violation without VIOLATED, or a VIOLATED whose replay is not real."""
     unsound: list[str] = field(default_factory=list)
     """A VIOLATED in sound or recover: a bug in the construction."""
+    target_missions: int = 0
+    target_pairs: int = 0
+    finished: bool = False
+    """False while running, and in a report a stopped run left (its counts are how far it got)."""
     seconds_prove: float = 0.0
     seconds_fuzz: float = 0.0
     max_prove_seconds: float = 0.0
@@ -105,12 +109,16 @@ def _linked(m: Mission) -> bool:
 
 def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, seed: int = 2024, max_tasks: int = 3,
               max_states: int = 200_000, timeout: float = 20.0,
-              progress: Callable[[str], None] | None = None) -> ScaleReport:
-    """Prove random missions and compare with the fuzzer (module docstring)."""
+              progress: Callable[[str], None] | None = None,
+              checkpoint: Callable[[ScaleReport], None] | None = None) -> ScaleReport:
+    """Prove random missions, then compare with the fuzzer (module docstring). Two phases:
+    every mission is proved first (cheap), then the pairs are fuzzed (the fuzzing
+    dominates); ``checkpoint`` gets the report so far every 10 missions and 10 pairs, so a
+    run stopped early still says exactly how far it got."""
     rng = random.Random(seed)
-    rep = ScaleReport(seed, max_tasks, episodes)
-    fuzzed = 0
-    while rep.missions_proved < missions or fuzzed < pairs:
+    rep = ScaleReport(seed, max_tasks, episodes, target_missions=missions, target_pairs=pairs)
+    todo: list[tuple[Mission, str, ProofResult]] = []  # the pairs with a verdict, in order
+    while rep.missions_proved < missions or len(todo) < pairs:
         k = rep.drawn
         rep.drawn += 1
         m = random_mission(rng, max_tasks=max_tasks, time_limit=30, t_task_max=10, links=0.8 if k % 2 else 0.0)
@@ -126,6 +134,8 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
             res[c] = r
             if r.verdict == "VIOLATED" and c != "paper":
                 rep.unsound.append(f"{c}: {to_prefix(m.formula)}")
+            if r.verdict != "UNKNOWN" and len(todo) < pairs:
+                todo.append((m, c, r))
         if "UNKNOWN" in (res["sound"].verdict, res["recover"].verdict):
             rep.skipped_unknown += 1
         elif rep.missions_proved < missions:
@@ -135,31 +145,36 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
             if _linked(m):
                 used.add("linked tasks (recover re-opens)")
             rep.productions.update(used)
-        for c in CONSTRUCTIONS:
-            r = res[c]
-            if fuzzed >= pairs or r.verdict == "UNKNOWN":
-                continue
-            fuzzed += 1
-            t0 = time.perf_counter()
-            fz = fuzz(m, episodes, c, seed=fuzzed, stop_at_violation=True)  # type: ignore[arg-type]
-            rep.seconds_fuzz += time.perf_counter() - t0
-            rep.pairs += 1
-            what = f"{c}: {to_prefix(m.formula)}"
-            if fz.violations:
-                rep.fuzzer_violations += 1
-                if r.verdict != "VIOLATED":
-                    rep.disagreements.append(f"fuzzer violation, prove {r.verdict}: {what}")
-            if r.verdict == "VIOLATED":
-                rep.prove_violated += 1
-                if check_replay(r):
-                    rep.replayed_real += 1
-                else:
-                    rep.disagreements.append(f"VIOLATED not real on replay: {what}")
-                rep.missed_by_fuzzer += not fz.violations
-        if progress and rep.drawn % 25 == 0:
-            progress(f"{rep.drawn} drawn, {rep.missions_proved} proved in sound+recover, {rep.pairs} pairs fuzzed, "
-                     f"{len(rep.disagreements)} disagreements, prove {rep.seconds_prove:.0f} s, "
-                     f"fuzz {rep.seconds_fuzz:.0f} s")
+        if rep.drawn % 10 == 0:
+            if progress:
+                progress(f"proving: {rep.drawn} drawn, {rep.missions_proved} decided in sound+recover, "
+                         f"{rep.seconds_prove:.0f} s")
+            if checkpoint:
+                checkpoint(rep)
+    for m, c, r in todo:
+        t0 = time.perf_counter()
+        fz = fuzz(m, episodes, c, seed=rep.pairs + 1, stop_at_violation=True)  # type: ignore[arg-type]
+        rep.seconds_fuzz += time.perf_counter() - t0
+        rep.pairs += 1
+        what = f"{c}: {to_prefix(m.formula)}"
+        if fz.violations:
+            rep.fuzzer_violations += 1
+            if r.verdict != "VIOLATED":
+                rep.disagreements.append(f"fuzzer violation, prove {r.verdict}: {what}")
+        if r.verdict == "VIOLATED":
+            rep.prove_violated += 1
+            if check_replay(r):
+                rep.replayed_real += 1
+            else:
+                rep.disagreements.append(f"VIOLATED not real on replay: {what}")
+            rep.missed_by_fuzzer += not fz.violations
+        if rep.pairs % 10 == 0:
+            if progress:
+                progress(f"fuzzing: {rep.pairs} of {len(todo)} pairs, {rep.fuzzer_violations} fuzzer violations, "
+                         f"{len(rep.disagreements)} disagreements, {rep.seconds_fuzz:.0f} s")
+            if checkpoint:
+                checkpoint(rep)
+    rep.finished = True
     return rep
 
 
@@ -187,13 +202,20 @@ def scale_section(rep: ScaleReport, command: str, seconds: float) -> str:
         rows.append(f"| {c} | {v[c]['PROVED']} | {v[c]['VIOLATED']} | {v[c]['UNKNOWN']} |")
     prods = "\n".join(f"| {p} | {n} |" for p, n in sorted(rep.productions.items()))
     ok = not rep.disagreements and not rep.unsound
+    short = []
+    if rep.missions_proved < rep.target_missions:
+        short.append(f"{rep.missions_proved} of the {rep.target_missions} missions decided")
+    if rep.pairs < rep.target_pairs:
+        short.append(f"{rep.pairs} of the {rep.target_pairs} pairs fuzzed")
+    stopped = ("" if rep.finished else
+               f"\n**This run was stopped before its end ({', '.join(short) or 'all counted'}); the counts are how far it got.**\n")
     bad = "".join(f"\n- {d}" for d in rep.disagreements + [f"unsound: {u}" for u in rep.unsound])
     return f"""## Proved at scale: random missions, and prove against the fuzzer
 
 *Generated by `{command}` (bt_engine/prove_scale.py) on {time.strftime('%Y-%m-%d', time.gmtime())}, {_machine()};
 {seconds / 60:.0f} minutes ({rep.seconds_prove / 60:.0f} proving, {rep.seconds_fuzz / 60:.0f} fuzzing). `make chaos` runs the same
 through tests/test_prove.py; `make test` runs it at a small size.*
-
+{stopped}
 {rep.drawn} random missions from M1–M8 (seed {rep.seed}, 1–{rep.max_tasks} tasks, general-form tasks, every other one
 with cross-task links), each proved in every construction (budget: 200 000 states or 20 s per search).
 **{rep.missions_proved} missions are decided in both `sound` and `recover`** ({rep.skipped_unknown} more
@@ -243,17 +265,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--max-tasks", type=int, default=3)
     ap.add_argument("--write", metavar="DOC", help="put the section into DOC (docs/soundness.md)")
+    ap.add_argument("--partial", metavar="FILE", help="write the section so far to FILE at every checkpoint "
+                    "(a run stopped early keeps its counts)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    rep = scale_run(a.missions, a.pairs, a.episodes, a.seed, a.max_tasks,
-                    progress=lambda s: print(s, file=sys.stderr, flush=True))
     command = "python -m bt_engine.prove_scale" + (f" --write {a.write}" if a.write else "")
     for flag, val, default in (("--missions", a.missions, 500), ("--pairs", a.pairs, 1000),
                                ("--episodes", a.episodes, 10_000), ("--seed", a.seed, 2024),
                                ("--max-tasks", a.max_tasks, 3)):
         if val != default:
             command += f" {flag} {val}"
+
+    def keep(rep: ScaleReport) -> None:
+        if a.partial:
+            Path(a.partial).write_text(scale_section(rep, command, time.perf_counter() - t0), encoding="utf-8")
+
+    rep = scale_run(a.missions, a.pairs, a.episodes, a.seed, a.max_tasks,
+                    progress=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=keep)
     sec = scale_section(rep, command, time.perf_counter() - t0)
+    keep(rep)
     sys.stdout.write(sec)
     if a.write:
         path = Path(a.write)
