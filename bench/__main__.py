@@ -2,7 +2,8 @@
 
 ``python -m bench keydoor …`` is the robot benchmark (bench/keydoor.py, its own options);
 ``python -m bench lockstep …`` the stack's determinism on an idle and a busy machine
-(bench/lockstep.py).
+(bench/lockstep.py); ``python -m bench one-process RUN`` one process against the stack's
+traces (bench/one_process.py).
 
 Runs the named benchmarks (default: all three), prints one table per result, then a
 summary of the targets. A full run of all three (no ``--quick``) writes
@@ -107,6 +108,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import lockstep
 
         return lockstep.main(argv[1:])
+    if argv[:1] == ["one-process"]:  # one process against a stack run's traces: its own options
+        from . import one_process
+
+        return one_process.main(argv[1:])
     if argv[:1] == ["keydoor"]:  # the robot benchmark: hours, its own options and document
         from . import keydoor
 

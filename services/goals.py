@@ -26,7 +26,48 @@ from bt_engine.planning import Goal
 from .health import Health
 from .keys import Keys, Rejects, encode
 
-__all__ = ["GoalDesk"]
+__all__ = ["GoalBook", "GoalDesk"]
+
+
+class GoalBook:
+    """The desk's goal state machine without Zenoh: one goal message in, the reply and the
+    feedback states out (what :class:`GoalDesk` puts on the wire, and what the one-process
+    pipeline, experiments/keydoor_pipeline.py, hands the ticker's policy directly)."""
+
+    def __init__(self, instance: str, log, on_end: Callable[[str, Goal, str], None] | None = None) -> None:
+        self.instance, self.log = instance, log
+        self.on_end = on_end  # called with (action, goal, why) when the active goal ends: cancel, replaced, ticker-gone
+        self.active: str | None = None
+        self.goal: Goal | None = None
+
+    def end(self, why: str = "cancel") -> None:
+        """Forget the active goal (after telling ``on_end`` why)."""
+        if self.active is not None and self.goal is not None and self.on_end is not None:
+            self.on_end(self.active, self.goal, why)
+        self.active, self.goal = None, None
+
+    def serve(self, action: str, msg: dict | None) -> tuple[dict, list[tuple[int, str]]]:
+        """A decoded goal message for ``action`` (None: undecodable): the ``goal_reply`` fields
+        and the feedback to publish as (goal id, state)."""
+        if msg is None or msg["action"] != action:
+            return dict(accepted=False, goal_id=msg["goal_id"] if msg else 0, planner=self.instance,
+                        msg="malformed goal"), []
+        gid = msg["goal_id"]
+        mine = self.goal is not None and self.goal.goal_id == gid and self.active == action
+        reply = dict(accepted=True, goal_id=gid, planner=self.instance)
+        if msg["op"] == "cancel":
+            if not mine:
+                return reply, []
+            self.end()
+            self.log.info("%s: goal %d cancelled", action, gid)
+            return reply, [(gid, "cancelled")]
+        if not mine:
+            self.end("replaced")  # one planner, one goal: a new goal replaces the old one
+            self.active = action
+            self.goal = Goal(action, msg.get("task", ""), msg.get("postcondition", ""), goal_id=gid,
+                             params=msg.get("params", {}))
+            self.log.info("%s: goal %d accepted", action, gid)
+        return reply, [(gid, "accepted")]
 
 
 class GoalDesk:
@@ -37,12 +78,10 @@ class GoalDesk:
         import zenoh
 
         self.keys, self.instance, self.rejects, self.log = keys, instance, rejects, log
-        self.on_end = on_end  # called with (action, goal, why) when the active goal ends: cancel, replaced, ticker-gone
+        self.book = GoalBook(instance, log, on_end)
         self.queryables = {a: session.declare_queryable(keys.planner(a), zenoh.handlers.FifoChannel(32)) for a in actions}
         self.publishers = {a: session.declare_publisher(keys.feedback(a)) for a in actions}
         self.tokens = [session.liveliness().declare_token(keys.alive("planner", a, instance)) for a in actions]
-        self.active: str | None = None
-        self.goal: Goal | None = None
         self.health = Health(session, keys, "planner", instance, rejects)
         self._ticker_gone = False  # set from a Zenoh thread, acted on in serve_pending
         self._ticker_sub = session.liveliness().declare_subscriber(keys.alive("ticker"), self._on_ticker, history=True)
@@ -59,11 +98,18 @@ class GoalDesk:
                                            error=error, **extra))
         self.health.sent("feedback")
 
+    @property
+    def active(self) -> str | None:
+        """The action whose goal the planner works on now."""
+        return self.book.active
+
+    @property
+    def goal(self) -> Goal | None:
+        return self.book.goal
+
     def end(self, why: str = "cancel") -> None:
         """Forget the active goal (after telling ``on_end`` why)."""
-        if self.active is not None and self.goal is not None and self.on_end is not None:
-            self.on_end(self.active, self.goal, why)
-        self.active, self.goal = None, None
+        self.book.end(why)
 
     def serve_pending(self) -> bool:
         """Answer every query waiting; True when there was one."""
@@ -84,27 +130,10 @@ class GoalDesk:
     def _serve(self, action: str, query) -> None:
         with query:
             msg = self.rejects.decode("goal", query.payload if query.payload is not None else b"", f"goal on {query.key_expr}")
-            if msg is None or msg["action"] != action:
-                query.reply(query.key_expr, encode("goal_reply", accepted=False, goal_id=msg["goal_id"] if msg else 0,
-                                                   planner=self.instance, msg="malformed goal"))
-                return
-            gid = msg["goal_id"]
-            mine = self.goal is not None and self.goal.goal_id == gid and self.active == action
-            if msg["op"] == "cancel":
-                if mine:
-                    self.end()
-                    self.feedback(action, gid, "cancelled")
-                    self.log.info("%s: goal %d cancelled", action, gid)
-                query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=self.instance))
-                return
-            if not mine:
-                self.end("replaced")  # one planner, one goal: a new goal replaces the old one
-                self.active = action
-                self.goal = Goal(action, msg.get("task", ""), msg.get("postcondition", ""), goal_id=gid,
-                                 params=msg.get("params", {}))
-                self.log.info("%s: goal %d accepted", action, gid)
-            query.reply(query.key_expr, encode("goal_reply", accepted=True, goal_id=gid, planner=self.instance))
-            self.feedback(action, gid, "accepted")
+            reply, feedback = self.book.serve(action, msg)
+            query.reply(query.key_expr, encode("goal_reply", **reply))
+            for gid, state in feedback:
+                self.feedback(action, gid, state)
 
     def close(self) -> None:
         """Stop the health beat, drop the liveliness tokens."""

@@ -132,6 +132,14 @@ class FetchArm:
         self.planners[action].poll({})
         return "failed" if self.planners[action].failure else "running"
 
+    def beat(self, action: str | None, goal) -> tuple[tuple[str, int, str, str] | None, bool]:
+        """One poll of the active goal (:meth:`poll`): its feedback as (action, goal id, state,
+        the skill's reason when failed), None without a goal; and NoErr after it."""
+        state = self.poll(action, goal)
+        fb = None if state is None else (action, goal.goal_id, state,
+                                         self.planners[action].failure if state == "failed" else "")
+        return fb, self.no_err
+
     def end(self, action: str, why: str) -> None:
         """The goal ended: cancelled or replaced, the skill retreats; the ticker gone, the arm
         stops where it is (the dead-man rule)."""
@@ -175,11 +183,7 @@ class _Beat:
         self.last: tuple[str, int, str, str] | None = None  # (action, goal id, state, error) of the last feedback
 
     def now(self) -> None:
-        a, goal = self.desk.active, self.desk.goal
-        state = self.arm.poll(a, goal)
-        self.last = None
-        if state is not None:
-            self.last = (a, goal.goal_id, state, self.arm.planners[a].failure if state == "failed" else "")
+        self.last, _ = self.arm.beat(self.desk.active, self.desk.goal)
         self.publish()
 
     def publish(self) -> None:
