@@ -25,6 +25,7 @@ from bt_engine.mission import mission_file
 
 if TYPE_CHECKING:
     from planners.baseline_keydoor import IfElseRunner
+    from planners.fetch.planner import View
 
 KEYDOOR = mission_file("keydoor")
 TICK_STEPS = 10  # control steps (20 Hz) per tick: the tree and perception run at 2 Hz of sim time
@@ -51,6 +52,80 @@ class TrialSummary:
     perception_skipped: int = 0
 
 
+class _Rig:
+    """The in-process pieces a trial ticks (the env, the arm, perception, the skills) and its
+    outputs (events, video, trace file), with the clock, control and observation they share."""
+
+    def __init__(self, env: Any, seed: int, perturbation: Any, out: Path | None, speed: float | None) -> None:
+        from perception.keydoor import Perception
+        from perception.video import VideoWriter
+        from planners.fetch.motion import ArmKinematics
+        from sim.keydoor import env as kd
+        from sim.keydoor.perturb import Perturbation
+
+        self.env = env or kd.make_env()
+        self.env.unwrapped.perturb(perturbation or Perturbation())
+        self.env.reset(seed=seed)
+        self.u = self.env.unwrapped
+        kin = ArmKinematics(self.u)
+        from planners.fetch.planner import ArmDriver
+
+        self.driver = ArmDriver(kin, kd.ARM_CLEAR)
+        self.skills: dict = {}  # the action planners (the tree's or the baseline's): NoErr comes from them
+        self.perception = Perception()
+        self.events: list[str] = []
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        self.video = VideoWriter(out / "video.mp4" if out else None)
+        self.sink = (out / "trace.jsonl").open("w", encoding="utf-8") if out else None
+        self.speed = speed
+        self.source: Any = None  # the tree or the chain: its tick count stamps the planners' messages
+        self.sim0, self.wall0 = self.clock(), time.time()
+        self.control(5)  # let the scene settle
+
+    def clock(self) -> float:
+        """Sim seconds (the frames' time base)."""
+        return float(self.u.elapsed_steps[0]) / self.u.control_freq
+
+    def control(self, n: int) -> None:
+        """``n`` control steps of the arm, paced to ``speed`` if one is set."""
+        for _ in range(n):
+            arm, g = self.driver.next()
+            self.env.step(self.u.action(arm, g))
+        if self.speed is not None:  # no faster than ``speed`` sim seconds per wall second
+            ahead = (self.clock() - self.sim0) / self.speed - (time.time() - self.wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+
+    def observe(self) -> tuple[dict[str, bool], Any, bool]:
+        """Render the head camera, update perception: the state (with NoErr), the frame, arm in view."""
+        from planners.fetch.planner import no_err
+
+        u = self.u
+        frame = u.capture_head()
+        in_view = u.arm_in_view(frame)
+        props = self.perception.update(frame.rgb, frame.depth, frame.intrinsic, frame.extrinsic, frame.sim_time,
+                                       in_view)
+        return {**props, "NoErr": no_err(self.skills)}, frame, in_view
+
+    def view(self) -> View:
+        """What perception last saw, for the skills."""
+        from planners.fetch.planner import View
+
+        p = self.perception
+        return View(p.detections, p.valid_at, p.props)
+
+    def say(self, msg: str) -> None:
+        """An event stamped with the source's tick count."""
+        self.events.append(f"tick {self.source.ticks if self.source is not None else 0}: {msg}")
+
+    def close(self) -> None:
+        """Finish the video and the trace file."""
+        self.video.close()
+        if self.sink:
+            self.sink.close()
+
+
 def run_trial(
     mode: str = "bt",
     seed: int = 1,
@@ -67,117 +142,87 @@ def run_trial(
     """One trial; ``env`` may be reused across trials (it is reset with ``seed``). ``speed``:
     at most that many sim seconds per wall second (None: as fast as the machine allows);
     ``construction``: the tree's (``sound``, ``recover``, ``paper``; None: the mission file's)."""
-    from perception.keydoor import Perception
-    from perception.video import VideoWriter
-    from planners.fetch.motion import ArmKinematics
-    from sim.keydoor import env as kd
-
     t0 = time.time()
-    from sim.keydoor.perturb import Perturbation
-
-    env = env or kd.make_env()
-    env.unwrapped.perturb(perturbation or Perturbation())
-    env.reset(seed=seed)
-    u = env.unwrapped
-    kin = ArmKinematics(u)
-    from planners.fetch.planner import ArmDriver, View, no_err, planners_for, skill_errors
-
-    driver = ArmDriver(kin, kd.ARM_CLEAR)
-    skills: dict = {}  # the action planners (the tree's or the baseline's): NoErr comes from them
-    perception = Perception()
-    events: list[str] = []
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    video = VideoWriter(out / "video.mp4" if out else None)
-    sink = (out / "trace.jsonl").open("w", encoding="utf-8") if out else None
-
-    def clock() -> float:
-        """Sim seconds (the frames' time base)."""
-        return float(u.elapsed_steps[0]) / u.control_freq
-
-    def control(n: int) -> None:
-        for _ in range(n):
-            arm, g = driver.next()
-            env.step(u.action(arm, g))
-        if speed is not None:  # no faster than ``speed`` sim seconds per wall second
-            ahead = (clock() - sim0) / speed - (time.time() - wall0)
-            if ahead > 0:
-                time.sleep(ahead)
-
-    def observe() -> tuple[dict[str, bool], object, bool]:
-        frame = u.capture_head()
-        in_view = u.arm_in_view(frame)
-        props = perception.update(frame.rgb, frame.depth, frame.intrinsic, frame.extrinsic, frame.sim_time, in_view)
-        return {**props, "NoErr": no_err(skills)}, frame, in_view
-
-    sim0, wall0 = clock(), time.time()
-    control(5)  # let the scene settle
+    rig = _Rig(env, seed, perturbation, out, speed)
     m = load_mission(mission_path)
     limit = max_ticks or m.time_limit
-    status = Status.RUNNING
-    ticks = 0
-    trace: list[dict[str, bool]] = []
-
-    def view() -> View:
-        return View(perception.detections, perception.valid_at, perception.props)
-
-    source = None  # the tree or the chain: its tick count stamps the planners' messages
-
-    def say(msg: str) -> None:
-        events.append(f"tick {source.ticks if source is not None else 0}: {msg}")
-
     try:
         if mode == "bt":
-            source = tree = compile_mission(m, construction)
-            reg = PlannerRegistry()
-            skills.update(planners_for(driver, view, clock, log=say))
-            for action, planner in skills.items():
-                reg.register(action, planner)
-            tree.bind(reg)
-            tree.record(sink)
-            for ticks in range(1, limit + 1):
-                state, frame, in_view = observe()
-                status = tree.tick(state, clock())
-                running = {a.name for a in tree.actions if a.status is Status.RUNNING}
-                video.add(frame.rgb, perception.detections, in_view, to_status_panel(tree), f"BT tick {ticks}  {status.value}")
-                if progress:
-                    progress(f"tick {ticks} {status.value} running={','.join(sorted(running)) or '-'}")
-                if status is not Status.RUNNING:
-                    break
-                if disturbance is not None and disturbance.due(ticks, running) and (e := disturbance.apply(u, ticks)):
-                    events.append(e)
-                control(TICK_STEPS)
-            trace = tree.trace or []
-            outcome = status.value
+            outcome, ticks, trace = _tree(rig, m, construction, disturbance, limit, progress)
         elif mode == "baseline":
-            from planners.baseline_keydoor import IfElseRunner
-
-            try:  # one attempt per skill: the paper's baseline does not retry
-                skills.update(planners_for(driver, view, clock, retries=0, log=say))
-                source = runner = IfElseRunner.for_mission(m, skills)
-            except ValueError as exc:
-                raise LtlfbtError(str(exc)) from None
-            outcome, ticks, trace = _baseline(runner, u, perception, observe, control, clock, disturbance, events, video,
-                                              sink, limit, progress)
+            outcome, ticks, trace = _chain(rig, m, disturbance, limit, progress)
         else:
             raise ValueError(f"unknown mode {mode!r}: bt or baseline")
     finally:
-        video.close()
-        if sink:
-            sink.close()
-    for line in skill_errors(skills).values():
-        events.append(f"error: {line}")
-    gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
-    summary = TrialSummary(
-        mode=mode, seed=seed, disturbance=disturbance.label if disturbance else None, outcome=outcome, ticks=ticks,
-        sim_time=round(clock() - sim0, 3), wall_time=round(time.time() - t0, 2),
-        trace_satisfies=bool(holds(m.formula, trace)) if trace else None, ground_truth=gt, events=events,
-        perturbation=u.perturbation.label,
-        perception_frames=perception.frames, perception_skipped=perception.skipped,
-    )
+        rig.close()
+    summary = _summary(rig, m, mode, seed, disturbance, outcome, ticks, trace, t0)
     if out is not None:
         (out / "summary.json").write_text(json.dumps(asdict(summary), indent=2) + "\n", encoding="utf-8")
     return summary
+
+
+def _tree(rig: _Rig, m: Any, construction: str | None, disturbance: Any, limit: int,
+          progress: Callable[[str], None] | None) -> tuple[str, int, list[dict[str, bool]]]:
+    """Compile the mission, bind the in-process skills and tick the tree until it ends or the
+    time limit: the outcome, the ticks and the trace."""
+    from planners.fetch.planner import planners_for
+
+    rig.source = tree = compile_mission(m, construction)
+    reg = PlannerRegistry()
+    rig.skills.update(planners_for(rig.driver, rig.view, rig.clock, log=rig.say))
+    for action, planner in rig.skills.items():
+        reg.register(action, planner)
+    tree.bind(reg)
+    tree.record(rig.sink)
+    status = Status.RUNNING
+    ticks = 0
+    for ticks in range(1, limit + 1):
+        state, frame, in_view = rig.observe()
+        status = tree.tick(state, rig.clock())
+        running = {a.name for a in tree.actions if a.status is Status.RUNNING}
+        rig.video.add(frame.rgb, rig.perception.detections, in_view, to_status_panel(tree),
+                      f"BT tick {ticks}  {status.value}")
+        if progress:
+            progress(f"tick {ticks} {status.value} running={','.join(sorted(running)) or '-'}")
+        if status is not Status.RUNNING:
+            break
+        if disturbance is not None and disturbance.due(ticks, running) and (e := disturbance.apply(rig.u, ticks)):
+            rig.events.append(e)
+        rig.control(TICK_STEPS)
+    return status.value, ticks, tree.trace or []
+
+
+def _chain(rig: _Rig, m: Any, disturbance: Any, limit: int,
+           progress: Callable[[str], None] | None) -> tuple[str, int, list[dict[str, bool]]]:
+    """The paper's if-else baseline on the in-process skills, one attempt per skill."""
+    from planners.baseline_keydoor import IfElseRunner
+    from planners.fetch.planner import planners_for
+
+    try:  # one attempt per skill: the paper's baseline does not retry
+        rig.skills.update(planners_for(rig.driver, rig.view, rig.clock, retries=0, log=rig.say))
+        rig.source = runner = IfElseRunner.for_mission(m, rig.skills)
+    except ValueError as exc:
+        raise LtlfbtError(str(exc)) from None
+    return _baseline(runner, rig.u, rig.perception, rig.observe, rig.control, rig.clock, disturbance, rig.events,
+                     rig.video, rig.sink, limit, progress)
+
+
+def _summary(rig: _Rig, m: Any, mode: str, seed: int, disturbance: Any, outcome: str, ticks: int,
+             trace: list[dict[str, bool]], t0: float) -> TrialSummary:
+    """The trial's summary: the skills' errors as events, the sim's ground truth, Ψ on the trace."""
+    from planners.fetch.planner import skill_errors
+
+    for line in skill_errors(rig.skills).values():
+        rig.events.append(f"error: {line}")
+    u = rig.u
+    gt = {k: bool(v[0]) for k, v in u.evaluate().items()}
+    return TrialSummary(
+        mode=mode, seed=seed, disturbance=disturbance.label if disturbance else None, outcome=outcome, ticks=ticks,
+        sim_time=round(rig.clock() - rig.sim0, 3), wall_time=round(time.time() - t0, 2),
+        trace_satisfies=bool(holds(m.formula, trace)) if trace else None, ground_truth=gt, events=rig.events,
+        perturbation=u.perturbation.label,
+        perception_frames=rig.perception.frames, perception_skipped=rig.perception.skipped,
+    )
 
 
 def _baseline(runner: IfElseRunner, u: Any, perception: Any, observe: Callable[[], tuple[dict[str, bool], Any, bool]],
