@@ -11,10 +11,13 @@ import dataclasses
 import os
 import sys
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from bt_engine.errors import LtlfbtError
 from bt_engine.mission import CONSTRUCTIONS
+
+if TYPE_CHECKING:
+    from experiments.keydoor_study import Config, Result, TrialSpec
 
 __all__ = ["add_commands", "cmd_keydoor", "cmd_mouse_cheese"]
 
@@ -137,63 +140,27 @@ def _replot(outdir: Path, out: IO[str]) -> int:
     return EXIT_OK
 
 
+def _kd_bad(message: str) -> LtlfbtError:
+    """A bad-input error in the key-door study's one-line style (the CLI exits 2)."""
+    return LtlfbtError(f"keydoor: error: {message}")
+
+
 def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
     """Run the key-door study (Table 3 and the table per kind) on the distributed stack."""
     from experiments import keydoor_study as ks
-
-    def bad(message: str) -> LtlfbtError:
-        return LtlfbtError(f"keydoor: error: {message}")
 
     outdir = Path(args.out)
     to_docs = args.to_docs if args.to_docs is not None else not (args.quick or args.undisturbed)
     docs = ks.DOCS_IMG if to_docs else None
     if args.table_only:
-        csv_path = outdir / "results.csv"
-        if not csv_path.is_file():
-            raise bad(f"--table-only: no {csv_path} (run the study with --out {outdir} first)")
-        try:
-            rows = ks.read_csv(csv_path)
-        except ValueError as exc:
-            raise bad(str(exc)) from None
-        mission = _mission(args.mission, ks.KEYDOOR)
-        rows = ks.reexplain(outdir, rows, mission)
-        ks.write_csv(rows, csv_path)
-        files = ks.write_outputs(outdir, rows, docs if args.to_docs else None, lambda s: out.write(s + "\n"))
-        out.write(ks.render_table(rows, with_paper=True))
-        for f in files:
-            out.write(f"wrote {f}\n")
-        return EXIT_OK
-    modes = tuple(dict.fromkeys(ks.LEGACY_MODES.get(m.strip(), m.strip()) for m in args.modes.split(",") if m.strip()))
-    per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
-    try:  # the study's numbers are checked by its Config, the kinds by parse_kinds
-        cfg = ks.Config(out=outdir, trials=100 if args.trials is None else args.trials, per_kind=per_kind,
-                        modes=modes, seed=args.seed, delay=args.delay, speed=args.speed, period=args.period,
-                        video=not args.no_video, trial_timeout=args.trial_timeout, docs=docs, free_run=args.free_run)
-        kinds = ks.parse_kinds(args.kinds or "")
-    except ValueError as exc:
-        raise bad(str(exc)) from None
-    mission = _mission(args.mission, ks.KEYDOOR)
-    if not mission.is_file():
-        raise bad(f"no mission file {mission}")
-    if args.undisturbed is not None and (args.undisturbed < 1 or args.trials is not None or args.quick):
-        raise bad("--undisturbed N: N ≥ 1, and neither --trials nor --quick beside it")
-    cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
-    if args.undisturbed is not None:
-        cells, per_kind = {"normal": args.undisturbed}, 0
-    cfg = dataclasses.replace(cfg, per_kind=per_kind, kinds=kinds, cells=cells, mission=mission.resolve())
+        return _keydoor_table_only(args, outdir, docs, out)
+    cfg = _keydoor_config(args, outdir, docs)
     try:
         specs = ks.plan(cfg)
         todo, _done = ks.pending(outdir, specs)
     except ValueError as exc:
-        raise bad(str(exc)) from None
-    paper = cfg.cells or ks.cell_counts(cfg.trials)
-    n_kind = sum(s.table == "kind" for s in specs) // len(modes)
-    out.write(f"keydoor: {len(specs)} trials ({', '.join(modes)}; per mode the paper's table "
-              + ", ".join(f"{c} {n}" for c, n in paper.items())
-              + f", and {n_kind} more for ≥ {per_kind} per kind cell) on the distributed stack at --speed "
-              + ("max" if cfg.speed is None else f"{cfg.speed:g}") + f", results in {outdir}; "
-              + f"{len(specs) - len(todo)} already there\n")
-    out.flush()
+        raise _kd_bad(str(exc)) from None
+    _keydoor_banner(cfg, specs, todo, outdir, out)
     show = args.progress if args.progress is not None else sys.stderr.isatty()
     bar = None
     if show:
@@ -218,13 +185,79 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
             res = ks.run(cfg, specs, progress=progress,
                          log=(lambda s: bar.write(s, file=sys.stderr)) if bar else (lambda s: (out.write(s + "\n"), out.flush())))
         except ValueError as exc:
-            raise bad(str(exc)) from None
+            raise _kd_bad(str(exc)) from None
         except RuntimeError as exc:
             out.write(f"keydoor: the stack failed: {exc}\n")
             return EXIT_FALSE
     finally:
         if bar is not None:
             bar.close()
+    return _keydoor_report(res, outdir, out)
+
+
+def _keydoor_table_only(args: argparse.Namespace, outdir: Path, docs: Path | None, out: IO[str]) -> int:
+    """``--table-only``: explain OUT/results.csv's trials again and rewrite the CSV, table and figure."""
+    from experiments import keydoor_study as ks
+
+    csv_path = outdir / "results.csv"
+    if not csv_path.is_file():
+        raise _kd_bad(f"--table-only: no {csv_path} (run the study with --out {outdir} first)")
+    try:
+        rows = ks.read_csv(csv_path)
+    except ValueError as exc:
+        raise _kd_bad(str(exc)) from None
+    mission = _mission(args.mission, ks.KEYDOOR)
+    rows = ks.reexplain(outdir, rows, mission)
+    ks.write_csv(rows, csv_path)
+    files = ks.write_outputs(outdir, rows, docs if args.to_docs else None, lambda s: out.write(s + "\n"))
+    out.write(ks.render_table(rows, with_paper=True))
+    for f in files:
+        out.write(f"wrote {f}\n")
+    return EXIT_OK
+
+
+def _keydoor_config(args: argparse.Namespace, outdir: Path, docs: Path | None) -> Config:
+    """The study's configuration from the flags, every bad combination refused (exit 2)."""
+    from experiments import keydoor_study as ks
+
+    modes = tuple(dict.fromkeys(ks.LEGACY_MODES.get(m.strip(), m.strip()) for m in args.modes.split(",") if m.strip()))
+    per_kind = args.per_kind if args.per_kind is not None else (1 if args.quick else 10)
+    try:  # the study's numbers are checked by its Config, the kinds by parse_kinds
+        cfg = ks.Config(out=outdir, trials=100 if args.trials is None else args.trials, per_kind=per_kind,
+                        modes=modes, seed=args.seed, delay=args.delay, speed=args.speed, period=args.period,
+                        video=not args.no_video, trial_timeout=args.trial_timeout, docs=docs, free_run=args.free_run)
+        kinds = ks.parse_kinds(args.kinds or "")
+    except ValueError as exc:
+        raise _kd_bad(str(exc)) from None
+    mission = _mission(args.mission, ks.KEYDOOR)
+    if not mission.is_file():
+        raise _kd_bad(f"no mission file {mission}")
+    if args.undisturbed is not None and (args.undisturbed < 1 or args.trials is not None or args.quick):
+        raise _kd_bad("--undisturbed N: N ≥ 1, and neither --trials nor --quick beside it")
+    cells = {c: 1 for c in ks.CELLS} if args.quick and args.trials is None else None
+    if args.undisturbed is not None:
+        cells, per_kind = {"normal": args.undisturbed}, 0
+    return dataclasses.replace(cfg, per_kind=per_kind, kinds=kinds, cells=cells, mission=mission.resolve())
+
+
+def _keydoor_banner(cfg: Config, specs: list[TrialSpec], todo: list[TrialSpec], outdir: Path, out: IO[str]) -> None:
+    """The study's first line: how many trials, in which modes and cells, how many already done."""
+    from experiments import keydoor_study as ks
+
+    paper = cfg.cells or ks.cell_counts(cfg.trials)
+    n_kind = sum(s.table == "kind" for s in specs) // len(cfg.modes)
+    out.write(f"keydoor: {len(specs)} trials ({', '.join(cfg.modes)}; per mode the paper's table "
+              + ", ".join(f"{c} {n}" for c, n in paper.items())
+              + f", and {n_kind} more for ≥ {cfg.per_kind} per kind cell) on the distributed stack at --speed "
+              + ("max" if cfg.speed is None else f"{cfg.speed:g}") + f", results in {outdir}; "
+              + f"{len(specs) - len(todo)} already there\n")
+    out.flush()
+
+
+def _keydoor_report(res: Result, outdir: Path, out: IO[str]) -> int:
+    """The study's table, the files written, the wall time; exit 1 when a tree's success violates Ψ^KD."""
+    from experiments import keydoor_study as ks
+
     out.write(ks.render_table(res.rows, with_paper=True))
     out.write(f"wrote {outdir / 'results.csv'} ({len(res.rows)} rows)\n")
     for f in res.files:
@@ -240,8 +273,6 @@ def cmd_keydoor(args: argparse.Namespace, out: IO[str]) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    from services.clock import speed_arg
-
     """Register ``experiment`` and its studies on a subparsers object."""
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("experiment", help="run the paper's studies (mouse and cheese, key-door)", formatter_class=fmt,
@@ -250,6 +281,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                               "  ltlfbt experiment keydoor --out runs/kd-study")
     esub = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
 
+    _add_mouse_cheese(esub, fmt)
+    _add_keydoor_arguments(_add_keydoor_parser(esub, fmt))
+
+
+def _add_mouse_cheese(esub: argparse._SubParsersAction, fmt: type[argparse.HelpFormatter]) -> None:
+    """``experiment mouse-cheese``: its parser, description and flags."""
     q = esub.add_parser("mouse-cheese", help="policy-iteration sweep and BT-feedback learning on Ψ^C2H (§6)",
                         formatter_class=fmt, description=(
         "The paper's §6 on the compiled Ψ^C2H tree of missions/c2h.toml, every episode ticking the\n"
@@ -296,11 +333,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="progress bar on stderr (default: when stderr is a terminal)")
     q.set_defaults(func=cmd_mouse_cheese, extras=("experiments",))
 
+
+def _add_keydoor_parser(esub: argparse._SubParsersAction,
+                        fmt: type[argparse.HelpFormatter]) -> argparse.ArgumentParser:
+    """``experiment keydoor``: its parser, with the description and the epilog's tables of kinds."""
     from sim.keydoor.disturb import HOLD_TICKS, STAGE_TICKS
 
-    from experiments.keydoor_study import KIND_CELLS, MODES, STAGE_KINDS
+    from experiments.keydoor_study import KIND_CELLS, STAGE_KINDS
 
-    k = esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7) and per kind, on the distributed stack",
+    return esub.add_parser("keydoor", help="the Fetch key-door study, Table 3 (§7) and per kind, on the distributed stack",
                         formatter_class=fmt, description=(
         "The paper's §7 study in three modes, on the same scenes: baseline (the if-else chain,\n"
         "services.baseline), sound (the paper's compiled Ψ^KD tree: services.ticker --construction\n"
@@ -337,6 +378,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "  ltlfbt experiment keydoor --table-only --out runs/kd-study     # explain again, redo table.md\n"
         "  ltlfbt experiment keydoor --out runs/kd-study                  # after Ctrl-C: resumes\n"
         "  ltlfbt experiment keydoor --undisturbed 50 --modes sound --out runs/kd-normal  # 50 undisturbed"))
+
+
+def _add_keydoor_arguments(k: argparse.ArgumentParser) -> None:
+    """``experiment keydoor``'s flags."""
+    from services.clock import speed_arg
+
+    from experiments.keydoor_study import MODES
+
     k.add_argument("--out", default="runs/keydoor-study", metavar="DIR", help="output directory (default runs/keydoor-study)")
     k.add_argument("--quick", action="store_true",
                    help="1 trial per cell of the paper's table and per kind cell (per mode); writes nothing to docs/")
