@@ -76,13 +76,13 @@ EXACT_T_MAX = 8
 STATIC_SLOTS = frozenset({
     "id", "name", "children", "ctx", "fn", "_text", "formula", "role", "floating", "theta", "time_limit",
     "obligations", "task", "ppa", "poc", "t_max", "task_name", "_post_text", "post_formula", "planner", "tasks",
-    "unkept", "_step", "fins", "links", "subtasks", "index", "log",
+    "unkept", "_step", "fins", "links", "subtasks", "index", "log", "chooser",
 })
 """Slots a tick never writes (structure, conditions, limits, links)."""
 
 STATE_SLOTS = frozenset({
     "status", "start", "witnessed", "resets", "done", "latched", "active", "goal", "monitor", "verdict",
-    "failed_at", "succeeded_at", "cause", "waiting", "chains", "reopens", "reopened_for",
+    "failed_at", "succeeded_at", "cause", "waiting", "chains", "reopens", "reopened_for", "frozen",
 })
 """Slots a tick may write: saved and restored by value."""
 
@@ -253,6 +253,41 @@ def _instrument(tree: BehaviorTree, hooks: _Hooks, untimed: bool = False) -> Non
 
         a.poc = poc
     tree.root.time_limit = BIG  # type: ignore[attr-defined]  # the limit is compared with the shortest run instead
+
+
+class _Freeze(Node):
+    """A δPPATask's contract check (:func:`_by_tasks`): at each SUCCESS of its child it may
+    *freeze* it (a choice) — as a sound δF does with its child at its success: the child is
+    never ticked again, and the node returns SUCCESS while the G constraints of the witnessed
+    tasks below hold (:meth:`SoundFinally.kept`), FAILURE for good once one breaks."""
+
+    __slots__ = ("frozen", "tasks", "chooser")
+    kind = "freeze"
+
+    def __init__(self, child: Node, ctx: Any, chooser: _Chooser) -> None:
+        from .nodes import TaskDecorator
+
+        Node.__init__(self, "freeze", (child,), ctx)
+        self.frozen = False
+        self.chooser = chooser
+        self.tasks = tuple(t for t in child.walk() if isinstance(t, TaskDecorator) and t.obligations)
+
+    def _clear(self) -> None:
+        self.frozen = False
+
+    def tick(self, s: Any) -> Status:
+        from .nodes import SoundFinally
+
+        if self.status is FAILURE:
+            return FAILURE
+        if self.frozen:
+            st = SUCCESS if SoundFinally.kept(self, s) else FAILURE  # type: ignore[arg-type]
+        else:
+            st = self.children[0].tick(s)
+            if st is SUCCESS and self.chooser.choose(2):
+                self.frozen = True
+        self.status = st
+        return st
 
 
 # ---------------------------------------------------------------- the tree's state
@@ -509,6 +544,7 @@ def prove(
     direction: Literal["violation", "completeness"] = "violation",
     compositional: bool = True,
     _after_success: bool = False,
+    _freeze: bool = False,
 ) -> ProofResult:
     """Decide whether the mission's tree can return SUCCESS on a trace where Ψ is false
     (``direction="completeness"``: FAILURE on a trace where Ψ holds while no action fails
@@ -522,7 +558,9 @@ def prove(
     tree = compile_mission(m, construction, monitor)
     construction = tree.construction
     if compositional and direction == "violation" and not _after_success:
-        got = _by_operands(m, tree, monitor, max_states, timeout, counters)
+        got = _by_tasks(m, tree, monitor, max_states, timeout, counters)
+        if got is None:
+            got = _by_operands(m, tree, monitor, max_states, timeout, counters)
         if got is not None:
             return got
         if timeout is not None:
@@ -530,6 +568,12 @@ def prove(
     abstract = _counters(m, tree, counters)
     completeness = direction == "completeness"
     ch = _Chooser()
+    if _freeze:  # the contract check of one task (_by_tasks): a δF may freeze it at any success
+        root0 = tree.root
+        fr = _Freeze(root0.children[0], tree.ctx, ch)
+        fr.id = "freeze"
+        root0.children = (fr,)
+        tree.nodes.insert(1, fr)
     psi = _Psi(m, tree)  # before the actions' postconditions are instrumented
     hooks = _Hooks(ch, abstract and not completeness, not completeness)  # doing its job: no failure, no timeout
     _instrument(tree, hooks, untimed=abstract)
@@ -637,6 +681,109 @@ def _operands(f: Any, e: Any) -> list[tuple[Any, Any]]:
     if isinstance(f, And) and isinstance(e, MAnd):
         return _operands(f.left, e.left) + _operands(f.right, e.right)
     return [(f, e)]
+
+
+PRODUCTIONS_SHA = "1f7be434470e3da1b940b24ad1a1b5df3e381ec7cff196bb38b898700d5551f8"
+"""sha256 of the code the production argument of :func:`_by_tasks` reads (:func:`productions_digest`):
+when that code changes, the composition is not applied until the argument is re-read and
+this is updated (tests/test_prove_compose.py says so)."""
+
+
+def productions_digest() -> str:
+    """sha256 of the source of the mission-level node code the composition argument covers."""
+    import hashlib
+    import inspect
+
+    from . import nodes as N
+
+    parts = [N.Node.reset, N._halt_from, N.Sequence.tick, N.Selector.__init__, N.Selector.tick, N.Parallel.tick,
+             N.StickySequence, N.StickySelector, N.StickyParallel, N.MissionDecorator, N.FinallyDecorator.tick,
+             N.FinallyDecorator._settle, N.FinallyDecorator._clear, N.SoundFinally, N.TaskDecorator, N.SoundTask]
+    return hashlib.sha256("\n".join(inspect.getsource(x) for x in parts).encode()).hexdigest()
+
+
+_DIGEST: list[str] = []
+
+
+def _mission_level_is_sound(e: Any, n: Node) -> bool:
+    """True when the tree above the tasks is exactly what the sound builder makes of ``e``:
+    the node classes (and selector/sequence flags) the production argument of
+    :func:`_by_tasks` covers, and nothing else (no δMonitor, no recover node, no paper node)."""
+    from .grammar import MAnd, MFinally, MOr, MTask, MUntil, floating
+    from .nodes import SoundFinally, SoundTask, StickyParallel, StickySelector, StickySequence
+
+    stack = [(e, n)]
+    while stack:
+        e, n = stack.pop()
+        if isinstance(e, MTask):
+            if type(n) is not SoundTask:
+                return False
+            continue
+        if isinstance(e, MFinally):
+            if type(n) is not SoundFinally or len(n.children) != 1:
+                return False
+            stack.append((e.child, n.children[0]))
+            continue
+        want = {MAnd: StickyParallel, MOr: StickySelector, MUntil: StickySequence}.get(type(e))
+        if want is None or type(n) is not want or len(n.children) != 2:
+            return False
+        if isinstance(e, MOr) and tuple(n.floating) != (True, floating(e.right)):  # type: ignore[attr-defined]
+            return False
+        if isinstance(e, MUntil) and not floating(e.right):
+            return False
+        stack.append((e.left, n.children[0]))
+        stack.append((e.right, n.children[1]))
+    return True
+
+
+def _by_tasks(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_states: int, timeout: float | None,
+              counters: Counters) -> ProofResult | None:
+    """The compositional proof of a sound-construction mission from its tasks (None when it
+    does not apply, or a task's contract does not go through: then the other routes run).
+
+    Each distinct δPPATask is searched alone (its own one-task mission, ticked on past its
+    successes) under :class:`_Freeze`, which checks its *contract*: (i) every SUCCESS at
+    tick t of the task started at s ends a trace on which the task's formula holds at s,
+    and (ii) after a SUCCESS at t, frozen (never ticked again, as a sound δF leaves its
+    child), the formula keeps holding at s on [s..t'] while the task's G constraints hold
+    on (t..t']. docs/soundness.md § "Proved by composition" argues that every production of
+    the sound construction (∧ → sticky π, ∨ → sticky λ with non-floating alternatives
+    started only on the first tick, U with a floating right side → sticky σ, F → sound δF
+    with its recall, the mission root) turns children that keep the contract into a parent
+    that keeps it for its own formula — so the root's SUCCESS implies Ψ. The argument
+    covers exactly those node classes: :func:`_mission_level_is_sound` checks the tree is
+    made of them (a δMonitor, the recover construction or the paper's nodes: not applied)."""
+    import dataclasses
+
+    from .grammar import iter_tasks, recognise_mission
+
+    if not _DIGEST:
+        _DIGEST.append(productions_digest())
+    if (tree.construction != "sound" or _DIGEST[0] != PRODUCTIONS_SHA
+            or not _mission_level_is_sound(m.expr, tree.root.children[0])):
+        return None
+    t0 = time.perf_counter()
+    parts: list[ProofResult] = []
+    seen: set[tuple[Any, int]] = set()
+    for t in iter_tasks(m.expr):
+        key = (t.formula, m.t_task_max_for(t.action))
+        if key in seen:
+            continue
+        seen.add(key)
+        left = None if timeout is None else max(0.0, timeout - (time.perf_counter() - t0))
+        sub = dataclasses.replace(m, name=f"{m.name}:{t.name}", formula=t.formula, expr=recognise_mission(t.formula),
+                                  construction=None, action_t_task_max={t.action: m.t_task_max_for(t.action)})
+        budget = max_states - sum(p.states for p in parts)  # --max-states bounds the states of every search together
+        r = prove(sub, "sound", monitor, max_states=budget, timeout=left, counters=counters, compositional=False,
+                  _after_success=True, _freeze=True)
+        if r.verdict != "PROVED":
+            return None
+        parts.append(r)
+    return ProofResult("PROVED", m, "sound", parts[0].counters, sum(p.states for p in parts),
+                       sum(p.transitions for p in parts), max(p.depth for p in parts), time.perf_counter() - t0,
+                       f"compositional: {len(parts)} distinct δPPATasks each proved against its contract "
+                       f"(every success, and a success frozen while its G constraints hold, keeps the task's "
+                       f"formula); the productions by docs/soundness.md § Proved by composition")
 
 
 def _by_operands(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_states: int, timeout: float | None,
