@@ -442,6 +442,20 @@ def _pct(k: int, n: int) -> str:
 
 def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int, command: str, wall: float,
              kinds: Sequence[str] = KINDS) -> str:
+    """The document (docs/keydoor-perception.md): perception's agreement, the carries, the skills."""
+    lines = _md_agreement(t, scenes, command, wall, kinds) + _md_kinds(t, kinds)
+    if t.border:
+        lines += _md_border(t)
+    if t.carry:
+        lines += _md_carry(t)
+    lines += _md_lists(t)
+    if skills:
+        lines += _md_skills(skills, runs)
+    return "\n".join(lines) + "\n"
+
+
+def _md_agreement(t: Tally, scenes: int, command: str, wall: float, kinds: Sequence[str]) -> list[str]:
+    """The document's head (how it was measured, what perception sees) and the table per proposition."""
     from perception.keydoor import PROPOSITIONS
 
     lines = [
@@ -470,11 +484,16 @@ def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int
         n = sum(c.values())
         lines.append(f"| {p} | {c[(True, True)]} | {c[(True, False)]} | {c[(False, True)]} | {c[(False, False)]} | "
                      f"{_pct(c[(True, True)] + c[(False, False)], n)} |")
-    lines += ["", "Per kind of scene (usable frames where every proposition was right; a carried scene's",
-              "usable frame is the one from the look pose before the carry; the rows in brackets are the",
-              "frames of the carries that the self-filter passed):", "",
-              "| scene kind | scenes | flagged | arm visible, not flagged | usable frames | all propositions right [95 %] |",
-              "|---|---:|---:|---:|---:|---:|"]
+    return lines
+
+
+def _md_kinds(t: Tally, kinds: Sequence[str]) -> list[str]:
+    """The table per kind of scene: flagged, missed and usable frames, all propositions right."""
+    lines = ["", "Per kind of scene (usable frames where every proposition was right; a carried scene's",
+             "usable frame is the one from the look pose before the carry; the rows in brackets are the",
+             "frames of the carries that the self-filter passed):", "",
+             "| scene kind | scenes | flagged | arm visible, not flagged | usable frames | all propositions right [95 %] |",
+             "|---|---:|---:|---:|---:|---:|"]
     for k in list(kinds) + [k for k in t.kinds if k not in kinds]:
         c = t.kinds.get(k, Counter())
         scenes_k = c["scenes"] or t.carry.get(k, Counter())["scenes"]
@@ -483,44 +502,60 @@ def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int
             lines.append(f"| {k} | {scenes_k or '–'} | {c['flagged'] if still else '–'} | {c['missed'] if still else '–'} | "
                          f"{c['frames']} | "
                          f"{_pct(c['all right'], c['frames'])} |")
-    if t.border:
-        lines += ["", "Near the region borders (a block or the stack with its centre within 2 cm of an edge, inside",
-                  "or out; spots where the camera would not see the block whole are drawn again):", "",
-                  "| region | frames | all propositions right [95 %] | spots drawn again (out of view) |",
-                  "|---|---:|---:|---:|"]
-        for r, c in t.border.items():
-            lines.append(f"| {r} | {c['frames']} | {_pct(c['all right'], c['frames'])} | {c['out of view']} |")
-    if t.carry:
-        frames = sum(c["frames"] for c in t.carry.values())
-        missed = sum(c["missed"] for c in t.carry.values())
-        carried = sum(c["before the release"] for c in t.carry.values())
-        lines += [
-            "",
-            "## The self-filter and the hold rule while a block is carried",
-            "",
-            f"Each carried scene is planned from the frame at the look pose and run by the `ArmDriver`; it is",
-            f"stopped at {STOPS} points: the arm coming into view (the second half of its approach), the",
-            "descent to the object, three points between the grasp and the release (the block in the gripper",
-            "in front of the camera) and the arm leaving after the release. *Visible*: the simulator's",
-            "segmentation image has at least one pixel of the arm, or of the lifted block, in the frame;",
-            "*missed*: visible but not flagged by the self-filter; a *flip*: a proposition that `Perception`",
-            "(with its hold rule) gives differently from the look-pose frame before the carry, counted on",
-            "the frames up to the release.",
-            "",
-            "| carried | scenes | no plan | grasp missed | frames | block in the air | arm visible | held block visible "
-            "| flagged | missed | flagged, nothing visible | frames up to the release | with a flip |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-        ]
-        for k, c in t.carry.items():
-            lines.append(f"| {k} | {c['scenes']} | {c['no plan']} | {c['grasp missed']} | {c['frames']} | {c['held']} | "
-                         f"{c['arm visible']} | {c['held block visible']} | {c['flagged']} | {c['missed']} | "
-                         f"{c['flagged, nothing visible']} | {c['before the release']} | {c['frames with a flip']} |")
-        lo, hi = wilson(missed, frames)
-        lines += ["", f"Self-filter misses: {missed} of {frames} frames (95 % interval {lo:.2%} – {hi:.2%}).", "",
-                  "| proposition | frames up to the release | flips | held unchanged [95 %] |", "|---|---:|---:|---:|"]
-        for p in PROPOSITIONS:
-            f = t.flips.get(p, 0)
-            lines.append(f"| {p} | {carried} | {f} | {_pct(carried - f, carried)} |")
+    return lines
+
+
+def _md_border(t: Tally) -> list[str]:
+    """The table near the region borders."""
+    lines = ["", "Near the region borders (a block or the stack with its centre within 2 cm of an edge, inside",
+             "or out; spots where the camera would not see the block whole are drawn again):", "",
+             "| region | frames | all propositions right [95 %] | spots drawn again (out of view) |",
+             "|---|---:|---:|---:|"]
+    for r, c in t.border.items():
+        lines.append(f"| {r} | {c['frames']} | {_pct(c['all right'], c['frames'])} | {c['out of view']} |")
+    return lines
+
+
+def _md_carry(t: Tally) -> list[str]:
+    """The section on the self-filter and the hold rule while a block is carried: its tables and misses."""
+    from perception.keydoor import PROPOSITIONS
+
+    frames = sum(c["frames"] for c in t.carry.values())
+    missed = sum(c["missed"] for c in t.carry.values())
+    carried = sum(c["before the release"] for c in t.carry.values())
+    lines = [
+        "",
+        "## The self-filter and the hold rule while a block is carried",
+        "",
+        f"Each carried scene is planned from the frame at the look pose and run by the `ArmDriver`; it is",
+        f"stopped at {STOPS} points: the arm coming into view (the second half of its approach), the",
+        "descent to the object, three points between the grasp and the release (the block in the gripper",
+        "in front of the camera) and the arm leaving after the release. *Visible*: the simulator's",
+        "segmentation image has at least one pixel of the arm, or of the lifted block, in the frame;",
+        "*missed*: visible but not flagged by the self-filter; a *flip*: a proposition that `Perception`",
+        "(with its hold rule) gives differently from the look-pose frame before the carry, counted on",
+        "the frames up to the release.",
+        "",
+        "| carried | scenes | no plan | grasp missed | frames | block in the air | arm visible | held block visible "
+        "| flagged | missed | flagged, nothing visible | frames up to the release | with a flip |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for k, c in t.carry.items():
+        lines.append(f"| {k} | {c['scenes']} | {c['no plan']} | {c['grasp missed']} | {c['frames']} | {c['held']} | "
+                     f"{c['arm visible']} | {c['held block visible']} | {c['flagged']} | {c['missed']} | "
+                     f"{c['flagged, nothing visible']} | {c['before the release']} | {c['frames with a flip']} |")
+    lo, hi = wilson(missed, frames)
+    lines += ["", f"Self-filter misses: {missed} of {frames} frames (95 % interval {lo:.2%} – {hi:.2%}).", "",
+              "| proposition | frames up to the release | flips | held unchanged [95 %] |", "|---|---:|---:|---:|"]
+    for p in PROPOSITIONS:
+        f = t.flips.get(p, 0)
+        lines.append(f"| {p} | {carried} | {f} | {_pct(carried - f, carried)} |")
+    return lines
+
+
+def _md_lists(t: Tally) -> list[str]:
+    """Every self-filter miss, every disagreement, and perception's median time per frame."""
+    lines: list[str] = []
     if t.misses:
         lines += ["", "Every miss (scene kind, stop, arm pixels, held-block pixels, the links in view):", ""]
         lines += [f"- {k}, {stop}: {a} arm px, {b} block px ({links})" for k, stop, a, b, links in t.misses]
@@ -530,22 +565,26 @@ def markdown(t: Tally, skills: dict[str, Counter] | None, scenes: int, runs: int
     if t.times:
         lines += ["", f"Perception time: median {float(np.median(t.times)):.1f} ms per 320×240 frame "
                       "(detection and propositions, OpenCV)."]
-    if skills:
-        lines += [
-            "",
-            "## Skills",
-            "",
-            f"Each skill on {runs} seeded scenes set up for it (StackKey: blocks as placed; MoveKeyDoorPassive:",
-            "key on the door; MovePrizePassive: key and door already in the passive region), planned from one",
-            "perceived frame, IK in joint space; success is the skill's ground-truth postcondition afterwards.",
-            "",
-            "| skill | success | failure | no plan | rate [95 %] |",
-            "|---|---:|---:|---:|---:|",
-        ]
-        for s, c in skills.items():
-            n = sum(c.values())
-            lines.append(f"| {s} | {c['success']} | {c['failure']} | {c['no plan']} | {_pct(c['success'], n)} |")
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def _md_skills(skills: dict[str, Counter], runs: int) -> list[str]:
+    """The section on the skills: each skill's successes on the scenes set up for it."""
+    lines = [
+        "",
+        "## Skills",
+        "",
+        f"Each skill on {runs} seeded scenes set up for it (StackKey: blocks as placed; MoveKeyDoorPassive:",
+        "key on the door; MovePrizePassive: key and door already in the passive region), planned from one",
+        "perceived frame, IK in joint space; success is the skill's ground-truth postcondition afterwards.",
+        "",
+        "| skill | success | failure | no plan | rate [95 %] |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for s, c in skills.items():
+        n = sum(c.values())
+        lines.append(f"| {s} | {c['success']} | {c['failure']} | {c['no plan']} | {_pct(c['success'], n)} |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
