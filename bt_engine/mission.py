@@ -173,86 +173,17 @@ def _int(table: dict[str, Any], key: str, origin: str, default: int, minimum: in
 
 
 def _from_file(path: Path) -> Mission:
+    """Read, check and recognise one mission file, every error located in it."""
     origin = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MissionFileError(f"cannot read mission file: {exc.strerror or exc}", origin=origin) from None
-    except UnicodeDecodeError:
-        raise MissionFileError("mission file is not UTF-8 text", origin=origin) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        line = col = 0
-        if "(at line " in msg:
-            try:
-                tail = msg.rsplit("(at line ", 1)[1].rstrip(")")
-                line_s, col_s = tail.split(", column ")
-                line, col = int(line_s), int(col_s)
-                msg = msg.rsplit(" (at line ", 1)[0]
-            except ValueError:
-                pass
-        raise MissionFileError(f"not valid TOML: {msg}", origin=origin, line=line, column=col) from None
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise MissionFileError(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_TOP_KEYS))}", origin=origin)
-    formula_text = data.get("formula")
-    if not isinstance(formula_text, str) or not formula_text.strip():
-        raise MissionFileError("the mission needs a 'formula' string", origin=origin)
-    syntax = data.get("syntax", "auto")
-    if syntax not in ("auto", "prefix", "infix"):
-        raise MissionFileError(f"'syntax' must be auto, prefix or infix, got {syntax!r}", origin=origin)
-    tasks_tbl = data.get("tasks", {})
-    if not isinstance(tasks_tbl, dict):
-        raise MissionFileError("'tasks' must be a table of [tasks.NAME] sections", origin=origin)
-    defs: dict[str, Formula] = {}
-    notes: list[NotationNote] = []
-    names: dict[Formula, str] = {}
-    locations: dict[str, int] = {}
-    action_max: dict[str, int] = {}
-    for tname, tdef in tasks_tbl.items():
-        torigin = f"{origin} [tasks.{tname}]"
-        if not isinstance(tdef, dict) or not isinstance(tdef.get("formula"), str):
-            raise MissionFileError(f"task {tname} needs a 'formula' string", origin=torigin)
-        bad = sorted(set(tdef) - _TASK_KEYS)
-        if bad:
-            raise MissionFileError(f"unknown key(s) {', '.join(bad)} in task {tname}; known: {', '.join(sorted(_TASK_KEYS))}", origin=torigin)
-        ftext = tdef["formula"]
-        try:
-            doc = parse_document(ftext, syntax, origin)
-            if doc.formula is None:
-                raise ParseError("task formula is empty", origin=origin)
-            task = recognise_task(substitute(doc.formula, defs), tname, ftext, origin)
-        except (ParseError, MissionGrammarError) as exc:
-            _shift(exc, text, ftext, origin)
-            raise
-        f = task.formula  # the normal form when the task is in the authors' notation
-        notes += [_shift_note(n, text, ftext) for n in task.notes]
-        defs[tname] = f
-        names[f] = tname
-        if (pos := _locate(text, ftext)) >= 0:
-            locations[tname] = pos
-        if "t_task_max" in tdef:
-            action_max[task.action] = _int(tdef, "t_task_max", torigin, 0, 1)
-    try:
-        doc = parse_document(formula_text, syntax, origin)
-        if doc.formula is None:
-            raise ParseError("the mission formula is empty", origin=origin)
-        names.update({f: n for n, f in doc.definitions.items()})
-        written = substitute(doc.formula, defs)
-        expr, mnotes = recognise_mission_notes(written, names, formula_text, origin)
-        formula = expr.formula
-        notes += [_shift_note(n, text, formula_text) for n in mnotes]
-        _check_actions(expr, formula_text, origin)
-    except (ParseError, MissionGrammarError) as exc:
-        _shift(exc, text, formula_text, origin)
-        raise
+    text, data = _read_toml(path, origin)
+    formula_text, syntax, tasks_tbl = _top_level(data, origin)
+    tasks = _read_tasks(tasks_tbl, syntax, text, origin)
+    expr, formula, written = _read_formula(formula_text, syntax, tasks, text, origin)
     vocab = data.get("vocabulary")
     if vocab is not None and (not isinstance(vocab, list) or not all(isinstance(v, str) for v in vocab)):
         raise MissionFileError("'vocabulary' must be a list of proposition names", origin=origin)
     if (pos := _locate(text, formula_text)) >= 0:
-        locations[""] = pos
+        tasks.locations[""] = pos
     planners = data.get("planners")
     if planners is not None and (not isinstance(planners, dict) or not all(isinstance(v, str) for v in planners.values())):
         raise MissionFileError("'planners' must be a table of Action_X = \"planner name\"", origin=origin)
@@ -270,8 +201,8 @@ def _from_file(path: Path) -> Mission:
         theta=_int(data, "theta", origin, DEFAULT_THETA),
         time_limit=_int(data, "time_limit", origin, DEFAULT_TIME_LIMIT, 1),
         t_task_max=_int(data, "t_task_max", origin, DEFAULT_T_TASK_MAX, 1),
-        action_t_task_max=action_max,
-        definitions=defs,
+        action_t_task_max=tasks.action_max,
+        definitions=tasks.defs,
         vocabulary=vocab,
         description=str(data.get("description", "")),
         notes=str(data.get("notes", "")),
@@ -279,12 +210,114 @@ def _from_file(path: Path) -> Mission:
         origin=origin,
         path=path,
         variants=dict(variants),
-        locations=locations,
+        locations=tasks.locations,
         planners=dict(planners) if planners is not None else None,
-        notation=notes,
+        notation=tasks.notes,
         written=written if formula is not written else None,
         construction=construction,
     )
+
+
+def _read_toml(path: Path, origin: str) -> tuple[str, dict[str, Any]]:
+    """The file's text and its TOML table; a read or TOML error as a MissionFileError at its line."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionFileError(f"cannot read mission file: {exc.strerror or exc}", origin=origin) from None
+    except UnicodeDecodeError:
+        raise MissionFileError("mission file is not UTF-8 text", origin=origin) from None
+    try:
+        return text, tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        line = col = 0
+        if "(at line " in msg:
+            try:
+                tail = msg.rsplit("(at line ", 1)[1].rstrip(")")
+                line_s, col_s = tail.split(", column ")
+                line, col = int(line_s), int(col_s)
+                msg = msg.rsplit(" (at line ", 1)[0]
+            except ValueError:
+                pass
+        raise MissionFileError(f"not valid TOML: {msg}", origin=origin, line=line, column=col) from None
+
+
+def _top_level(data: dict[str, Any], origin: str) -> tuple[str, str, dict[str, Any]]:
+    """The top-level keys checked: (the formula text, the syntax, the tasks table)."""
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise MissionFileError(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_TOP_KEYS))}", origin=origin)
+    formula_text = data.get("formula")
+    if not isinstance(formula_text, str) or not formula_text.strip():
+        raise MissionFileError("the mission needs a 'formula' string", origin=origin)
+    syntax = data.get("syntax", "auto")
+    if syntax not in ("auto", "prefix", "infix"):
+        raise MissionFileError(f"'syntax' must be auto, prefix or infix, got {syntax!r}", origin=origin)
+    tasks_tbl = data.get("tasks", {})
+    if not isinstance(tasks_tbl, dict):
+        raise MissionFileError("'tasks' must be a table of [tasks.NAME] sections", origin=origin)
+    return formula_text, syntax, tasks_tbl
+
+
+@dataclass(slots=True)
+class _Tasks:
+    """What a file's [tasks.NAME] sections give the mission, in the order they are read."""
+
+    defs: dict[str, Formula] = field(default_factory=dict)  # task name → its formula (normal form)
+    notes: list[NotationNote] = field(default_factory=list)  # notation notes, located in the file
+    names: dict[Formula, str] = field(default_factory=dict)  # formula → the task's name
+    locations: dict[str, int] = field(default_factory=dict)  # task name ("" the mission) → offset in the file
+    action_max: dict[str, int] = field(default_factory=dict)  # action → its task's t_task_max
+
+
+def _read_tasks(tasks_tbl: dict[str, Any], syntax: str, text: str, origin: str) -> _Tasks:
+    """Recognise each [tasks.NAME] section as a PPA task, in order (a task may use the ones before it)."""
+    tasks = _Tasks()
+    for tname, tdef in tasks_tbl.items():
+        torigin = f"{origin} [tasks.{tname}]"
+        if not isinstance(tdef, dict) or not isinstance(tdef.get("formula"), str):
+            raise MissionFileError(f"task {tname} needs a 'formula' string", origin=torigin)
+        bad = sorted(set(tdef) - _TASK_KEYS)
+        if bad:
+            raise MissionFileError(f"unknown key(s) {', '.join(bad)} in task {tname}; known: {', '.join(sorted(_TASK_KEYS))}", origin=torigin)
+        ftext = tdef["formula"]
+        try:
+            doc = parse_document(ftext, syntax, origin)
+            if doc.formula is None:
+                raise ParseError("task formula is empty", origin=origin)
+            task = recognise_task(substitute(doc.formula, tasks.defs), tname, ftext, origin)
+        except (ParseError, MissionGrammarError) as exc:
+            _shift(exc, text, ftext, origin)
+            raise
+        f = task.formula  # the normal form when the task is in the authors' notation
+        tasks.notes += [_shift_note(n, text, ftext) for n in task.notes]
+        tasks.defs[tname] = f
+        tasks.names[f] = tname
+        if (pos := _locate(text, ftext)) >= 0:
+            tasks.locations[tname] = pos
+        if "t_task_max" in tdef:
+            tasks.action_max[task.action] = _int(tdef, "t_task_max", torigin, 0, 1)
+    return tasks
+
+
+def _read_formula(formula_text: str, syntax: str, tasks: _Tasks, text: str,
+                  origin: str) -> tuple[MissionExpr, Formula, Formula]:
+    """Recognise the mission formula over the tasks: (its mission expression, its formula, the
+    formula as written); its notation notes are added to ``tasks.notes``."""
+    try:
+        doc = parse_document(formula_text, syntax, origin)
+        if doc.formula is None:
+            raise ParseError("the mission formula is empty", origin=origin)
+        tasks.names.update({f: n for n, f in doc.definitions.items()})
+        written = substitute(doc.formula, tasks.defs)
+        expr, mnotes = recognise_mission_notes(written, tasks.names, formula_text, origin)
+        formula = expr.formula
+        tasks.notes += [_shift_note(n, text, formula_text) for n in mnotes]
+        _check_actions(expr, formula_text, origin)
+    except (ParseError, MissionGrammarError) as exc:
+        _shift(exc, text, formula_text, origin)
+        raise
+    return expr, formula, written
 
 
 @deep
