@@ -24,7 +24,9 @@ HEAD = "## 5. prove"
 
 
 def _row(t: Table, label: str, tasks: int | str, construction: str, res, nodes: int, mona: str = "") -> None:  # noqa: ANN001
-    method = "∧-operands" if res.automaton.startswith("compositional") else "whole tree"
+    from bt_engine.prove import route
+
+    method = route(res)
     t.add(label, tasks, nodes, construction, method, res.verdict, res.states, res.transitions, res.depth,
           f"{res.seconds:.2f}", mona)
 
@@ -84,14 +86,18 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
             reached[shape] = n
             if n == 20 and shape == "chain":
                 t20 = res.seconds
-    # the whole-tree search alone, for scale: how far one search goes without composition
-    for n in (QUICK_SIZES if quick else (1, 2, 3, 4)):
-        m = bt.load_mission(mission_text(n, "chain"))
-        res = prove(m, "sound", timeout=timeout, compositional=False)
-        _row(t, "chain (--whole)", n, "sound", res, len(bt.compile_mission(m)))
-        print(f"  chain --whole {n}: {res.verdict} {res.states} states {res.seconds:.1f} s", flush=True)
-        if res.verdict != "PROVED":
-            break
+    # without task composition, for scale: how far the ∧-operand route and one whole-tree search go,
+    # and the recover construction (whole tree: its δF re-open tasks of other operands)
+    for label, shape, c, how in (("balanced (∧-operands only)", "balanced", "sound", "operands"),
+                                 ("chain (whole tree only)", "chain", "sound", False),
+                                 ("chain", "chain", "recover", True), ("balanced", "balanced", "recover", True)):
+        for n in (QUICK_SIZES if quick else SIZES):
+            m = bt.load_mission(mission_text(n, shape))
+            res = prove(m, c, timeout=timeout, compositional=how)
+            _row(t, label, n, c, res, len(bt.compile_mission(m, c)))
+            print(f"  {label} {c} {n}: {res.verdict} {res.states} states {res.seconds:.1f} s", flush=True)
+            if res.verdict != "PROVED":
+                break
     t.targets = [
         ("key-door proved < 1 s", f"{kd_time:.2f} s" if kd_time is not None else "-", kd_time is not None and kd_time < 1),
         ("20 tasks proved < 60 s", f"{t20:.1f} s" if t20 is not None else
@@ -109,8 +115,10 @@ def section(tables: list[Table], command: str) -> str:
            "- `ltlfbt prove`: breadth-first explicit-state search over every proposition state and action status "
            "(a planner may fail at any tick; abstract counters: any T_TaskMax may expire at any tick) on the compiled "
            "tree, in product with Ψ's automaton (a product over Ψ's top-level ∧/∨ of minimised explicit DFAs). "
-           "method: `∧-operands` = a top-level ∧ proved operand by operand (each subtree alone, past its successes; "
-           "bt_engine/prove.py `_by_operands`), `whole tree` = one search. "
+           "method: `tasks` = the sound construction by composition (each distinct δPPATask searched once against its "
+           "contract, the productions by the argument of docs/soundness.md § Proved by composition; bt_engine/prove.py "
+           "`_by_tasks`), `∧-operands` = a top-level ∧ proved operand by operand (each subtree alone, past its "
+           "successes; `_by_operands`), `whole tree` = one search. "
            "states = distinct product states (tree memories × automaton state); transitions = ticks replayed. "
            "Ψ automata = MONA: each automaton prove builds (one per operand of Ψ's top-level ∧/∨) compared with "
            "ltlf2dfa 2.0 + MONA's DFA of the same formula by a product search for a distinguishing non-empty trace "

@@ -542,7 +542,7 @@ def prove(
     timeout: float | None = None,
     counters: Counters = "auto",
     direction: Literal["violation", "completeness"] = "violation",
-    compositional: bool = True,
+    compositional: bool | Literal["operands"] = True,
     _after_success: bool = False,
     _freeze: bool = False,
 ) -> ProofResult:
@@ -550,15 +550,16 @@ def prove(
     (``direction="completeness"``: FAILURE on a trace where Ψ holds while no action fails
     or times out); the shortest such run when it can (module docstring).
 
-    ``compositional``: a mission ``∧ L R`` of the sound or paper construction (no δMonitor)
-    is proved operand by operand (:func:`_by_operands`) when each operand's proof succeeds;
-    otherwise, or for a VIOLATED, the whole tree is searched."""
+    ``compositional``: a sound-construction mission is proved from its tasks (:func:`_by_tasks`),
+    else a mission ``∧ L R`` of the sound or paper construction (no δMonitor) operand by
+    operand (:func:`_by_operands`, alone with ``"operands"``) when each operand's proof
+    succeeds; otherwise, or for a VIOLATED, the whole tree is searched (alone with False)."""
     t0 = time.perf_counter()
     m = load_mission(mission) if not isinstance(mission, Mission) else mission
     tree = compile_mission(m, construction, monitor)
     construction = tree.construction
     if compositional and direction == "violation" and not _after_success:
-        got = _by_tasks(m, tree, monitor, max_states, timeout, counters)
+        got = _by_tasks(m, tree, monitor, max_states, timeout, counters) if compositional is True else None
         if got is None:
             got = _by_operands(m, tree, monitor, max_states, timeout, counters)
         if got is not None:
@@ -896,6 +897,70 @@ def check_replay(res: ProofResult) -> bool:
 # ---------------------------------------------------------------- docs/soundness.md: what is proved
 
 
+COMPOSITION_ARGUMENT = """### Proved by composition: the contract, and why the productions keep it
+
+Call a mission subtree's *anchor* s the tick it was first ticked since its last reset. Its
+**contract**, for its formula φ: (i) whenever it returns SUCCESS at a tick t, φ holds at s
+on the trace of steps 0…t; and (ii) if it is *frozen* at such a t — never ticked again, as
+a sound δF leaves its child once it has succeeded — then φ keeps holding at s on 0…t' for
+every t' such that the G constraints of the tasks it has witnessed hold at every step of
+t+1…t' (what the δF's recall checks, `SoundFinally.kept`).
+
+*Tasks are proved.* `_by_tasks` searches each distinct δPPATask alone — its one-task
+mission, ticked on past its successes, under a `_Freeze` node that at every SUCCESS may
+freeze it (a choice of the search) and then returns SUCCESS while its G constraints hold —
+against the task's formula: a PROVED is (i) and (ii) for that task, started at tick 0.
+Node behaviour depends on ticks only through differences (an action's elapsed ticks, a
+selector's start), so it holds for every anchor. In context every mission subtree is ticked
+on a contiguous run of ticks from its anchor until it is reset or frozen (π ticks all its
+children every tick; σ ticks its left child every tick and resets its right child whenever
+the left is not SUCCESS; λ ticks its first child every tick and resets the second whenever
+the first does not fail; δF ticks its child until the child succeeds, then freezes it and
+resets it before ticking it again): the search covers every such run.
+
+*The productions are argued*, for the node code of the sound construction (the digest
+`PRODUCTIONS_SHA` pins it; composition is not applied when it changes, and only to a tree
+made of exactly these classes — `_mission_level_is_sound`):
+
+- **∧ (sticky π).** Both children have the π's anchor s and are ticked every tick; π succeeds
+  at t only when both do, so (i) both formulas hold at s. Frozen, both children are frozen at
+  a success, and the π's tasks are theirs: (ii) of each gives (ii) of the ∧.
+- **∨ (sticky λ).** Through the left child: its anchor is s, (i)/(ii) are its own (the right
+  child was reset, so none of its tasks is witnessed). Through the right child: it was first
+  ticked when the left failed, and the left's failure sticks, so it is never reset after; if
+  it is not floating the λ starts it only on its own first tick, so its anchor is s; if it
+  floats (holds at a step ⇒ at every earlier step: F ψ, and ∧, ∨, U-with-floating-right of
+  floating parts), it holds at s because it holds at its later anchor. (ii) likewise, the λ's
+  recall condition including the right child's tasks.
+- **U (sticky σ), right side floating** (a bare right side gets a δMonitor and no
+  composition). σ succeeds at t only when the right child does; the right side's formula
+  holds at the right child's anchor, so, floating, at s — and φL U φR holds at s with its
+  witness at s, the left side owing nothing. Frozen: the right child's (ii), floated to s.
+- **F (sound δF, θ resets).** Its child's k-th run has anchor s_k ≥ s. A SUCCESS at t is the
+  child's success (then φ at s_k, so F φ at s) or a recall: the child was frozen at its success
+  t₀ and every tick of t₀+1…t passed `kept` (a failed one resets the child or fails for good),
+  so (ii) gives φ at s_k on 0…t, and F φ at s. Frozen itself by an outer δF at t, its child is
+  frozen since t₀ ≤ t with the same tasks, and (ii) of the child gives (ii) of the F.
+- **The root δMission** passes its child's status (its time limit only ever fails), the child
+  anchored at 0: a SUCCESS at t means Ψ holds at 0 on 0…t.
+
+The task search checks the contract on the real node code, so a broken task node is caught
+(tests/test_prove_compose.py removes the late guard, or lets a δF keep a success without its
+G constraints: composition then stands down and the whole-tree search finds the violation);
+the composed verdict agrees with the whole-tree search on random missions (same file), and
+the argument refines "Why the sound construction keeps the promise" below with the frozen
+case (ii), which is what makes a remembered success safe.
+"""
+
+
+
+def route(r: ProofResult) -> str:
+    """Which route gave ``r``'s verdict: ``tasks`` (composition), ``∧-operands`` or ``whole tree``."""
+    if "δPPATasks" in r.automaton:
+        return "tasks"
+    return "∧-operands" if r.automaton.startswith("compositional") else "whole tree"
+
+
 def proved_section(random_missions: int = 30, seed: int = 5, timeout: float = 10.0,
                    command: str = "python -m bt_engine.prove") -> str:
     """The "What is proved" section that leads docs/soundness.md: prove's verdict on the
@@ -905,13 +970,13 @@ def proved_section(random_missions: int = 30, seed: int = 5, timeout: float = 10
     from .fuzz import random_mission
     from .soundness import CLASSES, RECOVER_SHAPES
 
-    rows = ["| mission | construction | verdict | states | seconds | shortest counterexample |",
-            "|---|---|---|---:|---:|---:|"]
+    rows = ["| mission | construction | verdict | route | states | seconds | shortest counterexample |",
+            "|---|---|---|---|---:|---:|---:|"]
 
     def row(label: str, m: Mission, c: str) -> ProofResult:
         r = prove(m, c, timeout=timeout)
         cex = f"{len(r.trace)} steps" if r.verdict == "VIOLATED" else "—"
-        rows.append(f"| {label} | {c} | **{r.verdict}** | {r.states} | {r.seconds:.2f} | {cex} |")
+        rows.append(f"| {label} | {c} | **{r.verdict}** | {route(r)} | {r.states} | {r.seconds:.2f} | {cex} |")
         return r
 
     counters = ""
@@ -945,26 +1010,39 @@ def proved_section(random_missions: int = 30, seed: int = 5, timeout: float = 10
 proposition states and action statuses — an action may fail at any tick, and may time out
 at any tick — on the compiled tree itself (its node code, its memories saved and restored
 between ticks), in product with an automaton of Ψ built from our own progression
-(bt_engine/monitor.py, minimised, a product over Ψ's top-level ∧ and ∨). PROVED means
+(bt_engine/monitor.py, minimised, a product over Ψ's top-level ∧ and ∨; each automaton is
+checked against ltlf2dfa + MONA's DFA of the same formula in tests/test_prove_mona.py and
+the MONA column of docs/benchmarks.md § 5). PROVED means
 no run of the tree returns SUCCESS on a trace that violates Ψ; VIOLATED comes with the
 shortest such run, replayed on a fresh tree. Counters ({counters.split(';')[0].split(':')[0]} here): every
 action's T_TaskMax may expire at any tick, an over-approximation of every limit, so a
 PROVED holds for every T_TaskMax; the time limit only ever turns a tick into a FAILURE,
 so a PROVED holds for every time limit too. A VIOLATED needs no more than the tree's own
 behaviour, except where its replay injects a timeout (an `@events` entry of the trace
-file). The search is explicit-state: one search proves missions of up to about three to
-five tasks with independent random conditions within a minute; a top-level ∧ of the
-sound construction is proved operand by operand (each operand's subtree searched alone
-and past its successes — `bt_engine/prove.py` `_by_operands` has the argument), which
-takes ∧-chains of 100 tasks in under a second (docs/benchmarks.md § 5). Other large
-missions — an F over a big ∧, the recover construction's cross-links — are sampled, by
-the fuzzer, as below.
+file).
+
+Three routes, tried in this order (the `automaton:` line of the output says which gave the
+verdict): the **sound** construction is proved by composition — each distinct δPPATask
+searched once against its contract, the productions by the argument below — in time linear
+in the tasks (100-task chains and balanced trees in about a second, docs/benchmarks.md § 5);
+a top-level ∧ of the sound or paper construction operand by operand; otherwise one search
+of the whole tree, which takes missions of up to about three to four tasks with independent
+random conditions within a minute — the recover construction (whose δF re-open tasks of
+other operands), trees with a δMonitor, and the paper's construction go this way. A VIOLATED
+always comes from the whole-tree search. Missions larger than that in those constructions
+are sampled, by the fuzzer, as below.
+
+{COMPOSITION_ARGUMENT}
+
+### The verdicts
 
 {chr(10).join(rows)}
 
 Random missions from M1–M8 (≤ 2 tasks, general-form tasks included, seed {seed}), each
 proved in every construction: {rnd}. (UNKNOWN: the search hit {timeout:g} s or 50 000
-states.) {never} (tests/test_prove.py checks prove against the fuzzer on random pairs).
+states.) {never} (tests/test_prove.py checks prove against the fuzzer on random pairs; the
+next section, written by `python -m bt_engine.prove_scale --write docs/soundness.md` after this
+one, does so at scale.)
 """
 
 
