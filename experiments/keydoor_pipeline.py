@@ -30,7 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Pipeline", "PipelineRun"]
+from bt_engine.mission import mission_file
+
+__all__ = ["KEYDOOR", "Pipeline", "PipelineRun", "TrialSummary", "run_pipeline"]
+
+KEYDOOR = mission_file("keydoor")
 
 log = logging.getLogger("ltlfbt.pipeline")
 INSTANCE = "direct-inproc"  # the planner's instance name (the stack's is STRATEGY-PID)
@@ -41,6 +45,25 @@ def _wire(kind: str, fields: dict) -> dict:
     from services.keys import decode, encode
 
     return decode(kind, encode(kind, **fields))
+
+
+@dataclass(slots=True)
+class TrialSummary:
+    """What summary.json holds."""
+
+    mode: str
+    seed: int
+    disturbance: str | None
+    outcome: str
+    ticks: int
+    sim_time: float
+    wall_time: float
+    trace_satisfies: bool | None
+    ground_truth: dict[str, bool]
+    events: list[str] = field(default_factory=list)
+    perturbation: str = "nominal"
+    perception_frames: int = 0
+    perception_skipped: int = 0
 
 
 @dataclass
@@ -227,8 +250,6 @@ def run_pipeline(mode: str, seed: int, disturbance: Any = None, out: Path | None
     from services.state import DEFAULT_BOUNDS, PropStore
     from sim.keydoor import env as kd
     from sim.keydoor.perturb import Perturbation
-
-    from .keydoor_trial import KEYDOOR, TrialSummary
 
     t0 = time.time()
     m = load_mission(str(mission_path or KEYDOOR))

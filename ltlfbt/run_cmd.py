@@ -86,4 +86,4 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         "(sim/keydoor/perturb.py), drawn from SEED")
     k.add_argument("--speed", type=speed_arg, default=None, metavar="X|max",
                    help="at most X sim seconds per wall second (default max: as fast as the machine allows)")
-    k.set_defaults(func=cmd_run_keydoor, extras=("sim",))
+    k.set_defaults(func=cmd_run_keydoor, extras=("sim", "stack"))  # the stack's work classes and wire format, in one process

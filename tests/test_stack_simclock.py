@@ -5,7 +5,7 @@ the real simulator.
   step grid), and summary.json carries sim and wall time;
 - a planner SIGKILLed mid-mission is noticed by wall-clock liveness (its token goes at the
   ticker, the goal is re-sent to the one started after it) and the mission still succeeds;
-- the one-process runner and the stack agree on the outcome of the same scene.
+- the one-process runner gives the stack's trace of the same scene, byte for byte.
 """
 
 from __future__ import annotations
@@ -90,15 +90,18 @@ def test_trace_is_stamped_in_sim_seconds_and_a_killed_planner_is_noticed_in_wall
 
 
 @pytest.mark.parametrize("seed", [6])
-def test_one_process_and_the_stack_agree_on_a_scene(stack, tmp_path, seed):
-    """The same scene in experiments/keydoor_trial.py and over the stack: the same outcome."""
+def test_one_process_gives_the_stacks_trace_byte_for_byte(stack, tmp_path, seed):
+    """The same scene in one process (experiments/keydoor_trial.py: the stack's work classes
+    in the lock-step's order) and over the stack (a reset that holds step 0 for the ticker, as
+    the study's): the same trace.jsonl, byte for byte, and the same summary fields."""
     from experiments.keydoor_trial import run_trial
 
-    assert sim_control(stack, op="reset", seed=seed)["ok"]
+    assert sim_control(stack, op="reset", seed=seed, expect=["ticker"])["ok"]
     out = tmp_path / "stack"
     stack.start(f"ticker-{seed}", "ticker", str(MISSIONS / "keydoor.toml"), "--out", str(out))
     on_stack = _finish(stack, f"ticker-{seed}", out)
     alone = run_trial("bt", seed, None, tmp_path / "alone")
     assert on_stack["outcome"] == alone.outcome == "SUCCESS", (on_stack, alone)
-    assert on_stack["trace_satisfies"] and alone.trace_satisfies
+    assert (out / "trace.jsonl").read_bytes() == (tmp_path / "alone" / "trace.jsonl").read_bytes()
+    assert on_stack["ticks"] == alone.ticks and on_stack["sim_time"] == alone.sim_time
     assert_mission_succeeded(out, MISSIONS / "keydoor.toml", rc=None)  # the exit code: _finish
