@@ -276,6 +276,16 @@ def cmd_prove(args: argparse.Namespace, out: IO[str]) -> int:
               compositional=not args.whole)
     res = prove(m, args.construction, **kw)
     out.write(res.summary() + "\n")
+    if args.mona:
+        from .prove_mona import mission_automata
+
+        got = mission_automata(m, args.construction)
+        same = sum(ok is True for _, ok in got)
+        differ = sum(ok is False for _, ok in got)
+        out.write(f"  MONA: {same} of {len(got)} automata of Ψ equal ltlf2dfa + MONA's DFA"
+                  + (f", {differ} DIFFER — please report" if differ else "")
+                  + (f", {len(got) - same - differ} not compared (> 10 propositions)" if len(got) - same - differ else "")
+                  + "\n")
     if res.verdict == "VIOLATED":
         out.write(_cex_table(res) + "\n")
         if args.out:
@@ -560,7 +570,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        "the shortest run that breaks it", formatter_class=fmt, description=(
         "Explore every sequence of proposition states and action statuses (an action may fail at\n"
         "any tick, and with abstract counters time out) on the compiled tree, in product with\n"
-        "an automaton of Ψ, breadth first. PROVED: no run returns SUCCESS on a trace where Ψ is\n"
+        "an automaton of Ψ, breadth first; the sound construction by composition (each task\n"
+        "searched once against its contract, docs/soundness.md). PROVED: no run returns SUCCESS on a trace where Ψ is\n"
         "false. VIOLATED: the shortest such run (--out FILE writes it as a trace file, with the\n"
         "root's and the actions' statuses beside it). Counters: exact T_TaskMax when every limit\n"
         "is small (≤ 8), else abstracted (a timer may expire at any tick: PROVED holds for every\n"
@@ -579,8 +590,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--counters", choices=("auto", "exact", "abstract"), default="auto",
                    help="T_TaskMax: exact, abstract (any limit), or auto (exact when every limit is ≤ 8)")
     p.add_argument("--both", action="store_true", help="also the shortest satisfying trace on which the tree fails")
-    p.add_argument("--whole", action="store_true", help="search the whole tree even for a top-level ∧ (no "
-                   "operand-by-operand proof)")
+    p.add_argument("--whole", action="store_true", help="search the whole tree (no proof by tasks or "
+                   "operand by operand)")
+    p.add_argument("--mona", action="store_true", help="also compare each automaton of Ψ with ltlf2dfa + MONA's DFA "
+                   "(needs the bench extra and mona)")
     p.add_argument("--out", metavar="FILE", help="write the counterexample as a JSON Lines trace file")
     _add_mission_options(p)
     p.set_defaults(func=cmd_prove)

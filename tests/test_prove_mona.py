@@ -58,3 +58,11 @@ def test_documented_classes_and_random_missions_automata_are_monas():
             assert ok is not False, bt.to_prefix(f)
             compared += ok is True
     assert compared >= 10
+
+
+def test_cli_prove_mona(capsys):
+    from bt_engine.cli import main
+
+    assert main(["prove", str(MISSIONS / "c2h.toml"), "--mona"]) == 0
+    out = capsys.readouterr().out
+    assert "MONA: " in out and "DIFFER" not in out
