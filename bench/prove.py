@@ -17,6 +17,8 @@ import time
 from . import REPO, Table, machine_info
 
 SIZES = (1, 2, 3, 4, 5, 10, 20, 50, 100)
+BEYOND = (200, 500, 1000)
+"""The sound construction's shapes go on past the table's 100 tasks: how far, measured."""
 QUICK_SIZES = (1, 2, 3)
 RESULTS = REPO / "bench" / "prove_results.md"
 DOC = REPO / "docs" / "benchmarks.md"
@@ -75,11 +77,11 @@ def run(quick: bool = False, timeout: float = 60.0) -> list[Table]:
     reached: dict[str, int] = {}
     t20 = None
     for shape in SHAPES:
-        for n in (QUICK_SIZES if quick else SIZES):
+        for n in (QUICK_SIZES if quick else SIZES + BEYOND):
             m = bt.load_mission(mission_text(n, shape))
             t0 = time.perf_counter()
             res = prove(m, "sound", timeout=timeout)
-            _row(t, f"{shape}", n, "sound", res, len(bt.compile_mission(m)), _mona(m) if n <= 20 else "")
+            _row(t, f"{shape}", n, "sound", res, len(bt.compile_mission(m)), _mona(m) if n <= (20 if shape == "chain" else 5) else "")
             print(f"  {shape} {n}: {res.verdict} {res.states} states {time.perf_counter() - t0:.1f} s", flush=True)
             if res.verdict != "PROVED":
                 break
@@ -122,9 +124,11 @@ def section(tables: list[Table], command: str) -> str:
            "states = distinct product states (tree memories × automaton state); transitions = ticks replayed. "
            "Ψ automata = MONA: each automaton prove builds (one per operand of Ψ's top-level ∧/∨) compared with "
            "ltlf2dfa 2.0 + MONA's DFA of the same formula by a product search for a distinguishing non-empty trace "
-           "(bt_engine/prove_mona.py; operands over more than 10 propositions, and the shapes past 20 tasks, "
+           "(bt_engine/prove_mona.py; operands over more than 10 propositions, and the shapes past 20 (chain) and 5 (balanced) tasks, "
            "are not compared).",
-           "- a shape stops at its first UNKNOWN (the per-mission timeout); larger sizes were not run.", ""]
+           "- a shape stops at its first UNKNOWN (the per-mission timeout); larger sizes were not run.",
+           "- at scale (random missions over the whole grammar, and prove against the fuzzer on (mission, "
+           "construction) pairs): docs/soundness.md § Proved at scale (`python -m bt_engine.prove_scale`).", ""]
     for tb in tables:
         out.append(tb.markdown())
         out.append("")

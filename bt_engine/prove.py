@@ -27,7 +27,13 @@ choices, so the search enumerates the choice sequences of each tick by replaying
 from the saved state (an odometer over the choices the tick actually made): only
 propositions the tree or the automaton reads at that state branch.
 
-**Composition.** A top-level ∧ of the sound or paper construction is proved operand by
+**Composition by tasks.** A mission of the sound construction is proved from its tasks
+(:func:`_by_tasks`): each distinct δPPATask searched once against its contract (the
+:class:`_Freeze` node checks the frozen case), the productions by the argument in
+:data:`COMPOSITION_ARGUMENT` (docs/soundness.md), for exactly the node code
+:data:`PRODUCTIONS_SHA` pins.
+
+**Composition by operands.** A top-level ∧ of the sound or paper construction is proved operand by
 operand (:func:`_by_operands`): the root succeeds only when every operand's subtree
 succeeds on the same tick, so it is enough that each subtree, searched alone and ticked on
 past its successes, never returns SUCCESS on a prefix that violates its operand. When an
@@ -1031,6 +1037,21 @@ random conditions within a minute — the recover construction (whose δF re-ope
 other operands), trees with a δMonitor, and the paper's construction go this way. A VIOLATED
 always comes from the whole-tree search. Missions larger than that in those constructions
 are sampled, by the fuzzer, as below.
+
+*Why composition and not a symbolic engine (a BDD with `dd`, or BMC/k-induction with a SAT
+solver).* Measured (docs/benchmarks.md § 5, the "whole tree only" and "∧-operands only"
+rows): the whole-tree search of random-task ∧-chains has tens to hundreds of product
+states — 54 at two tasks, a few hundred at three — but replays 30–100 ticks per state, one
+per combination of the propositions the tree reads and the action statuses; its cost is
+that branching, multiplied across the tasks running in parallel, not the number of states.
+A BDD or SAT engine would fight the same product, and would need each node kind's tick
+written again as a formula — a second model of the node code to keep in step with the
+first, which is exactly what prove avoids by running the real nodes. Composition keeps the
+real node code for everything it searches and removes the product: each task is searched
+alone (tens of states), and the cost is linear in the distinct tasks — 100-task chains and
+balanced trees in about a second. What it does not cover (the recover construction's
+re-opening across operands, a δMonitor, the paper's construction) keeps the whole-tree
+search, and beyond its reach the fuzzer.
 
 {COMPOSITION_ARGUMENT}
 
