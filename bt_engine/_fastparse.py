@@ -448,29 +448,25 @@ class _Parser:
                         raise _Fail
                     i += 1
                     pop()
-                elif type(top) is tuple:
-                    pop()
+                    continue
+                if type(top) is tuple:
                     g = new(top[0])
                     set_arg(g, f)
-                    set_span(g, pos)
                     h = hash((top[1], h))
-                    set_hash(g, h)
-                    set_at(g, top[2] << 32 | i)
-                    f = g
                 elif top[3] is None:
                     top[3] = f
                     top[4] = h
                     break
                 else:
-                    pop()
                     g = new(top[0])
                     set_left(g, top[3])
                     set_right(g, f)
-                    set_span(g, pos)
                     h = hash((top[1], top[4], h))
-                    set_hash(g, h)
-                    set_at(g, top[2] << 32 | i)
-                    f = g
+                pop()  # the operator is complete: the node's span runs from it to token i
+                set_span(g, pos)
+                set_hash(g, h)
+                set_at(g, top[2] << 32 | i)
+                f = g
             i += 1
 
     # ---- infix: precedence climbing as infix.lark (flloat's precedence and grouping)
