@@ -36,11 +36,16 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import REPO, Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, reset_peak_rss, rss_mib, run_worker, to_peer_infix
+
+if TYPE_CHECKING:
+    from bt_engine.formula import Formula
 
 SIZES = (10**2, 10**3, 10**4, 10**5, 10**6)
 QUICK_SIZES = (10**2, 10**3, 10**4, 10**5)
@@ -156,7 +161,7 @@ def _flloat(formula_text: str, traces: list[dict[str, np.ndarray]], names: dict[
 
 
 def run(quick: bool = False) -> list[Table]:
-    import bt_engine as bt
+    """The check tables: long traces, flloat like for like (and a batch of verdicts), memory."""
     from bt_engine.formula import atoms
 
     m = keydoor()
@@ -164,11 +169,33 @@ def run(quick: bool = False) -> list[Table]:
     names = sorted(atoms(f))
     peer_text, peer_map = to_peer_infix(f)
     rng = np.random.default_rng(SEED)
-    sizes = QUICK_SIZES if quick else SIZES
-    peer_sizes = QUICK_PEER_SIZES if quick else PEER_SIZES
     timeout = 20.0 if quick else 60.0
+    t = _long_traces(f, names, rng, QUICK_SIZES if quick else SIZES)
+    p, agree_all = _versus_flloat(f, names, rng, peer_text, peer_map, QUICK_PEER_SIZES if quick else PEER_SIZES,
+                                  timeout)
+    batch_n = 100 if quick else 300
+    agree_all, batch_line = _verdict_batch(p, f, names, peer_text, peer_map, batch_n, agree_all)
+    p.notes += [
+        "Same formula and the same trace for both in each row; flloat's atoms are the lower-cased names. "
+        f"flloat runs in a worker process (best of up to 3 runs within 3 s; parsing not timed), {timeout:.0f} s "
+        "wall-clock timeout per size, larger sizes of a family skipped after a timeout. ltlfbt: best of up to 50 "
+        "runs within 0.3 s after warm-ups, formula parsed once.",
+        "flloat/ltlfbt = flloat time / ltlfbt columnar time.",
+        "Families: fail = mission-like, prize never placed (verdict false: whole trace needed); end = prize placed "
+        "at the last step (a successful run's trace); coin = fair coins (the verdict is usually decided in the "
+        "first steps, which flloat's short-circuiting evaluation exploits).",
+        batch_line,
+    ]
+    mem = _memory(10**5 if quick else 10**6)
+    if not agree_all:
+        p.notes.append("DISAGREEMENT between ltlfbt and flloat: see the rows marked NO.")
+    return [t, p, mem]
 
-    # ---- ltlfbt on long traces
+
+def _long_traces(f: Formula, names: list[str], rng: np.random.Generator, sizes: Sequence[int]) -> Table:
+    """ltlfbt alone on long traces: columnar and list of dicts, with the 10⁶-step targets."""
+    import bt_engine as bt
+
     t = Table(
         "check",
         "check: bt.holds(Ψ^KD, trace) on long random traces",
@@ -201,8 +228,14 @@ def run(quick: bool = False) -> list[Table]:
         "Best of up to 7 runs (5 at 10⁶ columnar, 3 at 10⁶ list) after a warm-up, perf_counter, in this process. "
         "Target column at 10⁶: columnar / list of dicts.",
     ]
+    return t
 
-    # ---- flloat on short traces, like for like
+
+def _versus_flloat(f: Formula, names: list[str], rng: np.random.Generator, peer_text: str, peer_map: dict[str, str],
+                   peer_sizes: Sequence[int], timeout: float) -> tuple[Table, bool]:
+    """ltlfbt and flloat on the same short traces, family by family: the table, and whether every verdict agreed."""
+    import bt_engine as bt
+
     p = Table(
         "check-flloat",
         "check: ltlfbt vs flloat 0.3 on the same short traces (flloat: LTLfParser()(text).truth(trace, 0))",
@@ -238,8 +271,15 @@ def run(quick: bool = False) -> list[Table]:
             p.targets.append((f"(info) flloat vs ltlfbt, '{fam}' traces", f"largest finished: {n} steps, "
                               f"{fmt_s(fs)} ms vs {fmt_s(tc)} ms = {fmt_ratio(fs / tc)}"
                               + ("; next size timed out" if stopped else ""), True))
-    # ---- verdict agreement on many short traces with both verdicts
-    batch_n = 100 if quick else 300
+    return p, agree_all
+
+
+def _verdict_batch(p: Table, f: Formula, names: list[str], peer_text: str, peer_map: dict[str, str], batch_n: int,
+                   agree_all: bool) -> tuple[bool, str]:
+    """Verdict agreement on many short traces with both verdicts (a target on ``p``): whether
+    everything agreed so far, and the note that says how it went."""
+    import bt_engine as bt
+
     brng = np.random.default_rng(SEED + 1)
     batch = []
     for i in range(batch_n):
@@ -257,24 +297,14 @@ def run(quick: bool = False) -> list[Table]:
         agree_all &= same == batch_n
         p.targets.append(("ltlfbt and flloat verdicts agree", f"{same}/{batch_n} short traces + every row above",
                           agree_all))
-        batch_line = (f"Verdict agreement on {batch_n} further short traces (1–12 steps; half biased coins, half fail/end): "
-                      f"{same}/{batch_n} agree ({sum(ours)} true, {batch_n - sum(ours)} false by ltlfbt).")
-    else:
-        batch_line = f"Verdict agreement batch of {batch_n} short traces: flloat {status}."
-    p.notes += [
-        "Same formula and the same trace for both in each row; flloat's atoms are the lower-cased names. "
-        f"flloat runs in a worker process (best of up to 3 runs within 3 s; parsing not timed), {timeout:.0f} s "
-        "wall-clock timeout per size, larger sizes of a family skipped after a timeout. ltlfbt: best of up to 50 "
-        "runs within 0.3 s after warm-ups, formula parsed once.",
-        "flloat/ltlfbt = flloat time / ltlfbt columnar time.",
-        "Families: fail = mission-like, prize never placed (verdict false: whole trace needed); end = prize placed "
-        "at the last step (a successful run's trace); coin = fair coins (the verdict is usually decided in the "
-        "first steps, which flloat's short-circuiting evaluation exploits).",
-        batch_line,
-    ]
+        return agree_all, (f"Verdict agreement on {batch_n} further short traces (1–12 steps; half biased coins, "
+                           f"half fail/end): {same}/{batch_n} agree ({sum(ours)} true, {batch_n - sum(ours)} false "
+                           "by ltlfbt).")
+    return agree_all, f"Verdict agreement batch of {batch_n} short traces: flloat {status}."
 
-    # ---- memory
-    mem_n = 10**5 if quick else 10**6
+
+def _memory(mem_n: int) -> Table:
+    """Peak memory of one ``mem_n``-step check per path, each in a fresh subprocess."""
     mem = Table("check-memory", f"check: memory of one {mem_n:,}-step check (fresh subprocess each)",
                 ["path", "RSS before MiB", "peak RSS MiB", "growth MiB", "tracemalloc peak MiB", "verdict"])
     for path in ("columnar", "list"):
@@ -290,9 +320,7 @@ def run(quick: bool = False) -> list[Table]:
         "(reset just before) after bt.holds; tracemalloc peak = allocations of a second check under tracemalloc "
         "(numpy reports its buffers to tracemalloc).",
     ]
-    if not agree_all:
-        p.notes.append("DISAGREEMENT between ltlfbt and flloat: see the rows marked NO.")
-    return [t, p, mem]
+    return mem
 
 
 def main(argv: list[str] | None = None) -> int:
