@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from collections.abc import Sequence
 from pathlib import Path
 
 from . import REPO, Table, best_of, emit, fmt_ratio, fmt_s, peak_rss_mib, reset_peak_rss, rss_mib, run_worker, to_peer_infix
@@ -184,8 +185,7 @@ def _peer_row(n: int | str, timeout: float, max_runs: int) -> tuple[str, float |
 
 
 def run(quick: bool = False) -> list[Table]:
-    import bt_engine as bt
-
+    """The compile tables: time per mission size and shape (with ltlf2dfa beside), and memory."""
     sizes = QUICK_SIZES if quick else SIZES
     timeout = 20.0 if quick else 60.0
     peer_max = 10 if quick else max(sizes)
@@ -197,6 +197,18 @@ def run(quick: bool = False) -> list[Table]:
         ["tasks", "shape", "KiB", "nodes", "parse ms", "+recognise ms", "total ms", f"≤ {TARGET_S} s",
          "ltlf2dfa s", "ltlf2dfa/ltlfbt"],
     )
+    failed = _size_rows(t, sizes, quick, timeout, peer_max, k, budget, reruns)
+    _keydoor_row(t, quick, timeout, k, budget, reruns)
+    _raised_rows(t, failed, quick)
+    _compile_notes(t, failed, timeout, k, budget, reruns)
+    return [t, _memory(quick, failed)]
+
+
+def _size_rows(t: Table, sizes: Sequence[int], quick: bool, timeout: float, peer_max: int, k: int, budget: float,
+               reruns: int) -> list[tuple[str, int]]:
+    """One row per size and shape (ltlf2dfa on the chain's row); the (shape, size) pairs that raised."""
+    import bt_engine as bt
+
     failed: list[tuple[str, int]] = []
     at_target: dict[str, str] = {}
     peer_stopped = False
@@ -233,7 +245,13 @@ def run(quick: bool = False) -> list[Table]:
             t.add(n, SHAPE_LABEL[shape] if n > 2 else "chain = balanced", f"{len(text.encode()) / 1024:.1f}", nodes,
                   fmt_s(tp) if tp is not None else ep, fmt_s(tl) if tl is not None else el,
                   fmt_s(tc) if tc is not None else ec, met, cell, ratio)
-    # The paper's key-door mission, from its file (3 tasks, 10 propositions).
+    return failed
+
+
+def _keydoor_row(t: Table, quick: bool, timeout: float, k: int, budget: float, reruns: int) -> None:
+    """The paper's key-door mission, from its file (3 tasks, 10 propositions), with ltlf2dfa beside it."""
+    import bt_engine as bt
+
     kd = str(REPO / "missions" / "keydoor.toml")
     peer_cell, peer_s, _ = _peer_row(kd, timeout, 1 if quick else 3)
     tl, el = _measure(lambda: bt.load_mission(kd), k, budget, reruns)
@@ -243,7 +261,10 @@ def run(quick: bool = False) -> list[Table]:
         t.targets.append(("(info) ltlf2dfa vs ltlfbt, keydoor mission", f"{fmt_s(peer_s, 's')} s vs {fmt_s(tc)} ms = {ratio}", True))
     t.add(3, "keydoor.toml", f"{Path(kd).stat().st_size / 1024:.1f}", len(bt.compile_mission(kd)), "—",
           fmt_s(tl) if tl is not None else el, fmt_s(tc) if tc is not None else ec, "—", peer_cell, ratio)
-    # Diagnostic: what a failed size costs once the recursion limit is out of the way.
+
+
+def _raised_rows(t: Table, failed: list[tuple[str, int]], quick: bool) -> None:
+    """Diagnostic: what a failed size costs once the recursion limit is out of the way (a subprocess each)."""
     for shape, n in failed:
         args = ["--raised", shape, str(n), str(RAISED_LIMIT)] + (["--quick"] if quick else [])
         status, data, _ = run_worker("bench.compile", args, 180.0)
@@ -257,6 +278,11 @@ def run(quick: bool = False) -> list[Table]:
                   fmt_s(data["load"]), fmt_s(data["seconds"]), met, "—", "—")
         else:
             t.add(n, label, "—", "—", "—", "—", status, "NO", "—", "—")
+
+
+def _compile_notes(t: Table, failed: list[tuple[str, int]], timeout: float, k: int, budget: float,
+                   reruns: int) -> None:
+    """What the compile table's columns mean and how they were measured."""
     t.notes += [
         "shape: chain = left-deep ∧ (∧ (F T0) (F T1)) (F T2) …; balanced = ∧ tree of depth log₂ n, compound right "
         "operands under F as production M4 requires. KiB = size of the mission text (definitions + formula); "
@@ -284,6 +310,9 @@ def run(quick: bool = False) -> list[Table]:
             "with the default limit (1000) a left-deep 1000-task mission raises RecursionError."
         )
 
+
+def _memory(quick: bool, failed: list[tuple[str, int]]) -> Table:
+    """Memory of one compile per shape (and the chain with the limit raised when it failed), a fresh subprocess each."""
     mem_n = 100 if quick else 1000
     mem = Table("compile-memory", f"compile: memory of a {mem_n}-task compile (fresh subprocess each)",
                 ["mission", "nodes", "RSS before MiB", "peak RSS MiB", "growth MiB", "tracemalloc peak MiB"])
@@ -304,7 +333,7 @@ def run(quick: bool = False) -> list[Table]:
         "peak RSS = VmHWM (reset to the current RSS just before) after the compile, tree alive; tracemalloc peak = Python allocations "
         "of a second compile under tracemalloc. † = recursion limit raised as above.",
     ]
-    return [t, mem]
+    return mem
 
 
 def main(argv: list[str] | None = None) -> int:
