@@ -20,28 +20,39 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from .stack_latency import MISSION, _pct
 
 
 def run(n: int) -> dict:
     """``n`` toggles of ``g``; the latencies of the status changes they caused."""
-    import zenoh
-    from btview.client import Groot2Client
-
-    import bt_engine as bt
-    from services.common import make_config
-    from services.groot2 import status_codes
-    from services.keys import Keys, Rejects, decode, encode
-    from services.launch import Stack, free_port
+    from bt_engine import compile_mission
+    from bt_engine.export import to_btcpp
+    from services.launch import free_port
 
     tmp = Path(tempfile.mkdtemp(prefix="ltlfbt-bench-"))
     mission = tmp / "bench.toml"
     mission.write_text(MISSION, encoding="utf-8")
-    ex = bt.export.to_btcpp(bt.compile_mission(str(mission)))
+    ex = to_btcpp(compile_mission(str(mission)))
     port = free_port()
     msgs: list[dict] = []
     snaps: list[tuple[float, dict[int, int]]] = []
+    _toggle(n, tmp, mission, port, msgs, snaps)
+    return _latencies(ex, msgs, snaps)
+
+
+def _toggle(n: int, tmp: Path, mission: Path, port: int, msgs: list[dict],
+            snaps: list[tuple[float, dict[int, int]]]) -> None:
+    """The loopback stack with ``watch --groot2 PORT`` beside it and a Groot2 client polling it;
+    ``n`` toggles of ``g``: the ticker's status messages go to ``msgs``, the client's changes to ``snaps``."""
+    import zenoh
+    from btview.client import Groot2Client
+
+    from services.common import make_config
+    from services.keys import Keys, Rejects, decode, encode
+    from services.launch import Stack
+
     rejects = Rejects()
     with Stack(tmp / "logs") as st:
         st.start("router", "router")
@@ -72,20 +83,7 @@ def run(n: int) -> dict:
                      "--stale", "bench=60")
             client = Groot2Client(port=port, timeout_ms=500)
             stop = threading.Event()
-
-            def poll() -> None:
-                while not stop.is_set():
-                    try:
-                        r = client.poll()
-                    except Exception:
-                        time.sleep(0.01)
-                        continue
-                    snap = {u: (0 if v.raw >= 10 else v.raw) for u, v in r.statuses.items()}
-                    if not snaps or snaps[-1][1] != snap:
-                        snaps.append((time.time(), snap))
-                    time.sleep(0.001)
-
-            poller = threading.Thread(target=poll, daemon=True)
+            poller = threading.Thread(target=_poll, args=(client, snaps, stop), daemon=True)
             try:
                 end = time.monotonic() + 30
                 while not msgs and time.monotonic() < end:
@@ -106,6 +104,28 @@ def run(n: int) -> dict:
                 watch.wait(10)
                 for d in (sub, pub, tok, q):
                     d.undeclare()
+
+
+def _poll(client: Any, snaps: list[tuple[float, dict[int, int]]], stop: threading.Event) -> None:
+    """Poll the Groot2 server every millisecond until ``stop``; keep each change of the statuses
+    with the wall time it was seen."""
+    while not stop.is_set():
+        try:
+            r = client.poll()
+        except Exception:
+            time.sleep(0.01)
+            continue
+        snap = {u: (0 if v.raw >= 10 else v.raw) for u, v in r.statuses.items()}
+        if not snaps or snaps[-1][1] != snap:
+            snaps.append((time.time(), snap))
+        time.sleep(0.001)
+
+
+def _latencies(ex: Any, msgs: list[dict], snaps: list[tuple[float, dict[int, int]]]) -> dict:
+    """For every tick whose statuses differ from the tick before: from its ``bt/status`` to the
+    first poll that shows it (the first change is left out: it predates the poller)."""
+    from services.groot2 import status_codes
+
     lat: list[float] = []
     missed = 0
     prev = None
