@@ -72,6 +72,12 @@ def _propositions(f: Formula, actions: tuple[str, ...]) -> list[str]:
     return sorted(atoms(f) - set(actions))
 
 
+@functools.lru_cache(maxsize=1024)
+def _tasks_by_action(expr: MissionExpr) -> dict[str, Task]:
+    """Action → its task (the last one naming it), cached: every episode's world reads it."""
+    return {t.action: t for t in iter_tasks(expr)}
+
+
 class World:
     """A random abstract world for one mission (``kind``: see the module docstring)."""
 
@@ -80,11 +86,11 @@ class World:
             raise ValueError(f"unknown world {kind!r}; use one of {', '.join(WORLDS)}")
         self.rng = rng
         self.kind = kind
-        self.props = _propositions(mission.formula, tuple(mission.actions))
+        self.props = _propositions(mission.formula, tuple(_tasks_by_action(mission.expr)))
         self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) if kind == "random" else 0.03 for p in self.props}
         self.state: dict[str, bool] = {p: rng.random() < 0.5 for p in self.props}
         self.active: set[str] = set()
-        tasks = {t.action: t for t in iter_tasks(mission.expr)}
+        tasks = _tasks_by_action(mission.expr)
         self.effect = {a: rng.choice((0.05, 0.15, 0.4, 0.8)) if kind == "random" else 0.3 for a in tasks}
         self.make_true = {a: _assignments(t.postcondition, True) for a, t in tasks.items()}
         self.make_false = {a: _assignments(t.postcondition, False) for a, t in tasks.items()}
@@ -212,7 +218,7 @@ def _drive(mission: Mission, tree: BehaviorTree, world: World, seed: int) -> Epi
     halts or the time limit passes; the episode."""
     reg = PlannerRegistry()
     reg.register("*", lambda a: _WorldPlanner(world, a))
-    tree.bind(reg).record(keys=_propositions(mission.formula, tuple(mission.actions)))
+    tree.bind(reg).record(keys=_propositions(mission.formula, tuple(_tasks_by_action(mission.expr))))
     states: list[dict[str, bool]] = []
     st = Status.RUNNING
     for _ in range(mission.time_limit + 1):
@@ -237,22 +243,30 @@ def fuzz(
     world: WorldKind = "random",
     monitor: MonitorMode = "auto",
     stop_at_violation: bool = False,
+    memo: bool = False,
 ) -> FuzzReport:
     """Run ``episodes`` episodes; count outcomes, collect violations and count failures on
     satisfying traces. The tree is compiled once and reset between episodes.
-    ``stop_at_violation``: stop after the first violation (when only whether there is one matters)."""
+    ``stop_at_violation``: stop after the first violation (when only whether there is one matters).
+    ``memo``: tick through :class:`_Memo` (the same episodes, remembered transitions)."""
     rep = FuzzReport()
     tree = compile_mission(mission, construction, monitor)
+    mm = _Memo(mission, tree) if memo else None
     for i in range(episodes):
         ep_seed = seed * 1_000_003 + i
-        tree.reset()
-        ep = _drive(mission, tree, World(mission, random.Random(ep_seed), disturb, world), ep_seed)
+        w = World(mission, random.Random(ep_seed), disturb, world)
+        if mm is not None:
+            ep = _drive_memo(mission, mm, w, ep_seed)
+        else:
+            tree.reset()
+            ep = _drive(mission, tree, w, ep_seed)
         rep.episodes += 1
         rep.recoveries += ep.recoveries
         if ep.status is Status.SUCCESS:
             rep.successes += 1
             rep.recovered += ep.recoveries > 0
             if not ep.satisfied:
+                ep.trace = [dict(x) for x in ep.trace]  # the memo shares its trace steps
                 rep.violations.append((mission, ep))
                 if stop_at_violation:
                     break
@@ -536,3 +550,200 @@ def shrink(mission: Mission, construction: Construction, states: list[dict[str, 
             if changed:
                 break
     return best
+
+
+# ---------------------------------------------------------------- memoised ticking
+
+
+class _MemoPlanner:
+    """The planner the memo binds to every action while it computes a new transition: it
+    records start/cancel, answers polls from the outcomes already drawn, then draws as
+    :class:`_WorldPlanner` does (same random numbers, in the same order)."""
+
+    __slots__ = ("memo", "action")
+
+    def __init__(self, memo: _Memo, action: str) -> None:
+        self.memo, self.action = memo, action
+
+    def start(self, goal: Goal, state: Mapping[str, bool]) -> None:
+        self.memo.events.append((self.action, True))
+
+    def poll(self, state: Mapping[str, bool]) -> Feedback:
+        m = self.memo
+        k = len(m.polls)
+        if k < len(m.prefix):
+            failed = m.prefix[k]
+        else:
+            w = m.world
+            p = w.fail[self.action]
+            failed = bool(p and w.rng.random() < p)
+        m.polls.append((self.action, failed))
+        return Feedback.FAILED if failed else Feedback.RUNNING
+
+    def cancel(self) -> None:
+        self.memo.events.append((self.action, False))
+
+
+class _Memo:
+    """A compiled tree's transitions, remembered: (tree state, world state) → the next tree
+    state, the root's status, the planners started and cancelled, the re-openings — behind a
+    decision tree over the planners' polls, each drawn from the world's random numbers as the
+    real planner draws them. The tree's state is :class:`bt_engine.prove._TreeState`'s key (what
+    decides its future, clocks relative) plus which planners are out; a new transition is
+    computed by the real node code from a saved snapshot ticked at its own tick (the nodes
+    read only tick differences). Episodes are then the same, bit for bit, as :func:`_drive`'s
+    (tests/test_fuzz.py compares every count), at a dictionary look-up per tick."""
+
+    def __init__(self, mission: Mission, tree: BehaviorTree) -> None:
+        from .prove import _TreeState
+
+        self.tree = tree
+        self.props = _propositions(mission.formula, tuple(_tasks_by_action(mission.expr)))
+        reg = PlannerRegistry()
+        reg.register("*", lambda a: _MemoPlanner(self, a))
+        tree.bind(reg)
+        self.ts = _TreeState(tree, abstract=False)
+        self.acts = list(tree.actions)
+        self.pocs = [(a.name, a.poc) for a in tree.actions]
+        self.snaps: list[tuple] = []
+        self.at: list[int] = []
+        self.ids: dict[tuple, int] = {}
+        self.table: dict[tuple[int, tuple[bool, ...]], object] = {}
+        self.steps: dict[tuple[bool, ...], dict[str, bool]] = {}
+        self.verdicts: dict[tuple, bool] = {}
+        self.world: World | None = None
+        self.psi = _psi_or_none(mission, tree)
+        self.psi_next: dict[tuple[object, tuple[bool, ...]], object] = {}
+        self.prefix: list[bool] = []
+        self.polls: list[tuple[str, bool]] = []
+        self.events: list[tuple[str, bool]] = []
+        tree.root.time_limit = 1 << 60  # type: ignore[attr-defined]  # the episode loop keeps the limit
+        tree.reset()
+        self.start = self._state_id(0)
+
+    def _state_id(self, t: int) -> int:
+        key = (self.ts.key(t), tuple(a.active for a in self.acts))
+        got = self.ids.get(key)
+        if got is None:
+            got = self.ids[key] = len(self.snaps)
+            self.snaps.append(self.ts.save())
+            self.at.append(t)
+        return got
+
+    def _compute(self, sid: int, x: tuple[bool, ...], state: dict[str, bool], prefix: list[bool]) -> tuple:
+        """Tick the real tree from state ``sid`` on ``state``, the first polls answered by
+        ``prefix`` and the rest drawn; the leaf, and the polls made."""
+        import sys
+
+        tree = self.tree
+        self.ts.restore(self.snaps[sid])
+        t = self.at[sid]
+        tree.ctx.t = t
+        self.prefix, self.polls, self.events = prefix, [], []
+        old = sys.getrecursionlimit()
+        sys.setrecursionlimit(max(old, 4 * tree.stack_depth + 1000))
+        try:
+            st = tree.root.tick(state)
+        finally:
+            sys.setrecursionlimit(old)
+        rec = len(tree.recovery) if tree.recovery is not None else 0
+        nxt = self._state_id(t + 1) if st is Status.RUNNING else -1
+        return (nxt, st, tuple(self.events), rec), list(self.polls)
+
+    def tick(self, sid: int, state: dict[str, bool]) -> tuple:
+        """The leaf ``(next state, status, planner events, re-openings)`` for this tick."""
+        x = tuple(state[p] for p in self.props)
+        key = (sid, x)
+        node = self.table.get(key)
+        drawn: list[bool] = []
+        parent: list | None = None
+        w = self.world
+        while isinstance(node, list):  # a poll: [action, when it runs on, when it fails]
+            p = w.fail[node[0]]  # type: ignore[union-attr]
+            failed = bool(p and w.rng.random() < p)  # type: ignore[union-attr]
+            drawn.append(failed)
+            parent, node = node, node[2 if failed else 1]
+        if node is not None:
+            return node  # type: ignore[return-value]
+        leaf, polls = self._compute(sid, x, state, drawn)
+        # grow the decision tree along the polls this tick made (the first len(drawn) exist)
+        chain: object = leaf
+        for action, failed in reversed(polls[len(drawn):]):
+            n = [action, None, None]
+            n[2 if failed else 1] = chain
+            chain = n
+        if parent is None:
+            self.table[key] = chain
+        else:
+            parent[2 if drawn[-1] else 1] = chain
+        return leaf
+
+    def step_of(self, x: tuple[bool, ...], state: dict[str, bool]) -> dict[str, bool]:
+        got = self.steps.get(x)
+        if got is None:
+            got = {k: bool(state.get(k, False)) for k in self.props}
+            for name, fn in self.pocs:
+                got[name] = bool(fn(state))
+            self.steps[x] = got
+        return got
+
+
+def _psi_or_none(mission: Mission, tree: BehaviorTree) -> object | None:
+    """prove's automaton of Ψ (explicit DFAs over Ψ's top-level ∧/∨), when every part is one:
+    the verdict of an episode is then its state after the trace (the same as :func:`holds`:
+    tests/test_prove_mona.py checks these automata against holds and MONA; None: holds)."""
+    from .prove import _Psi
+
+    psi = _Psi(mission, tree)
+    return psi if all(k.startswith("dfa") for k in psi.kinds) else None
+
+
+def _drive_memo(mission: Mission, memo: _Memo, world: World, seed: int) -> Episode:
+    """:func:`_drive` through the memo: the same episode."""
+    memo.world = world
+    props = memo.props
+    states: list[dict[str, bool]] = []
+    trace: list[dict[str, bool]] = []
+    xs: list[tuple[bool, ...]] = []
+    st = Status.RUNNING
+    sid = memo.start
+    recoveries = 0
+    limit = mission.time_limit
+    active = world.active
+    for t in range(limit + 1):
+        s = dict(world.state)
+        states.append(s)
+        x = tuple(s[p] for p in props)
+        xs.append(x)
+        trace.append(memo.step_of(x, s))
+        if t >= limit:  # δMission: time is up (its reset cancels the planners; the episode ends)
+            st = Status.FAILURE
+            break
+        sid, st, events, rec = memo.tick(sid, s)
+        recoveries += rec
+        for a, started in events:
+            if started:
+                active.add(a)
+            else:
+                active.discard(a)
+        if st is not Status.RUNNING:
+            break
+        world.step()
+    sat = None
+    if st is not Status.RUNNING and memo.psi is not None:
+        psi, nxt = memo.psi, memo.psi_next
+        q = psi.start
+        for x, step in zip(xs, trace):
+            q2 = nxt.get((q, x))
+            if q2 is None:
+                q2 = nxt[(q, x)] = psi.step(q, step)
+            q = q2
+        sat = psi.accepting(q)
+    elif st is not Status.RUNNING:
+        key = tuple(xs)
+        sat = memo.verdicts.get(key)
+        if sat is None:
+            if len(memo.verdicts) > 200_000:
+                memo.verdicts.clear()
+            sat = memo.verdicts[key] = holds(mission.formula, trace)
+    return Episode(seed, st, states, trace, sat, recoveries)

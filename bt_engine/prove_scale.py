@@ -153,7 +153,7 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
                 checkpoint(rep)
     for m, c, r in todo:
         t0 = time.perf_counter()
-        fz = fuzz(m, episodes, c, seed=rep.pairs + 1, stop_at_violation=True)  # type: ignore[arg-type]
+        fz = fuzz(m, episodes, c, seed=rep.pairs + 1, stop_at_violation=True, memo=True)  # type: ignore[arg-type]
         rep.seconds_fuzz += time.perf_counter() - t0
         rep.pairs += 1
         what = f"{c}: {to_prefix(m.formula)}"
