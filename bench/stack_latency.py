@@ -21,7 +21,9 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,6 +97,20 @@ def measure(props_session, planner_session, ns: str, n: int, start_ticker=None, 
         start_ticker()
     time.sleep(4.0)  # the ticker starts and hears the source
     put(False)
+    stack_lat, misses = _toggles(n, put, arrivals, got)
+    raw = _ping_pong(ping_session or planner_session, n)
+    tok.undeclare()
+    q.undeclare()
+    pub.undeclare()
+    both = stack_lat["start"] + stack_lat["cancel"]
+    return {"stack_reaction": _pct(both), "stack_start": _pct(stack_lat["start"]),
+            "stack_cancel": _pct(stack_lat["cancel"]), "raw_ping_pong_rtt": _pct(raw), "missed": misses}
+
+
+def _toggles(n: int, put: Callable[[bool], float], arrivals: list[tuple[str, float]],
+             got: threading.Event) -> tuple[dict[str, list[float]], int]:
+    """``2 n`` toggles of ``g``, each timed until its goal start or cancel reaches the fake planner:
+    the latencies by op, and how many got none within 2 s."""
     stack_lat: dict[str, list[float]] = {"start": [], "cancel": []}
     g = False
     misses = 0
@@ -116,8 +132,11 @@ def measure(props_session, planner_session, ns: str, n: int, start_ticker=None, 
         else:
             stack_lat[want].append(hit - t0)
         time.sleep(float(rng.uniform(0.02, 0.05)))
-    # raw ping-pong through the same routers
-    ps = ping_session or planner_session
+    return stack_lat, misses
+
+
+def _ping_pong(ps: Any, n: int) -> list[float]:
+    """``2 n`` raw ping-pong round trips from session ``ps`` through the same routers (to the echo client)."""
     pongs: list[float] = []
     pong = threading.Event()
     sub = ps.declare_subscriber("bench/pong", lambda _s: (pongs.append(time.monotonic()), pong.set()))
@@ -132,12 +151,7 @@ def measure(props_session, planner_session, ns: str, n: int, start_ticker=None, 
             raw.append(pongs[-1] - t0)
         time.sleep(0.005)
     sub.undeclare()
-    tok.undeclare()
-    q.undeclare()
-    pub.undeclare()
-    both = stack_lat["start"] + stack_lat["cancel"]
-    return {"stack_reaction": _pct(both), "stack_start": _pct(stack_lat["start"]),
-            "stack_cancel": _pct(stack_lat["cancel"]), "raw_ping_pong_rtt": _pct(raw), "missed": misses}
+    return raw
 
 
 ROWS = (("stack_reaction", "prop change → goal/cancel at planner"), ("stack_start", "  … goal start"),
