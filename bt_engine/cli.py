@@ -210,7 +210,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
         upd, close = _progress(args.episodes, f"verify {m.name}", show)
         try:
             report = fuzz(m, args.episodes, args.construction, seed=args.seed, disturb=args.disturb, progress=upd,
-                          world=args.world, monitor=args.monitor)
+                          world=args.world, monitor=args.monitor, memo=not args.no_memo, jobs=args.jobs)
         finally:
             close()
         out.write(f"{m.name} ({args.construction} construction, time limit {m.time_limit}, T_TaskMax {m.t_task_max}, θ {m.theta})\n")
@@ -547,9 +547,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "halts, and check every trace with the LTLf semantics. Prints episodes, successes,\n"
         "failures, violations (successes on traces that break Ψ) and failures on satisfying\n"
         "traces (runs the tree gave up although Ψ held); exit 1 when any violation is found.\n"
-        "Unless given, the time limit is capped at 80 ticks and T_TaskMax at 30."), epilog=(
+        "Unless given, the time limit is capped at 80 ticks and T_TaskMax at 30. The tree's\n"
+        "transitions are remembered as they are met (the same episodes, bit for bit, faster;\n"
+        "--no-memo ticks every node every time); --jobs N shares a mission's episodes among N\n"
+        "processes (the same report)."), epilog=(
         "examples:\n"
         "  ltlfbt verify missions/keydoor.toml --episodes 10000\n"
+        "  ltlfbt verify missions/keydoor.toml --episodes 1000000 --jobs 2\n"
         "  ltlfbt verify missions/c2h.toml --episodes 5000 --construction paper --dump cex/\n"
         "  ltlfbt verify --random-missions 200 --episodes 10000\n"
         "  ltlfbt verify --random-missions 200 --episodes 10000 --construction recover"))
@@ -563,6 +567,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         "disturbances), fair (every proposition a fair coin each tick), slow (rare flips)")
     p.add_argument("--dump", metavar="DIR", help="write each violation (trace and a shrunk trace) under DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="processes for a mission's episodes (default 1)")
+    p.add_argument("--no-memo", action="store_true", help="tick every node on every tick (no remembered transitions)")
     _add_mission_options(p)
     p.set_defaults(func=cmd_verify)
 

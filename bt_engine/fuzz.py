@@ -78,22 +78,43 @@ def _tasks_by_action(expr: MissionExpr) -> dict[str, Task]:
     return {t.action: t for t in iter_tasks(expr)}
 
 
-class World:
-    """A random abstract world for one mission (``kind``: see the module docstring)."""
+@dataclass(frozen=True, slots=True)
+class _Facts:
+    """What every world of one mission shares: its propositions, its actions, and per action
+    the assignments that make its postcondition true and false (:func:`_facts`)."""
 
-    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.05, kind: WorldKind = "random") -> None:
+    props: list[str]
+    actions: tuple[str, ...]
+    make_true: dict[str, list[dict[str, bool]]]
+    make_false: dict[str, list[dict[str, bool]]]
+
+
+def _facts(mission: Mission) -> _Facts:
+    tasks = _tasks_by_action(mission.expr)
+    return _Facts(_propositions(mission.formula, tuple(tasks)), tuple(tasks),
+                  {a: _assignments(t.postcondition, True) for a, t in tasks.items()},
+                  {a: _assignments(t.postcondition, False) for a, t in tasks.items()})
+
+
+class World:
+    """A random abstract world for one mission (``kind``: see the module docstring).
+    ``facts`` (:func:`_facts` of the mission) saves working them out again for each episode."""
+
+    def __init__(self, mission: Mission, rng: random.Random, disturb: float = 0.05, kind: WorldKind = "random",
+                 facts: _Facts | None = None) -> None:
         if kind not in WORLDS:
             raise ValueError(f"unknown world {kind!r}; use one of {', '.join(WORLDS)}")
+        fx = facts if facts is not None else _facts(mission)
         self.rng = rng
         self.kind = kind
-        self.props = _propositions(mission.formula, tuple(_tasks_by_action(mission.expr)))
+        self.props = fx.props
         self.flip = {p: rng.choice((0.0, 0.0, 0.02, 0.05, 0.15, 0.3)) if kind == "random" else 0.03 for p in self.props}
         self.state: dict[str, bool] = {p: rng.random() < 0.5 for p in self.props}
         self.active: set[str] = set()
-        tasks = _tasks_by_action(mission.expr)
+        tasks = fx.actions
         self.effect = {a: rng.choice((0.05, 0.15, 0.4, 0.8)) if kind == "random" else 0.3 for a in tasks}
-        self.make_true = {a: _assignments(t.postcondition, True) for a, t in tasks.items()}
-        self.make_false = {a: _assignments(t.postcondition, False) for a, t in tasks.items()}
+        self.make_true = fx.make_true
+        self.make_false = fx.make_false
         self.fail = {a: rng.choice((0.0, 0.0, 0.01)) if kind == "random" else 0.0 for a in tasks}
         self.disturb = disturb if kind == "random" else 0.01 if kind == "slow" else 0.0
 
@@ -244,17 +265,25 @@ def fuzz(
     monitor: MonitorMode = "auto",
     stop_at_violation: bool = False,
     memo: bool = False,
+    jobs: int = 1,
+    first: int = 0,
 ) -> FuzzReport:
     """Run ``episodes`` episodes; count outcomes, collect violations and count failures on
     satisfying traces. The tree is compiled once and reset between episodes.
     ``stop_at_violation``: stop after the first violation (when only whether there is one matters).
-    ``memo``: tick through :class:`_Memo` (the same episodes, remembered transitions)."""
+    ``memo``: tick through :class:`_Memo` (the same episodes, remembered transitions).
+    ``jobs``: that many processes (forked), each a contiguous share of the episodes; the report
+    is the same as one process's. ``first``: the index of the first episode (its seed)."""
+    if jobs > 1 and episodes > 1:
+        return _fuzz_jobs(mission, episodes, construction, seed, disturb, progress, world, monitor,
+                          stop_at_violation, memo, jobs)
     rep = FuzzReport()
     tree = compile_mission(mission, construction, monitor)
     mm = _Memo(mission, tree) if memo else None
-    for i in range(episodes):
+    fx = _facts(mission)
+    for i in range(first, first + episodes):
         ep_seed = seed * 1_000_003 + i
-        w = World(mission, random.Random(ep_seed), disturb, world)
+        w = World(mission, random.Random(ep_seed), disturb, world, fx)
         if mm is not None:
             ep = _drive_memo(mission, mm, w, ep_seed)
         else:
@@ -277,6 +306,59 @@ def fuzz(
             rep.unfinished += 1
         if progress:
             progress(1)
+    return rep
+
+
+_JOB: dict[str, object] = {}
+"""The mission and options of a forked :func:`_fuzz_jobs` worker (inherited by the fork, not pickled)."""
+
+
+def _job_chunk(span: tuple[int, int]) -> tuple[tuple[int, ...], list[Episode]]:
+    """One worker's share: its counts and its violating episodes (picklable, without the mission)."""
+    j = _JOB
+    r = fuzz(j["mission"], span[1], j["construction"], j["seed"], j["disturb"], None, j["world"],  # type: ignore[arg-type]
+             j["monitor"], j["stop"], j["memo"], 1, span[0])  # type: ignore[arg-type]
+    counts = (r.episodes, r.successes, r.failures, r.unfinished, r.failures_satisfied, r.recoveries, r.recovered)
+    return counts, [ep for _, ep in r.violations]
+
+
+def _fuzz_jobs(mission: Mission, episodes: int, construction: Construction, seed: int, disturb: float,
+               progress: Callable[[int], None] | None, world: WorldKind, monitor: MonitorMode,
+               stop_at_violation: bool, memo: bool, jobs: int) -> FuzzReport:
+    """:func:`fuzz` over ``jobs`` forked processes, the episodes in contiguous chunks (a few per
+    process, for the progress bar), merged in episode order: the same report as one process's
+    (with ``stop_at_violation``, the chunks after the first violating one are not counted)."""
+    import multiprocessing as mp
+
+    compile_mission(mission, construction, monitor)  # a refusal is raised here, not in a worker
+    n_chunks = min(episodes, jobs * 4)
+    size, extra = divmod(episodes, n_chunks)
+    spans, at = [], 0
+    for k in range(n_chunks):
+        n = size + (k < extra)
+        spans.append((at, n))
+        at += n
+    _JOB.update(mission=mission, construction=construction, seed=seed, disturb=disturb, world=world, monitor=monitor,
+                stop=stop_at_violation, memo=memo)
+    rep = FuzzReport()
+    try:
+        with mp.get_context("fork").Pool(jobs) as pool:
+            for (counts, violations), (_, n) in zip(pool.imap(_job_chunk, spans), spans):
+                e, s_, f, u, fs, rc, rd = counts
+                rep.episodes += e
+                rep.successes += s_
+                rep.failures += f
+                rep.unfinished += u
+                rep.failures_satisfied += fs
+                rep.recoveries += rc
+                rep.recovered += rd
+                rep.violations += [(mission, ep) for ep in violations]
+                if progress:
+                    progress(n)
+                if stop_at_violation and violations:
+                    break
+    finally:
+        _JOB.clear()
     return rep
 
 
@@ -618,8 +700,18 @@ class _Memo:
         self.polls: list[tuple[str, bool]] = []
         self.events: list[tuple[str, bool]] = []
         tree.root.time_limit = 1 << 60  # type: ignore[attr-defined]  # the episode loop keeps the limit
-        tree.reset()
-        self.start = self._state_id(0)
+        self.trim(force=True)
+
+    MAX_STATES = 200_000
+    """Past this many remembered tree states the memo starts afresh (a δMonitor keeping its whole
+    trace never merges states): memory stays bounded, episodes stay the same."""
+
+    def trim(self, force: bool = False) -> None:
+        """Forget every transition when there are too many (or ``force``), between episodes."""
+        if force or len(self.snaps) > self.MAX_STATES:
+            self.snaps, self.at, self.ids, self.table = [], [], {}, {}
+            self.tree.reset()
+            self.start = self._state_id(0)
 
     def _state_id(self, t: int) -> int:
         key = (self.ts.key(t), tuple(a.active for a in self.acts))
@@ -700,6 +792,7 @@ def _psi_or_none(mission: Mission, tree: BehaviorTree) -> object | None:
 
 def _drive_memo(mission: Mission, memo: _Memo, world: World, seed: int) -> Episode:
     """:func:`_drive` through the memo: the same episode."""
+    memo.trim()
     memo.world = world
     props = memo.props
     states: list[dict[str, bool]] = []

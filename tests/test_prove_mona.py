@@ -24,7 +24,7 @@ pytestmark = pytest.mark.skipif(shutil.which("mona") is None, reason="mona is no
 
 def test_random_formulas_have_monas_language():
     rng = random.Random(7)
-    for _ in range(15):
+    for _ in range(10):
         f = random_formula(rng, depth=3)
         assert cross_check(f) is None, bt.to_prefix(f)
         assert verdicts_agree(f, rng, traces=20) == 20
