@@ -190,3 +190,30 @@ def test_a_fresh_view_that_shows_the_postcondition_plans_nothing(monkeypatch):
     t[0] = 2.0
     p.poll({})
     assert d.runs == [] and not p.failure
+
+
+@pytest.mark.sim
+def test_ik_answers_depend_on_the_question_not_on_the_calls_before():
+    """A planner process serves trial after trial with one ArmKinematics: an IK answer after
+    many other calls (random restarts among them) is the answer a fresh one gives, so a trial's
+    plans never depend on the trials before it."""
+    import sapien
+
+    from planners.fetch.motion import ArmKinematics, down_pose
+    from sim.keydoor.layout import ARM_CLEAR, TABLE_Z
+
+    used, fresh = ArmKinematics.from_urdf(), ArmKinematics.from_urdf()
+    names = fresh.joint_names
+    q = np.zeros(len(names))
+    q[fresh.arm_idx] = ARM_CLEAR
+    for k in (used, fresh):
+        k.set_state(names, q)
+    # poses the first try (from the current arm) misses and a random restart reaches
+    hard = [down_pose(x, y, TABLE_Z + z, yaw) for x, y, z, yaw in
+            ((-0.3, -0.5, 0.35, 0.0), (-0.2, -0.3, 0.02, 0.0), (-0.2, -0.3, 0.15, 1.5), (-0.3, 0.5, 0.35, 3.0))]
+    assert all(fresh.ik(p, tries=1) is None for p in hard)
+    for p in hard + [sapien.Pose(p=[2.0, 0.0, TABLE_Z])]:  # the other calls: restarts, an unreachable pose
+        used.ik(p)
+    for p in reversed(hard):
+        a, b = used.ik(p), fresh.ik(p)
+        assert (a is None) == (b is None) and (a is None or np.array_equal(a, b)), p

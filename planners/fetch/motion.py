@@ -64,7 +64,6 @@ class ArmKinematics:
         lim = np.array([j.get_limits()[0] for j in self.art.get_active_joints()], dtype=float)[self.arm_idx]
         self.lower, self.upper = lim[:, 0], lim[:, 1]
         self.continuous = ~np.isfinite(self.lower)
-        self.rng = np.random.default_rng(0)
 
     @classmethod
     def from_urdf(cls, urdf: str | None = None, arm_joint_names=None) -> ArmKinematics:
@@ -135,14 +134,18 @@ class ArmKinematics:
     def ik(self, pose: sapien.Pose, seed: np.ndarray | None = None, tries: int = 6) -> np.ndarray | None:
         """Arm joints within limits that put the gripper link at world ``pose``, or None.
 
-        Starts from ``seed`` (default: the current arm), then from random seeds.
+        Starts from ``seed`` (default: the current arm), then from random seeds — the same
+        ones at every call: an answer depends on the question only, never on the calls before
+        it (a planner process serves trial after trial; with one generator for its lifetime a
+        trial's plans depended on the trials before it).
         """
         base = self.qpos()
         near = self.arm() if seed is None else np.asarray(seed, dtype=float)
         target = self.art.get_root_pose().inv() * pose
+        rng = np.random.default_rng(0)
         for k in range(tries):
             q0 = base.copy()
-            q0[self.arm_idx] = near if k == 0 else self.rng.uniform(
+            q0[self.arm_idx] = near if k == 0 else rng.uniform(
                 np.where(self.continuous, -np.pi, self.lower), np.where(self.continuous, np.pi, self.upper))
             q, ok, _err = self.model.compute_inverse_kinematics(
                 self.ee, target, initial_qpos=q0, active_qmask=self.mask, max_iterations=1000
