@@ -23,7 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench one-process", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("stack_run", type=Path, help="a study run of the stack (its results.csv and trials/)")
-    ap.add_argument("--trials", type=int, help="only the first N rows of results.csv")
+    ap.add_argument("--trials", type=int, help="only the first N rows of results.csv (after --modes)")
+    ap.add_argument("--modes", help="only these modes, e.g. sound,baseline (default: every row)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-one-process"))
     ap.add_argument("--doc", type=Path, help="also write the table as Markdown to this file")
     a = ap.parse_args(argv)
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     if not results.is_file():
         ap.error(f"no {results}: run `python -m bench lockstep` (or `ltlfbt experiment keydoor`) first")
     with results.open(newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))[: a.trials]
+        rows = [r for r in csv.DictReader(f) if not a.modes or r["mode"] in a.modes.split(",")][: a.trials]
     from sim.keydoor import env as kd
 
     from experiments.keydoor_pipeline import run_pipeline
