@@ -215,6 +215,9 @@ class Pipeline:
             d.fired_at = None
             return
         self.run.fired_at = d.fired_at
+        head, sep, rest = text.partition(": ")  # the sim says "tick <its step>: what it did", as the study writes it
+        if sep and head.startswith("tick "):
+            text = f"(sim step {head[5:]}) {rest}"
         self.run.events.append(f"tick {ticks}: {text}" if ok else f"tick {ticks}: disturbance refused: {text}")
 
 

@@ -81,7 +81,7 @@ def test_the_core_compiles_verifies_and_exports(core):
 
 
 @pytest.mark.parametrize("args,extras", [
-    (["run", "keydoor"], "sim"),
+    (["run", "keydoor"], "sim,stack"),
     (["experiment", "mouse-cheese", "--quick"], "experiments"),
     (["experiment", "keydoor", "--quick"], "sim,stack,experiments"),
     (["watch", "--once"], "stack"),
