@@ -677,7 +677,7 @@ class _Memo:
     (tests/test_fuzz.py compares every count), at a dictionary look-up per tick."""
 
     def __init__(self, mission: Mission, tree: BehaviorTree) -> None:
-        from .prove import _TreeState
+        from .prove_state import _TreeState
 
         self.tree = tree
         self.props = _propositions(mission.formula, tuple(_tasks_by_action(mission.expr)))
@@ -784,7 +784,7 @@ def _psi_or_none(mission: Mission, tree: BehaviorTree) -> object | None:
     """prove's automaton of Ψ (explicit DFAs over Ψ's top-level ∧/∨), when every part is one:
     the verdict of an episode is then its state after the trace (the same as :func:`holds`:
     tests/test_prove_mona.py checks these automata against holds and MONA; None: holds)."""
-    from .prove import _Psi
+    from .prove_state import _Psi
 
     psi = _Psi(mission, tree)
     return psi if all(k.startswith("dfa") for k in psi.kinds) else None

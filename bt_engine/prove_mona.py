@@ -235,7 +235,7 @@ def mission_automata(mission: object, construction: str | None = None) -> list[t
     than :data:`MAX_ATOMS` propositions and is not compared)."""
     from .compiler import compile_mission
     from .mission import Mission, load_mission
-    from .prove import _Psi
+    from .prove_state import _Psi
 
     m = mission if isinstance(mission, Mission) else load_mission(mission)  # type: ignore[arg-type]
     psi = _Psi(m, compile_mission(m, construction))
