@@ -831,9 +831,9 @@ file).
 Three routes, tried in this order (the `automaton:` line of the output says which gave the
 verdict): the **sound** construction is proved by composition — each distinct δPPATask
 searched once against its contract, the productions by the argument below — in time linear
-in the tasks (100-task chains and balanced trees in about a second, docs/benchmarks.md § 5);
+in the tasks (100-task chains and balanced trees in 1–5 s, 1000 tasks in under 20 s on the shared 2-core sandbox, docs/benchmarks.md § 5);
 a top-level ∧ of the sound or paper construction operand by operand; otherwise one search
-of the whole tree, which takes missions of up to about three to four tasks with independent
+of the whole tree, which takes missions of up to about three tasks with independent
 random conditions within a minute — the recover construction (whose δF re-open tasks of
 other operands), trees with a δMonitor, and the paper's construction go this way. A VIOLATED
 always comes from the whole-tree search. Missions larger than that in those constructions
@@ -850,7 +850,7 @@ written again as a formula — a second model of the node code to keep in step w
 first, which is exactly what prove avoids by running the real nodes. Composition keeps the
 real node code for everything it searches and removes the product: each task is searched
 alone (tens of states), and the cost is linear in the distinct tasks — 100-task chains and
-balanced trees in about a second. What it does not cover (the recover construction's
+balanced trees in seconds. What it does not cover (the recover construction's
 re-opening across operands, a δMonitor, the paper's construction) keeps the whole-tree
 search, and beyond its reach the fuzzer.
 
