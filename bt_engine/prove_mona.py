@@ -124,7 +124,13 @@ def _parser() -> object:
 
 
 def mona_dfa(f: Formula, rename: dict[str, str]) -> MonaDfa:
-    """MONA's DFA of ``f`` (atoms renamed by ``rename``) through ltlf2dfa."""
+    """MONA's DFA of ``f`` (atoms renamed by ``rename``) through ltlf2dfa (the last 256 remembered)."""
+    return _mona_dfa(f, tuple(sorted(rename.items())))
+
+
+@functools.lru_cache(maxsize=256)
+def _mona_dfa(f: Formula, rename_items: tuple[tuple[str, str], ...]) -> MonaDfa:
+    rename = dict(rename_items)
     missing = available()
     if missing:
         raise LtlfbtError(f"the MONA cross-check needs ltlf2dfa and mona: {missing}")

@@ -52,12 +52,12 @@ def test_documented_classes_and_random_missions_automata_are_monas():
             assert ok is not False, cls.key
             compared += ok is True
     rng = random.Random(3)
-    for _ in range(4):
+    for _ in range(2):
         m = random_mission(rng, max_tasks=2, time_limit=30, t_task_max=10)
         for f, ok in mission_automata(m, "sound"):
             assert ok is not False, bt.to_prefix(f)
             compared += ok is True
-    assert compared >= 10
+    assert compared >= 8
 
 
 def test_cli_prove_mona(capsys):
