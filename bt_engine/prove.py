@@ -355,7 +355,8 @@ def prove(
 ) -> ProofResult:
     """Decide whether the mission's tree can return SUCCESS on a trace where Ψ is false
     (``direction="completeness"``: FAILURE on a trace where Ψ holds while no action fails
-    or times out); the shortest such run when it can (module docstring).
+    or times out); the shortest such run when it can (module docstring). With
+    ``compositional`` (True), a δMonitor of Ψ under the root proves the tree (:func:`_by_monitor`).
 
     ``compositional``: a sound-construction mission is proved from its tasks (:func:`_by_tasks`),
     else a mission ``∧ L R`` of the sound or paper construction (no δMonitor) operand by
@@ -366,7 +367,9 @@ def prove(
     tree = compile_mission(m, construction, monitor)
     construction = tree.construction
     if compositional and direction == "violation" and not _after_success:
-        got = _by_tasks(m, tree, monitor, max_states, timeout, counters) if compositional is True else None
+        got = _by_monitor(m, tree, t0) if compositional is True else None
+        if got is None and compositional is True:
+            got = _by_tasks(m, tree, monitor, max_states, timeout, counters)
         if got is None:
             got = _by_operands(m, tree, monitor, max_states, timeout, counters)
         if got is not None:
@@ -491,7 +494,7 @@ def _operands(f: Any, e: Any) -> list[tuple[Any, Any]]:
     return [(f, e)]
 
 
-PRODUCTIONS_SHA = "1f7be434470e3da1b940b24ad1a1b5df3e381ec7cff196bb38b898700d5551f8"
+PRODUCTIONS_SHA = "3ee79068aedffe37e55be0b697bd795b9bae2b1e5610af8448c8c8d1623ead96"
 """sha256 of the code the production argument of :func:`_by_tasks` reads (:func:`productions_digest`):
 when that code changes, the composition is not applied until the argument is re-read and
 this is updated (tests/test_prove_compose.py says so)."""
@@ -503,8 +506,9 @@ def productions_digest() -> str:
     import inspect
 
     from . import nodes as N
+    from .guard import MonitorDecorator
 
-    parts = [N.Node.reset, N._halt_from, N.Sequence.tick, N.Selector.__init__, N.Selector.tick, N.Parallel.tick,
+    parts = [MonitorDecorator, N.Node.reset, N._halt_from, N.Sequence.tick, N.Selector.__init__, N.Selector.tick, N.Parallel.tick,
              N.StickySequence, N.StickySelector, N.StickyParallel, N.MissionDecorator, N.FinallyDecorator.tick,
              N.FinallyDecorator._settle, N.FinallyDecorator._clear, N.SoundFinally, N.TaskDecorator, N.SoundTask]
     return hashlib.sha256("\n".join(inspect.getsource(x) for x in parts).encode()).hexdigest()
@@ -592,6 +596,29 @@ def _by_tasks(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_states: 
                        f"compositional: {len(parts)} distinct δPPATasks each proved against its contract "
                        f"(every success, and a success frozen while its G constraints hold, keeps the task's "
                        f"formula); the productions by docs/soundness.md § Proved by composition")
+
+
+def _by_monitor(m: Mission, tree: BehaviorTree, t0: float) -> ProofResult | None:
+    """PROVED when the root's child is a δMonitor of Ψ itself (None otherwise). δMission passes
+    its child's status; the δMonitor, ticked on every tick from the first (the root's only
+    child), steps its monitor of Ψ on every state (``Action_X`` read as X's postcondition, as
+    the trace records it) and turns a SUCCESS of its child into SUCCESS only when the monitor
+    says the trace so far satisfies Ψ. The monitor is the progression prove's own automaton is
+    built from (:func:`bt_engine.monitor.explicit_dfa`: the same states and verdicts; it falls
+    back to the trace semantics past MAX_CLAUSES), checked against MONA (bt_engine/prove_mona.py):
+    the search could add nothing to it."""
+    from .guard import MonitorDecorator
+
+    if not _DIGEST:
+        _DIGEST.append(productions_digest())
+    child = tree.root.children[0]
+    if _DIGEST[0] != PRODUCTIONS_SHA or type(child) is not MonitorDecorator or child.formula != m.formula:
+        return None
+    return ProofResult("PROVED", m, tree.construction, "any: the δMonitor checks Ψ itself, whatever the actions do",
+                       0, 0, 0, time.perf_counter() - t0,
+                       "δMonitor of Ψ under the root: a SUCCESS passes only when the monitor says the trace so far "
+                       "satisfies Ψ (bt_engine/guard.py; the monitor's progression is prove's automaton, checked "
+                       "against MONA)")
 
 
 def _by_operands(m: Mission, tree: BehaviorTree, monitor: MonitorMode, max_states: int, timeout: float | None,
@@ -765,6 +792,8 @@ def route(r: ProofResult) -> str:
     """Which route gave ``r``'s verdict: ``tasks`` (composition), ``∧-operands`` or ``whole tree``."""
     if "δPPATasks" in r.automaton:
         return "tasks"
+    if r.automaton.startswith("δMonitor of Ψ"):
+        return "δMonitor"
     return "∧-operands" if r.automaton.startswith("compositional") else "whole tree"
 
 
@@ -828,14 +857,18 @@ so a PROVED holds for every time limit too. A VIOLATED needs no more than the tr
 behaviour, except where its replay injects a timeout (an `@events` entry of the trace
 file).
 
-Three routes, tried in this order (the `automaton:` line of the output says which gave the
-verdict): the **sound** construction is proved by composition — each distinct δPPATask
-searched once against its contract, the productions by the argument below — in time linear
-in the tasks (100-task chains and balanced trees in 1–5 s, 1000 tasks in under 20 s on the shared 2-core sandbox, docs/benchmarks.md § 5);
-a top-level ∧ of the sound or paper construction operand by operand; otherwise one search
-of the whole tree, which takes missions of up to about three tasks with independent
-random conditions within a minute — the recover construction (whose δF re-open tasks of
-other operands), trees with a δMonitor, and the paper's construction go this way. A VIOLATED
+Four routes, tried in this order (the `automaton:` line of the output and the route column
+say which gave the verdict): a tree whose root holds a **δMonitor of Ψ** (the sound and
+recover constructions put one there for a U with a bare right task; `--monitor always` for
+any tree) is PROVED by it — it passes a SUCCESS only when its monitor, the progression
+prove's automaton is built from, says the trace so far satisfies Ψ; the **sound**
+construction is proved by composition — each distinct δPPATask searched once against its
+contract, the productions by the argument below — in time linear in the tasks (100-task
+chains and balanced trees in 1–5 s, 1000 tasks in under 20 s on the shared 2-core sandbox,
+docs/benchmarks.md § 5); a top-level ∧ of the sound or paper construction operand by
+operand; otherwise one search of the whole tree, which takes missions of up to about three
+tasks with independent random conditions within a minute — the recover construction (whose
+δF re-open tasks of other operands) and the paper's construction go this way. A VIOLATED
 always comes from the whole-tree search. Missions larger than that in those constructions
 are sampled, by the fuzzer, as below.
 
@@ -851,7 +884,7 @@ first, which is exactly what prove avoids by running the real nodes. Composition
 real node code for everything it searches and removes the product: each task is searched
 alone (tens of states), and the cost is linear in the distinct tasks — 100-task chains and
 balanced trees in seconds. What it does not cover (the recover construction's
-re-opening across operands, a δMonitor, the paper's construction) keeps the whole-tree
+re-opening across operands, the paper's construction) keeps the whole-tree
 search, and beyond its reach the fuzzer.
 
 {COMPOSITION_ARGUMENT}

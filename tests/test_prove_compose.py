@@ -13,7 +13,7 @@ import pytest
 import bt_engine as bt
 from bt_engine import nodes as N
 from bt_engine.fuzz import random_mission
-from bt_engine.prove import PRODUCTIONS_SHA, _by_tasks, productions_digest, prove
+from bt_engine.prove import PRODUCTIONS_SHA, _by_tasks, productions_digest, prove, route
 from bt_engine.soundness import CLASSES
 
 from .conftest import MISSIONS
@@ -37,7 +37,17 @@ def test_composition_applies_to_the_sound_construction_only():
         assert _by_tasks(m, bt.compile_mission(m, c), "auto", 10_000, None, "auto") is None
     monitored = _cls("until-bare-right")  # U with a bare right task: the sound tree has a δMonitor
     assert _by_tasks(monitored, bt.compile_mission(monitored, "sound"), "auto", 10_000, None, "auto") is None
-    assert prove(monitored, "sound").verdict == "PROVED"  # by the whole-tree search
+
+
+@pytest.mark.parametrize("construction", ["sound", "recover"])
+def test_a_delta_monitor_of_psi_under_the_root_proves_the_tree_and_the_search_agrees(construction):
+    m = _cls("until-bare-right")
+    res = prove(m, construction)
+    assert res.verdict == "PROVED" and route(res) == "δMonitor"
+    assert prove(m, construction, compositional=False).verdict == "PROVED"
+    paper = prove(m, "paper")  # no δMonitor in the paper's tree: searched, and violated
+    assert paper.verdict == "VIOLATED" and route(paper) == "whole tree"
+    assert route(prove(m, "paper", monitor="always")) == "δMonitor"
 
 
 def test_composed_verdict_agrees_with_the_whole_tree_on_random_missions():
