@@ -220,7 +220,7 @@ def cmd_verify(args: argparse.Namespace, out: IO[str]) -> int:
         upd, close = _progress(per * args.random_missions, "verify random missions", show)
         try:
             rnd = fuzz_random(args.random_missions, per, args.construction, seed=args.seed, progress=upd,
-                              world=args.world, monitor=args.monitor)
+                              world=args.world, monitor=args.monitor, memo=not args.no_memo)
         finally:
             close()
         out.write(f"random missions from M1–M8 ({args.construction} construction): {rnd.summary()}\n")

@@ -450,12 +450,13 @@ def fuzz_random(
     links: float | None = None,
     disturb: float = 0.05,
     theta: int | None = None,
+    memo: bool = False,
 ) -> FuzzReport:
     """Fuzz ``missions`` random missions; missions the construction refuses (only with
     ``monitor="never"``) and missions kept by a δMonitor are counted.
 
     ``links`` (default 0.8 for ``recover``, else 0): see :func:`link_tasks`; ``theta``
-    fixes every mission's θ (default: drawn from 0–2).
+    fixes every mission's θ (default: drawn from 0–2); ``memo``: see :func:`fuzz`.
     """
     from .guard import MonitorDecorator
 
@@ -475,7 +476,7 @@ def fuzz_random(
             continue
         total.monitored += isinstance(tree.root.children[0], MonitorDecorator)
         total.merge(fuzz(m, episodes_per_mission, construction, seed=seed * 7919 + k, disturb=disturb, progress=progress,
-                         world=world, monitor=monitor))
+                         world=world, monitor=monitor, memo=memo))
     return total
 
 
