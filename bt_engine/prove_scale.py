@@ -32,7 +32,7 @@ from .fuzz import fuzz, random_mission
 from .grammar import MAnd, MFinally, MissionExpr, MOr, MTask, MUntil, iter_tasks
 from .mission import Mission
 from .printer import to_prefix
-from .prove import ProofResult, check_replay, prove
+from .prove import ProofResult, check_replay, prove, route
 
 __all__ = ["ScaleReport", "scale_run", "scale_section"]
 
@@ -48,6 +48,8 @@ class ScaleReport:
     episodes: int
     drawn: int = 0
     verdicts: dict[str, Counter] = field(default_factory=lambda: {c: Counter() for c in CONSTRUCTIONS})
+    routes: dict[str, Counter] = field(default_factory=lambda: {c: Counter() for c in CONSTRUCTIONS})
+    """Per construction, which route gave each verdict (:func:`bt_engine.prove.route`)."""
     missions_proved: int = 0
     """Missions with a verdict in both sound and recover (the ≥ 500 target)."""
     skipped_unknown: int = 0
@@ -131,6 +133,7 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
             rep.max_prove_seconds = max(rep.max_prove_seconds, dt)
             rep.states_total += r.states
             rep.verdicts[c][r.verdict] += 1
+            rep.routes[c][f"{route(r)} {r.verdict}"] += 1
             res[c] = r
             if r.verdict == "VIOLATED" and c != "paper":
                 rep.unsound.append(f"{c}: {to_prefix(m.formula)}")
@@ -201,6 +204,9 @@ def scale_section(rep: ScaleReport, command: str, seconds: float) -> str:
     for c in CONSTRUCTIONS:
         rows.append(f"| {c} | {v[c]['PROVED']} | {v[c]['VIOLATED']} | {v[c]['UNKNOWN']} |")
     prods = "\n".join(f"| {p} | {n} |" for p, n in sorted(rep.productions.items()))
+    by_route = "; ".join(f"{c}: " + ", ".join(f"{k} {n}" for k, n in sorted(rep.routes[c].items()))
+                         for c in CONSTRUCTIONS if rep.routes[c])
+    by_route = f"\n\nBy route (bt_engine/prove.py `route`): {by_route}." if by_route else ""
     ok = not rep.disagreements and not rep.unsound
     short = []
     if rep.missions_proved < rep.target_missions:
@@ -221,7 +227,7 @@ with cross-task links), each proved in every construction (budget: 200 000 state
 **{rep.missions_proved} missions are decided in both `sound` and `recover`** ({rep.skipped_unknown} more
 drawn had a search stop at the budget, UNKNOWN, and are not counted); every search, per construction:
 
-{chr(10).join(rows)}
+{chr(10).join(rows)}{by_route}
 
 The {rep.missions_proved} decided missions use these productions (a mission counts once per production):
 
