@@ -27,7 +27,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-WALL_FIELDS = ("wall_time",)
+WALL_FIELDS = ("wall_time", "late_props")  # late_props: which ticks waited for a message, and how long: load
 
 
 def _burners(n: int):

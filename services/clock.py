@@ -64,6 +64,7 @@ class SimTime:
     hz: float = 20.0  # steps per sim second (the clock message's ``hz``)
     epoch: int | None = None  # the sim's resets so far (the clock message's ``epoch``)
     resumes: list[dict] = field(default_factory=list)  # the clock went back in one epoch: a sim resumed
+    seqs: dict[str, int] = field(default_factory=dict)  # props seqs the sim vouches for at this step (lock-step)
 
     def update(self, t: float, step: int, hz: float | None = None, epoch: int | None = None) -> None:
         """A clock message: times only go forward (an older message is ignored), except
@@ -114,6 +115,8 @@ class SimClock:
             msg = self.rejects.decode("clock", s.payload, "clock")
             if msg is not None:
                 self.state.update(msg["t"], msg["step"], msg.get("hz"), msg.get("epoch"))
+                if self.state.step == msg["step"]:
+                    self.state.seqs = dict(msg.get("seqs") or {})
 
     def now(self) -> float | None:
         self.poll()

@@ -146,7 +146,7 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
     },
     # sim -> everyone: the simulation clock, every control step (services/clock.py)
     "clock": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "speed": (_NUM + (type(None),), _OPT),
-              "hz": (_NUM, _OPT), "epoch": ((int,), _OPT), "lockstep": ((bool,), _OPT)},
+              "hz": (_NUM, _OPT), "epoch": ((int,), _OPT), "lockstep": ((bool,), _OPT), "seqs": ((dict,), _OPT)},
     # sim -> planners: joint state after each control step
     "joints": {
         "step": ((int,), _REQ), "t": (_NUM, _REQ), "names": ((list,), _REQ), "qpos": ((list,), _REQ),
@@ -195,7 +195,7 @@ SCHEMAS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "wall_time": (_NUM, _OPT),
     },
     # lock-step (services/lockstep.py): participant -> sim, sim -> observe participants, sim -> anyone
-    "sync_ack": {"step": ((int,), _REQ), "next": ((int,), _REQ)},
+    "sync_ack": {"step": ((int,), _REQ), "next": ((int,), _REQ), "seq": ((int,), _OPT)},
     "sync": {"step": ((int,), _REQ), "t": (_NUM, _REQ), "stage": ((str,), _REQ)},
     "sync_stall": {"step": ((int,), _REQ), "who": ((list,), _REQ), "waited": (_NUM, _REQ)},
     # every service -> observers, once a second: counters since start (services/health.py)

@@ -165,6 +165,7 @@ class SimSync:
         self.wake = threading.Event()
         self.stalls: list[Stall] = []
         self.waits: list[float] = []  # wall seconds each waited-for step spent in the barrier (bench)
+        self.seqs: dict[str, int] = {}  # participant name → the props seq its newest ack vouches for
         self._zenoh = zenoh  # before the subscribers: the token history comes at once
         self._subs = [
             session.liveliness().declare_subscriber(keys.sync_token(), self._on_token, history=True),
@@ -184,7 +185,10 @@ class SimSync:
         key = str(sample.key_expr)
         msg = self.rejects.decode("sync_ack", sample.payload, key)
         if msg is not None:
-            self.events.append(("ack", key[len(self.keys.sync_ack("")):], msg["step"], msg["next"]))
+            who = key[len(self.keys.sync_ack("")):]
+            if "seq" in msg:
+                self.seqs[who.split("/")[1] if who.count("/") >= 1 else who] = msg["seq"]
+            self.events.append(("ack", who, msg["step"], msg["next"]))
             self.wake.set()
 
     def _apply(self) -> None:
@@ -313,10 +317,13 @@ class Participant:
         self.token = session.liveliness().declare_token(keys.sync_token(self.who))
         self.last: int | None = None
 
-    def ack(self, step: int, next_step: int) -> None:
-        """Step ``step`` consumed and answered; wait for me again at ``next_step``."""
+    def ack(self, step: int, next_step: int, seq: int | None = None) -> None:
+        """Step ``step`` consumed and answered; wait for me again at ``next_step``. ``seq``:
+        the ``seq`` of the last ``props`` message this process put before this ack (the sim
+        passes it on in ``sim/clock``: the ticker ticks only once it holds that message)."""
         self.last = step
-        self.pub.put(encode("sync_ack", step=int(step), next=int(next_step)))
+        extra = {} if seq is None else {"seq": int(seq)}
+        self.pub.put(encode("sync_ack", step=int(step), next=int(next_step), **extra))
 
     def close(self) -> None:
         self.token.undeclare()

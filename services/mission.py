@@ -32,6 +32,8 @@ from .state import PropFeed, PropStore, parse_bounds
 __all__ = ["MissionIO", "add_mission_arguments", "keep_earlier", "load_for_service", "mission_options", "open_trace"]
 
 T = TypeVar("T")
+LATE_PROPS = 2.0
+"""Wall seconds a tick waits for a props message the sim vouches for before it ticks on."""
 
 
 def add_mission_arguments(ap: argparse.ArgumentParser, video: str) -> None:
@@ -112,6 +114,7 @@ class MissionIO:
         self.status_pub = session.declare_publisher(keys.bt_status)
         self.trace_pub = session.declare_publisher(keys.bt_trace)
         self.stalls: list[dict] = []  # the sim's lock-step stalls heard during the run (summary.json)
+        self.late_props: list[dict] = []  # ticks that waited for props the sim vouched for (summary.json)
         self._stall_sub = session.declare_subscriber(keys.sync_stall, self._on_stall)
         # Declared after every subscriber: once the sim sees the token, this process hears all.
         self.sync = Participant(session, keys, "decide", service) if sim_time else None
@@ -131,6 +134,32 @@ class MissionIO:
         if self.sync is None or now is None or st is None or st.t is None:
             return
         self.sync.ack(st.step, st.step_at(due) if due is not None else 2**62)
+
+    def drain(self) -> None:
+        """The props so far — in lock-step first every props message the sim vouches for at
+        this step (``seqs`` of ``sim/clock``: what each sense participant put before its ack),
+        waiting up to :data:`LATE_PROPS` wall seconds for one still on its way, so that a tick
+        never reads the frame before the one it should (a late or dropped message; perception
+        re-sends its last after 0.5 s). A wait is noted in ``summary.json`` (``late_props``)."""
+        self.feed.drain()
+        st = getattr(self.clock, "state", None)
+        want = dict(getattr(st, "seqs", None) or {})
+
+        def behind() -> list[str]:
+            return self.store.behind(want)
+
+        if not want or not behind():
+            return
+        t0 = time.monotonic()
+        while behind() and time.monotonic() - t0 < LATE_PROPS:
+            time.sleep(0.001)
+            self.feed.drain()
+        late = {"step": st.step, "sources": behind() or sorted(want), "waited": round(time.monotonic() - t0, 3),
+                "arrived": not behind()}
+        self.late_props.append(late)
+        (self.log.info if late["arrived"] else self.log.warning)("step %d: waited %.3f s for the props of %s%s",
+                                                                   st.step, late["waited"], ", ".join(late["sources"]),
+                                                                   "" if late["arrived"] else " (not arrived: ticking on)")
 
     def _first_clock(self, timeout: float, stop) -> None:
         """Wait (bounded) for the sim clock's first message, so that the first tick is at a step."""
@@ -194,7 +223,7 @@ class MissionIO:
 
         self._first_clock(min(wait_timeout, 2.0), stop)  # a world without a sim clock (the grid) ticks on wall time
         loop = MissionLoop(runner, self.store, self.clock, period, limit, self.mission.formula,
-                           drain=self.feed.drain, report=report, wake=wake, after_turn=after_turn)
+                           drain=self.drain, report=report, wake=wake, after_turn=after_turn)
         result = loop.run(stop)
         self._leave()
         if result is not None:
@@ -210,7 +239,7 @@ class MissionIO:
         fields = {**result.fields(), "mission": self.mission.name}
         if self.outdir:
             doc = {**fields, "skipped_ticks": result.skipped, "rejected": dict(self.rejects.counts),
-                   "planners": self.planners(), "sync_stalls": self.stalls,
+                   "planners": self.planners(), "sync_stalls": self.stalls, "late_props": self.late_props,
                    "sim_resumes": list(getattr(getattr(self.clock, "state", None), "resumes", [])), **summary}
             (self.outdir / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         payload = encode("result", t=time.time(), **fields)

@@ -88,8 +88,8 @@ def main(conf, ns: str) -> None:
                 pubs[kind].put(last[kind])
                 svc.health.sent(kind)
             beat[0] = time.monotonic()
-            if "step" in msg:  # lock-step: this frame is answered (services/lockstep.py)
-                sync.ack(msg["step"], msg.get("next", msg["step"] + 1))
+            if "step" in msg:  # lock-step: this frame is answered, its props seq vouched for (services/lockstep.py)
+                sync.ack(msg["step"], msg.get("next", msg["step"] + 1), frames.seq if frames.seq else None)
             return True
 
         svc.spin(turn, idle=0.05, wake=sub.event)

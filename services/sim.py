@@ -188,8 +188,12 @@ class SimLoop:
             self.pubs[kind].put(self.last[kind])
 
     def clock(self) -> dict:
+        """The clock message; in lock-step with ``seqs``: for each participant that acked this
+        step's sense stage with one, the ``seq`` of the props message it put before (the ticker
+        waits for those before it ticks: no tick reads a frame's propositions late)."""
+        extra = {"seqs": dict(self.sync.seqs)} if self.sync is not None and self.sync.seqs else {}
         return dict(step=self.sim.step, t=self.sim.t, speed=self.speed, hz=CONTROL_HZ, epoch=self.sim.epoch,
-                    lockstep=self.sync is not None)
+                    lockstep=self.sync is not None, **extra)
 
     def turn(self) -> bool:
         sim, sync, stop = self.sim, self.sync, self.svc.stop

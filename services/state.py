@@ -95,6 +95,11 @@ class PropStore:
         """Sources whose last message is older than their bound."""
         return sorted(s for s, v in self.sources.items() if now - v.received > self.bound(s))
 
+    def behind(self, seqs: Mapping[str, int]) -> list[str]:
+        """The sources whose newest message here is older than ``seqs`` says (the props seq each
+        put before its lock-step ack, as ``sim/clock`` passes it on), sorted."""
+        return sorted(src for src, seq in seqs.items() if (have := self.sources.get(src)) is None or have.seq < seq)
+
     def heard(self, sources: Iterable[str]) -> bool:
         return all(s in self.sources for s in sources)
 

@@ -107,6 +107,21 @@ def test_stale_positive_atoms_read_false():
     assert state["NoErr"] is True  # the planner source (default bound 3 s) is still fresh
 
 
+def test_a_tick_knows_which_props_it_is_still_owed():
+    """Lock-step: the sim passes on, per sense participant, the seq of the props message it put
+    before its ack; the store names the sources whose newest message is older (the ticker
+    waits for them before it ticks), and none once that message is in."""
+    m = load_mission(MISSIONS / "keydoor.toml")
+    s = PropStore(m.formula)
+    assert s.behind({"perception": 1}) == ["perception"]  # never heard
+    s.update("perception", {"KeyStacked": False}, now=0.0, seq=41)
+    s.update("planner", {"NoErr": True}, now=0.0, seq=7)
+    assert s.behind({"perception": 42}) == ["perception"]  # frame 42's props not in yet: the tick waits
+    s.update("perception", {"KeyStacked": True}, now=0.1, seq=42)
+    assert s.behind({"perception": 42}) == [] and s.behind({}) == []
+    assert s.behind({"perception": 40, "planner": 7}) == []  # a newer message than vouched for: fine
+
+
 def test_stale_negative_atoms_read_true_and_mixed_skip():
     s = PropStore(parse("∧ (U ¬Fire Cheese) (F ¬Wet)"), {"a": 1.0}, hold=0.0)
     s.update("a", {"Wet": False, "Cheese": True}, now=0.0)
