@@ -464,6 +464,10 @@ def cmd_demo(args: argparse.Namespace, out: IO[str]) -> int:
 # ---------------------------------------------------------------- wiring
 
 
+_RAW = argparse.RawDescriptionHelpFormatter
+"""Every sub-command's help keeps its description's and examples' line breaks."""
+
+
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
     from .mission import CONSTRUCTIONS
 
@@ -480,11 +484,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-task-max", type=int, metavar="TICKS", help="default T_TaskMax of every action")
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Register parse, check, compile, verify and demo on a subparsers object."""
-    fmt = argparse.RawDescriptionHelpFormatter
-
-    p = sub.add_parser("parse", help="print a formula in canonical form", formatter_class=fmt, description=(
+def _add_parse(sub: argparse._SubParsersAction) -> None:
+    """The ``parse`` sub-command: a formula printed in canonical form."""
+    p = sub.add_parser("parse", help="print a formula in canonical form", formatter_class=_RAW, description=(
         "Parse a formula and print it in canonical form.\n\n"
         "Input notation is detected: prefix when the first binary operator comes before\n"
         "any operand (the paper's `U F (a) F (b)`), infix otherwise (`(F a) U (F b)`).\n"
@@ -505,8 +507,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
     p.set_defaults(func=cmd_parse, output="prefix")
 
+
+def _add_check(sub: argparse._SubParsersAction) -> None:
+    """The ``check`` sub-command: does a trace satisfy a formula."""
     p = sub.add_parser("check", help="does a trace satisfy a formula? (exit 0 yes, 1 no, 2 bad input)",
-                       formatter_class=fmt, description=(
+                       formatter_class=_RAW, description=(
         "Check a finite trace against an LTLf formula (X strong next, U strong until).\n\n"
         "TRACE is JSON Lines: one object per step mapping proposition names to true/false;\n"
         "a name missing from a step is false; keys starting with @ are ignored.\n"
@@ -520,8 +525,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation (default: auto)")
     p.set_defaults(func=cmd_check)
 
+
+def _add_compile(sub: argparse._SubParsersAction) -> None:
+    """The ``compile`` sub-command: a mission's tree drawn or exported."""
     p = sub.add_parser("compile", help="compile a mission into a behavior tree and draw or export it",
-                       formatter_class=fmt, description=(
+                       formatter_class=_RAW, description=(
         "Recognise a mission (PPA tasks combined by M1–M8) and compile it into a behavior\n"
         "tree: ∨ → selector (?), ∧ → parallel (⇉), U → sequence (→), F → δF decorator,\n"
         "each task → the PPA subtree, under the δMission root."), epilog=(
@@ -540,8 +548,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_mission_options(p)
     p.set_defaults(func=cmd_compile)
 
+
+def _add_verify(sub: argparse._SubParsersAction) -> None:
+    """The ``verify`` sub-command: the fuzzer on a mission's tree."""
     p = sub.add_parser("verify", help="fuzz a mission's tree: every successful trace must satisfy the formula",
-                       formatter_class=fmt, description=(
+                       formatter_class=_RAW, description=(
         "Run the compiled tree in random abstract worlds (propositions flip, actions make\n"
         "their postconditions true with some probability, disturbances undo them) until it\n"
         "halts, and check every trace with the LTLf semantics. Prints episodes, successes,\n"
@@ -572,8 +583,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_mission_options(p)
     p.set_defaults(func=cmd_verify)
 
+
+def _add_prove(sub: argparse._SubParsersAction) -> None:
+    """The ``prove`` sub-command: every successful run satisfies Ψ, or the shortest one that breaks it."""
     p = sub.add_parser("prove", help="prove that every successful run of a mission's tree satisfies Ψ, or give "
-                       "the shortest run that breaks it", formatter_class=fmt, description=(
+                       "the shortest run that breaks it", formatter_class=_RAW, description=(
         "Explore every sequence of proposition states and action statuses (an action may fail at\n"
         "any tick, and with abstract counters time out) on the compiled tree, in product with\n"
         "an automaton of Ψ, breadth first; the sound construction by composition (each task\n"
@@ -604,8 +618,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_mission_options(p)
     p.set_defaults(func=cmd_prove)
 
+
+def _add_lint(sub: argparse._SubParsersAction) -> None:
+    """The ``lint`` sub-command: what the formula really requires."""
     p = sub.add_parser("lint", help="what the formula really requires, and conditions that can never hold",
-                       formatter_class=fmt, description=(
+                       formatter_class=_RAW, description=(
         "Report findings as FILE:LINE:COL: LEVEL: MESSAGE [rule]. Rules (docs/lint.md):\n"
         "  weaker-than-tree   the formula is equivalent to a smaller one that drops a task the\n"
         "                     tree runs (φ U F ψ ≡ F ψ …); an order-enforcing variant is proposed\n"
@@ -626,7 +643,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_mission_options(p)
     p.set_defaults(func=cmd_lint)
 
-    p = sub.add_parser("explain", help="why a trace satisfies or violates a formula", formatter_class=fmt,
+
+def _add_explain(sub: argparse._SubParsersAction) -> None:
+    """The ``explain`` sub-command: why a trace satisfies or violates a formula."""
+    p = sub.add_parser("explain", help="why a trace satisfies or violates a formula", formatter_class=_RAW,
                        description=(
         "Walk the verdict down the formula: for a violation, the path of counter-witnesses and the\n"
         "culprit (the smallest subformula and step that make it fail); for a satisfied formula,\n"
@@ -641,13 +661,29 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--syntax", choices=("auto", "prefix", "infix"), default="auto", help="input notation")
     p.set_defaults(func=cmd_explain)
 
-    p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=fmt,
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    """The ``demo`` sub-command: what ``make demo`` runs."""
+    p = sub.add_parser("demo", help="compile and draw the key-door mission, then fuzz it", formatter_class=_RAW,
                        description="What `make demo` runs until the robot stack exists.")
     p.add_argument("--mission", help="mission file or shipped name (default keydoor)")
     p.add_argument("--out", default="runs/demo", help="where to write the pictures (default runs/demo)")
     p.add_argument("--episodes", type=int, default=10000, metavar="N", help="fuzzer episodes per construction")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register parse, check, compile, verify, prove, lint, explain and demo on a subparsers object,
+    in this order (the order of ``ltlfbt --help``), each by its ``_add_<command>``."""
+    _add_parse(sub)
+    _add_check(sub)
+    _add_compile(sub)
+    _add_verify(sub)
+    _add_prove(sub)
+    _add_lint(sub)
+    _add_explain(sub)
+    _add_demo(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:

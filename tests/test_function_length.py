@@ -16,7 +16,6 @@ ROOT = Path(__file__).resolve().parents[1]
 LIMIT = 80
 SKIP_DIRS = {"tests", "runs"}  # the tests themselves; run outputs
 ALLOWED = {
-    "bt_engine/cli.py": "being split by the prove work, #24",
     "bt_engine/prove.py": "being split by the prove work, #24",
 }
 
