@@ -365,30 +365,34 @@ def prove(
     t0 = time.perf_counter()
     m = load_mission(mission) if not isinstance(mission, Mission) else mission
     tree = compile_mission(m, construction, monitor)
-    construction = tree.construction
     if compositional and direction == "violation" and not _after_success:
-        got = _by_monitor(m, tree, t0) if compositional is True else None
-        if got is None and compositional is True:
-            got = _by_tasks(m, tree, monitor, max_states, timeout, counters)
-        if got is None:
-            got = _by_operands(m, tree, monitor, max_states, timeout, counters)
+        got = _composed(m, tree, compositional, monitor, max_states, timeout, counters, t0)
         if got is not None:
             return got
         if timeout is not None:
             timeout = max(0.0, timeout - (time.perf_counter() - t0))
-    abstract = _counters(m, tree, counters)
-    completeness = direction == "completeness"
-    ch = _Chooser()
-    if _freeze:  # the contract check of one task (_by_tasks): a δF may freeze it at any success
-        root0 = tree.root
-        fr = _Freeze(root0.children[0], tree.ctx, ch)
-        fr.id = "freeze"
-        root0.children = (fr,)
-        tree.nodes.insert(1, fr)
-    psi = _Psi(m, tree)  # before the actions' postconditions are instrumented
-    hooks = _Hooks(ch, abstract and not completeness, not completeness)  # doing its job: no failure, no timeout
-    _instrument(tree, hooks, untimed=abstract)
-    ts = _TreeState(tree, abstract)
+    search = _Search(m, tree, monitor, _counters(m, tree, counters), direction, _after_success, _freeze)
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 4 * tree.stack_depth + 1000))
+    found, stopped = search.explore(max_states, timeout, t0)
+    sys.setrecursionlimit(old)
+    return search.result(*search.verdict(found, stopped), t0)
+
+
+def _composed(m: Mission, tree: BehaviorTree, compositional: bool | Literal["operands"], monitor: MonitorMode,
+              max_states: int, timeout: float | None, counters: Counters, t0: float) -> ProofResult | None:
+    """The routes tried before the whole tree's search, in order: the δMonitor, the tasks
+    (both only with ``compositional`` True), the ∧-operands (None: none of them decided)."""
+    got = _by_monitor(m, tree, t0) if compositional is True else None
+    if got is None and compositional is True:
+        got = _by_tasks(m, tree, monitor, max_states, timeout, counters)
+    if got is None:
+        got = _by_operands(m, tree, monitor, max_states, timeout, counters)
+    return got
+
+
+def _counters_said(m: Mission, tree: BehaviorTree, abstract: bool, completeness: bool) -> str:
+    """The result's ``counters`` line: how T_TaskMax and the time limit enter the search."""
     tmaxes = sorted({a.t_max for a in tree.actions}) if not abstract else []
     cdesc = ("abstract: every action's T_TaskMax may expire at any tick, so a PROVED holds for every T_TaskMax"
              if abstract else f"exact: T_TaskMax {', '.join(map(str, tmaxes)) or '-'} as the mission gives")
@@ -398,90 +402,124 @@ def prove(
             if tmaxes else ", and no timeout") + f"; time limit {m.time_limit}: runs of fewer ticks")
     else:
         cdesc += f"; time limit: any (a shortest counterexample is compared with the mission's {m.time_limit})"
-    old = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(old, 4 * tree.stack_depth + 1000))
-    root = tree.root
-    ctx = tree.ctx
-    tree.reset()
-    init = ts.save()
-    # per state: (snapshot, automaton state, depth); parents for the path
-    snaps: list[tuple] = [init]
-    qs: list[Any] = [psi.start]
-    depth_of: list[int] = [0]
-    parent: list[tuple[int, Step] | None] = [None]
-    seen: dict[tuple, int] = {(ts.key(0), psi.start): 0}
-    frontier: deque[int] = deque([0])
-    transitions = 0
-    found: tuple[int, Step] | None = None
-    reason = ""
+    return cdesc
 
-    def out(verdict: str, steps: list[Step] | None = None, beyond: bool = False) -> ProofResult:
-        sys.setrecursionlimit(old)
-        res = ProofResult(verdict, m, construction, cdesc, len(snaps), transitions,
-                          max(depth_of) if depth_of else 0, time.perf_counter() - t0, psi.kind,
-                          reason=reason, beyond_limit=beyond, direction=direction,
-                          action_names={a.id: a.name for a in tree.actions})
-        if steps:
-            res.steps = steps
-            rep = replay(m, construction, steps, monitor, abstract)
-            res.trace, res.actions, res.statuses = rep
-        return res
 
-    while frontier:
-        i = frontier.popleft()
-        d = depth_of[i]
-        if completeness and d >= m.time_limit:
-            continue
-        if timeout is not None and time.perf_counter() - t0 > timeout:
-            reason = f"timeout {timeout:g} s after {len(snaps)} states, every run of up to {d} ticks explored"
-            return out("UNKNOWN")
+class _Search:
+    """The whole tree's breadth-first search in product with Ψ's automaton (module docstring).
+    Per product state, by its index: the tree's saved state, the automaton's state, the depth
+    and the (parent, step) it was reached by; ``seen`` maps a state's key to its index."""
+
+    def __init__(self, m: Mission, tree: BehaviorTree, monitor: MonitorMode, abstract: bool,
+                 direction: Literal["violation", "completeness"], after_success: bool, freeze: bool) -> None:
+        self.m, self.tree, self.construction, self.monitor = m, tree, tree.construction, monitor
+        self.abstract, self.direction, self.after_success = abstract, direction, after_success
+        self.completeness = completeness = direction == "completeness"
+        self.ch = ch = _Chooser()
+        if freeze:  # the contract check of one task (_by_tasks): a δF may freeze it at any success
+            root0 = tree.root
+            fr = _Freeze(root0.children[0], tree.ctx, ch)
+            fr.id = "freeze"
+            root0.children = (fr,)
+            tree.nodes.insert(1, fr)
+        self.psi = _Psi(m, tree)  # before the actions' postconditions are instrumented
+        self.hooks = _Hooks(ch, abstract and not completeness, not completeness)  # doing its job: no failure, no timeout
+        _instrument(tree, self.hooks, untimed=abstract)
+        self.ts = _TreeState(tree, abstract)
+        self.cdesc = _counters_said(m, tree, abstract, completeness)
+        self.snaps: list[tuple] = []
+        self.qs: list[Any] = []
+        self.depth_of: list[int] = []
+        self.parent: list[tuple[int, Step] | None] = []
+        self.seen: dict[tuple, int] = {}
+        self.frontier: deque[int] = deque()
+        self.transitions = 0
+
+    def explore(self, max_states: int, timeout: float | None, t0: float) -> tuple[tuple[int, Step] | None, str]:
+        """Search from the reset tree: the first hit (the state it leaves and the step), and
+        why the search stopped short ("" when it closed or hit)."""
+        self.tree.reset()
+        init = self.ts.save()
+        self._add((self.ts.key(0), self.psi.start), init, self.psi.start, 0, None)
+        while self.frontier:
+            i = self.frontier.popleft()
+            d = self.depth_of[i]
+            if self.completeness and d >= self.m.time_limit:
+                continue
+            if timeout is not None and time.perf_counter() - t0 > timeout:
+                return None, f"timeout {timeout:g} s after {len(self.snaps)} states, every run of up to {d} ticks explored"
+            found, stopped = self._expand(i, d, max_states)
+            if found is not None or stopped:
+                return found, stopped
+        return None, ""
+
+    def _add(self, key: tuple, snap: tuple, q: Any, d: int, parent: tuple[int, Step] | None) -> None:
+        self.seen[key] = len(self.snaps)
+        self.snaps.append(snap)
+        self.qs.append(q)
+        self.depth_of.append(d)
+        self.parent.append(parent)
+        self.frontier.append(len(self.snaps) - 1)
+
+    def _expand(self, i: int, d: int, max_states: int) -> tuple[tuple[int, Step] | None, str]:
+        """Tick state ``i`` (at depth ``d``) every way its choices allow, queueing each new
+        successor: a hit, or why the search must stop (--max-states), or (None, "")."""
+        ch, ts, psi, hooks, root, ctx = self.ch, self.ts, self.psi, self.hooks, self.tree.root, self.tree.ctx
+        completeness, after_success = self.completeness, self.after_success
         ch.start()
         while True:
-            ts.restore(snaps[i])
+            ts.restore(self.snaps[i])
             ctx.t = d
             hooks.events = []
             lazy = _LazyState(ch)
             st = root.tick(lazy)
-            q2 = psi.step(qs[i], lazy)
-            transitions += 1
+            q2 = psi.step(self.qs[i], lazy)
+            self.transitions += 1
             step = Step(dict(lazy.vals), list(hooks.events), st.value)
             if not completeness:  # soundness: a SUCCESS on a trace that violates Ψ
                 hit = st is SUCCESS and not psi.accepting(q2)
-                go_on = (st is RUNNING or st is SUCCESS and _after_success) and not psi.true_forever(q2)
+                go_on = (st is RUNNING or st is SUCCESS and after_success) and not psi.true_forever(q2)
             else:  # completeness: a FAILURE on a trace that satisfies Ψ
                 hit = st is FAILURE and psi.accepting(q2)
                 go_on = st is RUNNING and not psi.false_forever(q2)
             if hit:
-                found = (i, step)
-                break
-            if go_on and (k := (ts.key(d + 1), q2)) not in seen:
-                seen[k] = len(snaps)
-                snaps.append(ts.save())
-                qs.append(q2)
-                depth_of.append(d + 1)
-                parent.append((i, step))
-                frontier.append(len(snaps) - 1)
-            if len(snaps) > max_states:
-                reason = (f"--max-states {max_states} reached; every run of up to {d} ticks explored "
-                          f"({len(frontier)} states at depth {d}–{d + 1} left)")
-                return out("UNKNOWN")
+                return (i, step), ""
+            if go_on and (k := (ts.key(d + 1), q2)) not in self.seen:
+                self._add(k, ts.save(), q2, d + 1, (i, step))
+            if len(self.snaps) > max_states:
+                return None, (f"--max-states {max_states} reached; every run of up to {d} ticks explored "
+                              f"({len(self.frontier)} states at depth {d}–{d + 1} left)")
             if not ch.advance():
-                break
-        if found is not None:
-            break
-    if found is None:
-        return out("PROVED")
-    steps = [found[1]]
-    j = found[0]
-    while parent[j] is not None:
-        pj, sj = parent[j]  # type: ignore[misc]
-        steps.append(sj)
-        j = pj
-    steps.reverse()
-    if not completeness and len(steps) > m.time_limit:
-        reason = f"a violation needs {len(steps)} ticks, more than the time limit {m.time_limit}"
-        return out("PROVED", None, beyond=True)
-    return out("VIOLATED", steps)
+                return None, ""
+
+    def verdict(self, found: tuple[int, Step] | None, stopped: str) -> tuple[str, list[Step] | None, str, bool]:
+        """(verdict, counterexample, reason, beyond the time limit) from what :meth:`explore` found."""
+        if stopped:
+            return "UNKNOWN", None, stopped, False
+        if found is None:
+            return "PROVED", None, "", False
+        steps = [found[1]]
+        j = found[0]
+        while self.parent[j] is not None:
+            pj, sj = self.parent[j]  # type: ignore[misc]
+            steps.append(sj)
+            j = pj
+        steps.reverse()
+        if not self.completeness and len(steps) > self.m.time_limit:
+            return "PROVED", None, f"a violation needs {len(steps)} ticks, more than the time limit {self.m.time_limit}", True
+        return "VIOLATED", steps, "", False
+
+    def result(self, verdict: str, steps: list[Step] | None, reason: str, beyond: bool, t0: float) -> ProofResult:
+        """The :class:`ProofResult`, a counterexample replayed on a fresh tree."""
+        res = ProofResult(verdict, self.m, self.construction, self.cdesc, len(self.snaps), self.transitions,
+                          max(self.depth_of) if self.depth_of else 0, time.perf_counter() - t0, self.psi.kind,
+                          reason=reason, beyond_limit=beyond, direction=self.direction,
+                          action_names={a.id: a.name for a in self.tree.actions})
+        if steps:
+            res.steps = steps
+            rep = replay(self.m, self.construction, steps, self.monitor, self.abstract)
+            res.trace, res.actions, res.statuses = rep
+        return res
 
 
 def _operands(f: Any, e: Any) -> list[tuple[Any, Any]]:
