@@ -15,9 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT = 80
 SKIP_DIRS = {"tests", "runs"}  # the tests themselves; run outputs
-ALLOWED = {
-    "bt_engine/prove.py": "being split by the prove work, #24",
-}
+ALLOWED: dict[str, str] = {}  # file → why it may still hold a long function (none left)
 
 
 def _sources() -> list[Path]:
