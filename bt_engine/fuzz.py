@@ -310,7 +310,12 @@ def fuzz(
 
 
 _JOB: dict[str, object] = {}
-"""The mission and options of a forked :func:`_fuzz_jobs` worker (inherited by the fork, not pickled)."""
+"""The mission and options of a :func:`_fuzz_jobs` worker (set once per worker by :func:`_init_job`)."""
+
+
+def _init_job(job: dict[str, object]) -> None:
+    """A worker's start: the mission and options it fuzzes."""
+    _JOB.update(job)
 
 
 def _job_chunk(span: tuple[int, int]) -> tuple[tuple[int, ...], list[Episode]]:
@@ -325,9 +330,11 @@ def _job_chunk(span: tuple[int, int]) -> tuple[tuple[int, ...], list[Episode]]:
 def _fuzz_jobs(mission: Mission, episodes: int, construction: Construction, seed: int, disturb: float,
                progress: Callable[[int], None] | None, world: WorldKind, monitor: MonitorMode,
                stop_at_violation: bool, memo: bool, jobs: int) -> FuzzReport:
-    """:func:`fuzz` over ``jobs`` forked processes, the episodes in contiguous chunks (a few per
+    """:func:`fuzz` over ``jobs`` processes, the episodes in contiguous chunks (a few per
     process, for the progress bar), merged in episode order: the same report as one process's
-    (with ``stop_at_violation``, the chunks after the first violating one are not counted)."""
+    (with ``stop_at_violation``, the chunks after the first violating one are not counted).
+    The workers are spawned, not forked: a fork of a process with other threads (a test run's
+    Zenoh sessions) hung a worker for ever on a lock held at the fork (a fresh clone's make test)."""
     import multiprocessing as mp
 
     compile_mission(mission, construction, monitor)  # a refusal is raised here, not in a worker
@@ -338,27 +345,24 @@ def _fuzz_jobs(mission: Mission, episodes: int, construction: Construction, seed
         n = size + (k < extra)
         spans.append((at, n))
         at += n
-    _JOB.update(mission=mission, construction=construction, seed=seed, disturb=disturb, world=world, monitor=monitor,
-                stop=stop_at_violation, memo=memo)
+    job = dict(mission=mission, construction=construction, seed=seed, disturb=disturb, world=world, monitor=monitor,
+               stop=stop_at_violation, memo=memo)
     rep = FuzzReport()
-    try:
-        with mp.get_context("fork").Pool(jobs) as pool:
-            for (counts, violations), (_, n) in zip(pool.imap(_job_chunk, spans), spans):
-                e, s_, f, u, fs, rc, rd = counts
-                rep.episodes += e
-                rep.successes += s_
-                rep.failures += f
-                rep.unfinished += u
-                rep.failures_satisfied += fs
-                rep.recoveries += rc
-                rep.recovered += rd
-                rep.violations += [(mission, ep) for ep in violations]
-                if progress:
-                    progress(n)
-                if stop_at_violation and violations:
-                    break
-    finally:
-        _JOB.clear()
+    with mp.get_context("spawn").Pool(jobs, initializer=_init_job, initargs=(job,)) as pool:
+        for (counts, violations), (_, n) in zip(pool.imap(_job_chunk, spans), spans):
+            e, s_, f, u, fs, rc, rd = counts
+            rep.episodes += e
+            rep.successes += s_
+            rep.failures += f
+            rep.unfinished += u
+            rep.failures_satisfied += fs
+            rep.recoveries += rc
+            rep.recovered += rd
+            rep.violations += [(mission, ep) for ep in violations]
+            if progress:
+                progress(n)
+            if stop_at_violation and violations:
+                break
     return rep
 
 
