@@ -109,6 +109,15 @@ def _linked(m: Mission) -> bool:
     return False
 
 
+def _tell(rep: ScaleReport, progress: Callable[[str], None] | None,
+          checkpoint: Callable[[ScaleReport], None] | None, text: str) -> None:
+    """Every tenth mission or pair: the progress line and the checkpoint (a resumable section)."""
+    if progress:
+        progress(text)
+    if checkpoint:
+        checkpoint(rep)
+
+
 def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, seed: int = 2024, max_tasks: int = 3,
               max_states: int = 200_000, timeout: float = 20.0,
               progress: Callable[[str], None] | None = None,
@@ -149,11 +158,8 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
                 used.add("linked tasks (recover re-opens)")
             rep.productions.update(used)
         if rep.drawn % 10 == 0:
-            if progress:
-                progress(f"proving: {rep.drawn} drawn, {rep.missions_proved} decided in sound+recover, "
-                         f"{rep.seconds_prove:.0f} s")
-            if checkpoint:
-                checkpoint(rep)
+            _tell(rep, progress, checkpoint, f"proving: {rep.drawn} drawn, {rep.missions_proved} decided in "
+                                             f"sound+recover, {rep.seconds_prove:.0f} s")
     for m, c, r in todo:
         t0 = time.perf_counter()
         fz = fuzz(m, episodes, c, seed=rep.pairs + 1, stop_at_violation=True, memo=True)  # type: ignore[arg-type]
@@ -172,11 +178,9 @@ def scale_run(missions: int = 500, pairs: int = 1000, episodes: int = 10_000, se
                 rep.disagreements.append(f"VIOLATED not real on replay: {what}")
             rep.missed_by_fuzzer += not fz.violations
         if rep.pairs % 10 == 0:
-            if progress:
-                progress(f"fuzzing: {rep.pairs} of {len(todo)} pairs, {rep.fuzzer_violations} fuzzer violations, "
-                         f"{len(rep.disagreements)} disagreements, {rep.seconds_fuzz:.0f} s")
-            if checkpoint:
-                checkpoint(rep)
+            _tell(rep, progress, checkpoint, f"fuzzing: {rep.pairs} of {len(todo)} pairs, {rep.fuzzer_violations} "
+                                             f"fuzzer violations, {len(rep.disagreements)} disagreements, "
+                                             f"{rep.seconds_fuzz:.0f} s")
     rep.finished = True
     return rep
 
