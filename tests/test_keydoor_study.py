@@ -20,7 +20,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -580,11 +579,11 @@ def test_study_on_the_stack(tmp_path):
     assert f"| **Success** | 0 | {ok} | 0 | 0 |" in sound_part and f"| **Failure** | 0 | {1 - ok} | 0 | 0 |" in sound_part
     assert "| **Failure** | 0 | 1 | 0 | 0 |" in rec_part
 
-    # resumed: every row is there, nothing runs (no stack is started)
-    t0 = time.monotonic()
+    # resumed: every row is there, nothing runs (no stack is started: no new stack log directory)
+    stacks = sorted(p.name for p in (out / "logs").iterdir())
     again = ks.run(cfg, specs, log=lambda s: None)
     assert again.ran == 0 and [r.outcome for r in again.rows] == [r.outcome for r in res.rows]
-    assert time.monotonic() - t0 < 30
+    assert sorted(p.name for p in (out / "logs").iterdir()) == stacks, "a resume with nothing to run started a stack"
     with pytest.raises(ValueError, match="another --out"):
         ks.run(cfg, [ks.TrialSpec("sound", 0, 99, "normal", "")], log=lambda s: None)
     (out / "table.md").unlink()
