@@ -73,7 +73,6 @@ class PipelineRun:
     events: list[str] = field(default_factory=list)
     last_rgb: Any = None
     in_view: bool = False
-    fired_at: int | None = None
 
 
 class Pipeline:
@@ -199,12 +198,12 @@ class Pipeline:
         self.last_tick = None
         self.sim.advance()
         self.sensed = False
-        self.pace.wait(_Never())
+        self.pace.wait(_NEVER)
 
     def _disturb(self, ticks: int, running: list[str]) -> None:
         """The study's watcher: at the tick the disturbance is due, ask the sim (a snatch
         before its moment asks again next tick)."""
-        from sim.keydoor.disturb import NOTHING_HELD
+        from sim.keydoor.disturb import NOTHING_HELD, as_sim_step
 
         d = self.disturbance
         if not d.due(ticks, set(running)):
@@ -214,10 +213,7 @@ class Pipeline:
         if ok and text.endswith(NOTHING_HELD):
             d.fired_at = None
             return
-        self.run.fired_at = d.fired_at
-        head, sep, rest = text.partition(": ")  # the sim says "tick <its step>: what it did", as the study writes it
-        if sep and head.startswith("tick "):
-            text = f"(sim step {head[5:]}) {rest}"
+        text = as_sim_step(text)[0]  # as the study writes it
         self.run.events.append(f"tick {ticks}: {text}" if ok else f"tick {ticks}: disturbance refused: {text}")
 
 
@@ -230,6 +226,9 @@ class _Never:
     def wait(self, seconds: float) -> bool:
         time.sleep(max(0.0, seconds))
         return False
+
+
+_NEVER = _Never()
 
 
 def out_paths(out: Path | None) -> tuple[Path | None, Path | None]:
@@ -288,9 +287,9 @@ def run_pipeline(mode: str, seed: int, disturbance: Any = None, out: Path | None
 
         loop = MissionLoop(runner, store, world, period, max_ticks or m.time_limit, m.formula, drain=world.drain,
                            report=report, wall=world.wall)
-        world.wait_until(0.0, _Never())  # step 0 sensed: the first clock the ticker hears
+        world.wait_until(0.0, _NEVER)  # step 0 sensed: the first clock the ticker hears
         world.drain()
-        result = loop.run(_Never())
+        result = loop.run(_NEVER)
         if hasattr(runner, "stop_actions"):
             runner.stop_actions()
     finally:

@@ -144,18 +144,14 @@ class MissionIO:
         self.feed.drain()
         st = getattr(self.clock, "state", None)
         want = dict(getattr(st, "seqs", None) or {})
-
-        def behind() -> list[str]:
-            return self.store.behind(want)
-
-        if not want or not behind():
+        if not want or not self.store.behind(want):
             return
         t0 = time.monotonic()
-        while behind() and time.monotonic() - t0 < LATE_PROPS:
+        while (owed := self.store.behind(want)) and time.monotonic() - t0 < LATE_PROPS:
             time.sleep(0.001)
             self.feed.drain()
-        late = {"step": st.step, "sources": behind() or sorted(want), "waited": round(time.monotonic() - t0, 3),
-                "arrived": not behind()}
+        late = {"step": st.step, "sources": owed or sorted(want), "waited": round(time.monotonic() - t0, 3),
+                "arrived": not owed}
         self.late_props.append(late)
         (self.log.info if late["arrived"] else self.log.warning)("step %d: waited %.3f s for the props of %s%s",
                                                                    st.step, late["waited"], ", ".join(late["sources"]),

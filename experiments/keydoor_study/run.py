@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sim.keydoor.disturb import NOTHING_HELD, STAGES, parse_disturbance
+from sim.keydoor.disturb import NOTHING_HELD, STAGES, as_sim_step, parse_disturbance
 
 from .explain import _reason
 from .plan import MODES, ROOT, Config, TrialSpec, plan
@@ -143,12 +143,9 @@ def _fire(ss: StudyStack, spec: TrialSpec, dist, msg: dict, seen: _Seen) -> None
     if rep.get("ok") and text.endswith(NOTHING_HELD):
         dist.fired_at = None  # a snatch waits for its tick of the hold: ask again next tick
         return
-    head, sep, rest = text.partition(": ")  # the sim says "tick <its step>: what it did"
-    if sep and head.startswith("tick "):
-        text = f"(sim step {head[5:]}) {rest}"
-        seen.effect = rest
-    else:
-        seen.effect = text
+    said, stepped = as_sim_step(text)
+    seen.effect = said.partition(") ")[2] if stepped else text
+    text = said
     if not rep.get("ok"):
         seen.effect = f"refused: {text}"
     if STAGES[spec.stage] not in msg["running"]:

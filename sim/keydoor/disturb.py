@@ -41,6 +41,15 @@ __all__ = ["CLEAR", "EDGE", "KINDS", "MIN_MOVE", "HOLD_TICKS", "NOTHING_HELD", "
 STAGES = {"key": "Action_KeyStacked", "door": "Action_KeyDoorPassive", "prize": "Action_PrizePassive"}
 MIN_MOVE = 0.08  # m: a moved block lands at least this far from where it started (its initial spot)
 NOTHING_HELD = "nothing in the gripper to snatch yet"  # what the sim answers a snatch that must wait
+
+
+def as_sim_step(text: str) -> tuple[str, bool]:
+    """A disturbance's line as the sim says it (``tick <its step>: what it did``) written with
+    the sim step named as such, ``(sim step S) what it did``, and whether it had that form."""
+    head, sep, rest = text.partition(": ")
+    if sep and head.startswith("tick "):
+        return f"(sim step {head[5:]}) {rest}", True
+    return text, False
 STAGE_TICKS = 40  # ticks a stage's action takes, about (a skill is ~45 ticks undisturbed): the window of a drawn moment
 # Ticks the gripper holds the block in each skill, undisturbed (20 in StackKey, MoveKeyDoorPassive and
 # MovePrizePassive alike: seeds 1-8, one process): the window of a snatch's drawn moment.
